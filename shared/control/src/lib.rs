@@ -1,0 +1,1 @@
+//! reflex-control (being built).

@@ -1,0 +1,1 @@
+//! reflex-msgs (being built).

@@ -1,0 +1,1 @@
+//! reflex-runtime (being built).
