@@ -1,1 +1,10 @@
-//! reflex-runtime (being built).
+//! The runtime every service runs on: iceoryx2 nodes with a per-system
+//! prefix, typed zero-copy channels, the service harness and its clocks,
+//! heartbeats, configuration, tracing and core pinning.
+
+pub mod channel;
+pub mod config;
+pub mod harness;
+pub mod logging;
+pub mod node;
+pub mod pinning;

@@ -1,0 +1,1 @@
+//! reflex-logger (being built).

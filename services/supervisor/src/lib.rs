@@ -1,0 +1,1 @@
+//! reflex-supervisor (being built).
