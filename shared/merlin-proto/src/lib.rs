@@ -1,0 +1,1 @@
+//! Merlin link protocol (being built).
