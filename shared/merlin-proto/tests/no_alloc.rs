@@ -2,16 +2,24 @@
 
 use reflex_merlin_proto::*;
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::cell::Cell;
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+thread_local! {
+    // Per thread: the test harness's own threads may allocate meanwhile.
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn allocations() -> usize {
+    ALLOCATIONS.with(Cell::get)
+}
 
 // SAFETY: forwards to the system allocator unchanged, only counting calls.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        // try_with: the slot is gone while a thread is being torn down.
+        let _ = ALLOCATIONS.try_with(|n| n.set(n.get() + 1));
         // SAFETY: same contract as our caller's.
         unsafe { System.alloc(layout) }
     }
@@ -32,7 +40,7 @@ fn encode_and_decode_do_not_allocate() {
     let mut at_host = Decoder::new(Direction::ServoToHost);
     let mut buf = [0u8; MAX_FRAME_WIRE_BYTES];
     let garbage = [0x13u8, 0x00, 0xFF, 0x42, 0x00];
-    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    let before = allocations();
     let mut frames = 0u32;
     for i in 0..1_000i32 {
         let targets = Message::JointTargets(JointTargets {
@@ -50,7 +58,7 @@ fn encode_and_decode_do_not_allocate() {
         frames += at_host.feed(&garbage).filter(Result::is_ok).count() as u32;
         frames += at_host.feed(&buf[..n]).filter(Result::is_ok).count() as u32;
     }
-    let after = ALLOCATIONS.load(Ordering::Relaxed);
+    let after = allocations();
     assert_eq!(frames, 2_000);
     assert_eq!(after - before, 0, "the frame path allocated");
     // Each garbage chunk is two bad packets, except the first, whose first
