@@ -1,1 +1,793 @@
-//! (being built)
+//! Arm description files (`config/arms/*.toml`): DH table, limits, fixed
+//! frames and (for the FreFlex) the cable coupling matrix.
+//!
+//! The parser is pure: callers read the file and pass its text together with
+//! its path (`origin`), which every error message starts with. Values are
+//! converted to SI (m, rad) on load; `ArmSpec::length_scale` converts lengths
+//! back to the file's unit for display.
+
+use std::collections::BTreeMap;
+use std::fmt;
+
+use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use serde::Deserialize;
+use serde::de::{self, Deserializer, Visitor};
+
+use crate::dh::{Chain, DhRow};
+use crate::euler::rotation_from_euler_zyx;
+use crate::limits::JointLimit;
+
+/// 7×7 matrix (FreFlex joint/motor coupling).
+pub type Matrix7 = SMatrix<f64, 7, 7>;
+
+/// A coupling matrix whose condition number exceeds this is rejected as
+/// singular: its inverse would amplify pot noise by more than 1e10.
+const MAX_COUPLING_CONDITION: f64 = 1e10;
+
+/// A malformed arm file. Display: `<file>: <key>: <what was expected>`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{origin}: {key}: {message}")]
+pub struct ArmError {
+    /// The file path given to the parser.
+    pub origin: String,
+    /// Dotted path of the offending key, e.g. `joints[2].limits`.
+    pub key: String,
+    pub message: String,
+}
+
+/// Length unit declared by `length_unit`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+pub enum LengthUnit {
+    #[serde(rename = "in")]
+    Inch,
+    #[serde(rename = "m")]
+    Metre,
+    #[serde(rename = "mm")]
+    Millimetre,
+}
+
+impl LengthUnit {
+    /// Metres in one unit.
+    pub fn metres(self) -> f64 {
+        match self {
+            LengthUnit::Inch => 0.0254,
+            LengthUnit::Metre => 1.0,
+            LengthUnit::Millimetre => 0.001,
+        }
+    }
+
+    /// The spelling used in arm files (`in`, `m`, `mm`).
+    pub fn symbol(self) -> &'static str {
+        match self {
+            LengthUnit::Inch => "in",
+            LengthUnit::Metre => "m",
+            LengthUnit::Millimetre => "mm",
+        }
+    }
+}
+
+/// Angle unit declared by `angle_unit`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+pub enum AngleUnit {
+    #[serde(rename = "deg")]
+    Degree,
+    #[serde(rename = "rad")]
+    Radian,
+}
+
+impl AngleUnit {
+    /// Radians in one unit.
+    pub fn radians(self) -> f64 {
+        match self {
+            AngleUnit::Degree => std::f64::consts::PI / 180.0,
+            AngleUnit::Radian => 1.0,
+        }
+    }
+
+    /// The spelling used in arm files (`deg`, `rad`).
+    pub fn symbol(self) -> &'static str {
+        match self {
+            AngleUnit::Degree => "deg",
+            AngleUnit::Radian => "rad",
+        }
+    }
+}
+
+/// The serial chain of an arm: 6 joints (Merlin) or 7 (FreFlex).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ArmChain {
+    Six(Chain<6>),
+    Seven(Chain<7>),
+}
+
+impl ArmChain {
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        match self {
+            ArmChain::Six(_) => 6,
+            ArmChain::Seven(_) => 7,
+        }
+    }
+
+    pub fn rows(&self) -> &[DhRow] {
+        match self {
+            ArmChain::Six(c) => &c.rows,
+            ArmChain::Seven(c) => &c.rows,
+        }
+    }
+
+    pub fn limits(&self) -> &[JointLimit] {
+        match self {
+            ArmChain::Six(c) => &c.limits,
+            ArmChain::Seven(c) => &c.limits,
+        }
+    }
+
+    pub fn as_six(&self) -> Option<&Chain<6>> {
+        match self {
+            ArmChain::Six(c) => Some(c),
+            ArmChain::Seven(_) => None,
+        }
+    }
+
+    pub fn as_seven(&self) -> Option<&Chain<7>> {
+        match self {
+            ArmChain::Six(_) => None,
+            ArmChain::Seven(c) => Some(c),
+        }
+    }
+}
+
+/// The fixed frames of paper Fig. 1 (SI). `x_in_y` is ^y_x T, the pose of x
+/// expressed in y. Frames an arm does not have are `None`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FixedFrames {
+    /// ^World_Base T (both arms).
+    pub base_in_world: Isometry3<f64>,
+    /// ^Base_0 T (identity when the file omits it).
+    pub frame0_in_base: Isometry3<f64>,
+    /// ^Wrist_Grip T (FreFlex).
+    pub grip_in_wrist: Option<Isometry3<f64>>,
+    /// ^Wrist_MRF T (Merlin).
+    pub mrf_in_wrist: Option<Isometry3<f64>>,
+    /// ^Wrist_S T, the JR3 sensor frame (Merlin).
+    pub sensor_in_wrist: Option<Isometry3<f64>>,
+    /// ^Wrist_L T, the camera lens frame (Merlin).
+    pub camera_in_wrist: Option<Isometry3<f64>>,
+    /// ^World_CRF T (Merlin).
+    pub crf_in_world: Option<Isometry3<f64>>,
+}
+
+impl FixedFrames {
+    /// ^World_0 T = ^World_Base T · ^Base_0 T.
+    pub fn frame0_in_world(&self) -> Isometry3<f64> {
+        self.base_in_world * self.frame0_in_base
+    }
+}
+
+/// Motor↔joint cable coupling: q_joint = C·θ_motor, τ_motor = Cᵀ·τ_joint.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Coupling {
+    /// C: joint angles from motor angles.
+    pub joint_from_motor: Matrix7,
+    /// C⁻¹: motor angles from joint angles.
+    pub motor_from_joint: Matrix7,
+}
+
+impl Coupling {
+    /// Builds a coupling from C, or `None` when C is (numerically) singular.
+    pub fn new(joint_from_motor: Matrix7) -> Option<Self> {
+        let sv = joint_from_motor.singular_values();
+        let (max, min) = (sv.max(), sv.min());
+        if !(min > 0.0 && max / min <= MAX_COUPLING_CONDITION) {
+            return None;
+        }
+        let motor_from_joint = joint_from_motor.try_inverse()?;
+        Some(Self {
+            joint_from_motor,
+            motor_from_joint,
+        })
+    }
+
+    /// Joint angles from motor angles: C·θ.
+    pub fn joints_from_motors(&self, motors: &SMatrix<f64, 7, 1>) -> SMatrix<f64, 7, 1> {
+        self.joint_from_motor * motors
+    }
+
+    /// Motor angles from joint angles: C⁻¹·q.
+    pub fn motors_from_joints(&self, joints: &SMatrix<f64, 7, 1>) -> SMatrix<f64, 7, 1> {
+        self.motor_from_joint * joints
+    }
+
+    /// Motor torques that produce the given joint torques: Cᵀ·τ_joint
+    /// (power balance τ_motorᵀ θ̇ = τ_jointᵀ q̇).
+    pub fn motor_torques(&self, joint_torques: &SMatrix<f64, 7, 1>) -> SMatrix<f64, 7, 1> {
+        self.joint_from_motor.tr_mul(joint_torques)
+    }
+}
+
+/// A loaded arm file, in SI.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmSpec {
+    pub name: String,
+    /// The path the spec was loaded from (as given to the parser).
+    pub origin: String,
+    pub length_unit: LengthUnit,
+    pub angle_unit: AngleUnit,
+    /// File length units per metre: `si_length * length_scale` is the length
+    /// as the file would state it (e.g. 1/0.0254 for inches).
+    pub length_scale: f64,
+    pub chain: ArmChain,
+    pub frames: FixedFrames,
+    pub coupling: Option<Coupling>,
+}
+
+impl ArmSpec {
+    /// Parses an arm file. `origin` (the file path) prefixes every error.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<ArmSpec, ArmError> {
+        let raw = parse_raw(text, origin)?;
+        build(raw, origin)
+    }
+
+    /// Number of joints.
+    pub fn dof(&self) -> usize {
+        self.chain.dof()
+    }
+
+    /// File length units per radian-free SI length (alias of `length_scale`).
+    pub fn to_file_length(&self, metres: f64) -> f64 {
+        metres * self.length_scale
+    }
+
+    /// File angle units per radian.
+    pub fn to_file_angle(&self, radians: f64) -> f64 {
+        radians / self.angle_unit.radians()
+    }
+
+    /// Converts an angle stated in the file's unit to rad.
+    pub fn from_file_angle(&self, value: f64) -> f64 {
+        value * self.angle_unit.radians()
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Raw file structure (serde) and its conversion.
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawArm {
+    name: String,
+    length_unit: LengthUnit,
+    angle_unit: AngleUnit,
+    #[serde(default)]
+    lengths: BTreeMap<String, f64>,
+    joints: Vec<RawJoint>,
+    frames: RawFrames,
+    coupling: Option<RawCoupling>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawJoint {
+    alpha_prev: f64,
+    a_prev: LengthValue,
+    d: LengthValue,
+    theta_offset: f64,
+    limits: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFrames {
+    base_in_world: RawFrame,
+    frame0_in_base: Option<RawFrame>,
+    grip_in_wrist: Option<RawFrame>,
+    mrf_in_wrist: Option<RawFrame>,
+    sensor_in_wrist: Option<RawFrame>,
+    camera_in_wrist: Option<RawFrame>,
+    crf_in_world: Option<RawFrame>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawFrame {
+    xyz: Vec<f64>,
+    euler_zyx: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCoupling {
+    joint_from_motor: Vec<Vec<f64>>,
+}
+
+/// A length: a number in `length_unit`, or a name defined in `[lengths]`.
+enum LengthValue {
+    Number(f64),
+    Name(String),
+}
+
+impl<'de> Deserialize<'de> for LengthValue {
+    fn deserialize<D: Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = LengthValue;
+            fn expecting(&self, f: &mut fmt::Formatter) -> fmt::Result {
+                f.write_str("a number or the name of an entry in [lengths]")
+            }
+            fn visit_f64<E: de::Error>(self, v: f64) -> Result<LengthValue, E> {
+                Ok(LengthValue::Number(v))
+            }
+            fn visit_i64<E: de::Error>(self, v: i64) -> Result<LengthValue, E> {
+                Ok(LengthValue::Number(v as f64))
+            }
+            fn visit_u64<E: de::Error>(self, v: u64) -> Result<LengthValue, E> {
+                Ok(LengthValue::Number(v as f64))
+            }
+            fn visit_str<E: de::Error>(self, v: &str) -> Result<LengthValue, E> {
+                Ok(LengthValue::Name(v.to_owned()))
+            }
+        }
+        deserializer.deserialize_any(V)
+    }
+}
+
+fn err(origin: &str, key: impl Into<String>, message: impl Into<String>) -> ArmError {
+    ArmError {
+        origin: origin.to_owned(),
+        key: key.into(),
+        message: message.into(),
+    }
+}
+
+fn line_of(text: &str, byte: usize) -> usize {
+    text.as_bytes()[..byte.min(text.len())]
+        .iter()
+        .filter(|&&b| b == b'\n')
+        .count()
+        + 1
+}
+
+fn toml_message(text: &str, e: &toml::de::Error) -> String {
+    match e.span() {
+        Some(span) => format!("{} (line {})", e.message(), line_of(text, span.start)),
+        None => e.message().to_owned(),
+    }
+}
+
+fn parse_raw(text: &str, origin: &str) -> Result<RawArm, ArmError> {
+    let de = toml::Deserializer::parse(text)
+        .map_err(|e| err(origin, "(syntax)", toml_message(text, &e)))?;
+    serde_path_to_error::deserialize(de).map_err(|e| {
+        let key = e.path().to_string();
+        let key = if key == "." {
+            "(top level)".to_owned()
+        } else {
+            key
+        };
+        err(origin, key, toml_message(text, e.inner()))
+    })
+}
+
+fn finite(origin: &str, key: &str, v: f64) -> Result<f64, ArmError> {
+    if v.is_finite() {
+        Ok(v)
+    } else {
+        Err(err(
+            origin,
+            key,
+            format!("expected a finite number, got {v}"),
+        ))
+    }
+}
+
+fn build(raw: RawArm, origin: &str) -> Result<ArmSpec, ArmError> {
+    if raw.name.trim().is_empty() {
+        return Err(err(origin, "name", "expected a non-empty name"));
+    }
+    let metres = raw.length_unit.metres();
+    let radians = raw.angle_unit.radians();
+
+    for (name, &v) in &raw.lengths {
+        finite(origin, &format!("lengths.{name}"), v)?;
+    }
+    let length = |key: &str, v: &LengthValue| -> Result<f64, ArmError> {
+        let file_value = match v {
+            LengthValue::Number(x) => finite(origin, key, *x)?,
+            LengthValue::Name(n) => *raw.lengths.get(n).ok_or_else(|| {
+                err(
+                    origin,
+                    key,
+                    format!("unknown length name `{n}` (not defined in [lengths])"),
+                )
+            })?,
+        };
+        Ok(file_value * metres)
+    };
+
+    let mut rows = Vec::with_capacity(raw.joints.len());
+    let mut limits = Vec::with_capacity(raw.joints.len());
+    for (i, j) in raw.joints.iter().enumerate() {
+        let key = |field: &str| format!("joints[{i}].{field}");
+        let row = DhRow {
+            alpha_prev: finite(origin, &key("alpha_prev"), j.alpha_prev)? * radians,
+            a_prev: length(&key("a_prev"), &j.a_prev)?,
+            d: length(&key("d"), &j.d)?,
+            theta_offset: finite(origin, &key("theta_offset"), j.theta_offset)? * radians,
+        };
+        let &[lo, hi] = j.limits.as_slice() else {
+            return Err(err(
+                origin,
+                key("limits"),
+                format!("expected 2 numbers, got {}", j.limits.len()),
+            ));
+        };
+        let (lo, hi) = (
+            finite(origin, &key("limits"), lo)?,
+            finite(origin, &key("limits"), hi)?,
+        );
+        if lo == hi {
+            return Err(err(
+                origin,
+                key("limits"),
+                format!("expected two distinct bounds, got {lo} twice"),
+            ));
+        }
+        rows.push(row);
+        limits.push(JointLimit::from_pair(lo * radians, hi * radians));
+    }
+
+    let chain = match rows.len() {
+        6 => ArmChain::Six(Chain::new(to_array(&rows), to_array(&limits))),
+        7 => ArmChain::Seven(Chain::new(to_array(&rows), to_array(&limits))),
+        n => {
+            return Err(err(
+                origin,
+                "joints",
+                format!("expected 6 or 7 joints, got {n}"),
+            ));
+        }
+    };
+
+    let frame = |name: &str, f: &RawFrame| -> Result<Isometry3<f64>, ArmError> {
+        let key = format!("frames.{name}");
+        let xyz = three(origin, &format!("{key}.xyz"), &f.xyz)?;
+        let e = three(origin, &format!("{key}.euler_zyx"), &f.euler_zyx)?;
+        let rotation = rotation_from_euler_zyx(&(e * radians));
+        Ok(Isometry3::from_parts(
+            Translation3::from(xyz * metres),
+            UnitQuaternion::from_rotation_matrix(&rotation),
+        ))
+    };
+    let opt = |name: &str, f: &Option<RawFrame>| f.as_ref().map(|f| frame(name, f)).transpose();
+    let fr = &raw.frames;
+    let frames = FixedFrames {
+        base_in_world: frame("base_in_world", &fr.base_in_world)?,
+        frame0_in_base: opt("frame0_in_base", &fr.frame0_in_base)?
+            .unwrap_or_else(Isometry3::identity),
+        grip_in_wrist: opt("grip_in_wrist", &fr.grip_in_wrist)?,
+        mrf_in_wrist: opt("mrf_in_wrist", &fr.mrf_in_wrist)?,
+        sensor_in_wrist: opt("sensor_in_wrist", &fr.sensor_in_wrist)?,
+        camera_in_wrist: opt("camera_in_wrist", &fr.camera_in_wrist)?,
+        crf_in_world: opt("crf_in_world", &fr.crf_in_world)?,
+    };
+
+    let coupling = match &raw.coupling {
+        None => None,
+        Some(c) => Some(coupling(origin, chain.dof(), &c.joint_from_motor)?),
+    };
+
+    Ok(ArmSpec {
+        name: raw.name,
+        origin: origin.to_owned(),
+        length_unit: raw.length_unit,
+        angle_unit: raw.angle_unit,
+        length_scale: 1.0 / metres,
+        chain,
+        frames,
+        coupling,
+    })
+}
+
+fn to_array<T: Copy, const N: usize>(v: &[T]) -> [T; N] {
+    std::array::from_fn(|i| v[i])
+}
+
+fn three(origin: &str, key: &str, v: &[f64]) -> Result<Vector3<f64>, ArmError> {
+    let &[x, y, z] = v else {
+        return Err(err(
+            origin,
+            key,
+            format!("expected 3 numbers, got {}", v.len()),
+        ));
+    };
+    Ok(Vector3::new(
+        finite(origin, key, x)?,
+        finite(origin, key, y)?,
+        finite(origin, key, z)?,
+    ))
+}
+
+fn coupling(origin: &str, dof: usize, rows: &[Vec<f64>]) -> Result<Coupling, ArmError> {
+    let key = "coupling.joint_from_motor";
+    if dof != 7 {
+        return Err(err(
+            origin,
+            key,
+            format!("a coupling matrix is supported for 7-joint arms only; this arm has {dof}"),
+        ));
+    }
+    if rows.len() != 7 {
+        return Err(err(
+            origin,
+            key,
+            format!("expected 7 rows, got {}", rows.len()),
+        ));
+    }
+    let mut c = Matrix7::zeros();
+    for (r, row) in rows.iter().enumerate() {
+        let rkey = format!("{key}[{r}]");
+        if row.len() != 7 {
+            return Err(err(
+                origin,
+                rkey,
+                format!("expected 7 numbers, got {}", row.len()),
+            ));
+        }
+        for (col, &v) in row.iter().enumerate() {
+            c[(r, col)] = finite(origin, &rkey, v)?;
+        }
+    }
+    Coupling::new(c).ok_or_else(|| {
+        err(
+            origin,
+            key,
+            format!(
+                "expected an invertible matrix (condition number ≤ {MAX_COUPLING_CONDITION:e})"
+            ),
+        )
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MERLIN: &str = include_str!("../../../config/arms/merlin.toml");
+    const FREFLEX: &str = include_str!("../../../config/arms/freflex.toml");
+    const IN: f64 = 0.0254;
+    const DEG: f64 = std::f64::consts::PI / 180.0;
+
+    fn merlin() -> ArmSpec {
+        ArmSpec::from_toml_str(MERLIN, "config/arms/merlin.toml").expect("shipped file loads")
+    }
+    fn freflex() -> ArmSpec {
+        ArmSpec::from_toml_str(FREFLEX, "config/arms/freflex.toml").expect("shipped file loads")
+    }
+
+    fn row(alpha_deg: f64, a_in: f64, d_in: f64, off_deg: f64) -> DhRow {
+        DhRow {
+            alpha_prev: alpha_deg * DEG,
+            a_prev: a_in * IN,
+            d: d_in * IN,
+            theta_offset: off_deg * DEG,
+        }
+    }
+
+    fn assert_rows(got: &[DhRow], want: &[DhRow]) {
+        assert_eq!(got.len(), want.len());
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            for (x, y) in [
+                (g.alpha_prev, w.alpha_prev),
+                (g.a_prev, w.a_prev),
+                (g.d, w.d),
+                (g.theta_offset, w.theta_offset),
+            ] {
+                assert!((x - y).abs() < 1e-12, "row {}: {g:?} vs {w:?}", i + 1);
+            }
+        }
+    }
+
+    fn assert_limits(got: &[JointLimit], want_deg: &[(f64, f64)]) {
+        for (i, (g, &(lo, hi))) in got.iter().zip(want_deg).enumerate() {
+            assert!(
+                (g.min - lo * DEG).abs() < 1e-12 && (g.max - hi * DEG).abs() < 1e-12,
+                "joint {}: {g:?}",
+                i + 1
+            );
+        }
+    }
+
+    #[test]
+    fn merlin_matches_table_2() {
+        let m = merlin();
+        assert_eq!(m.name, "merlin");
+        assert_eq!(m.dof(), 6);
+        assert_eq!(m.length_unit, LengthUnit::Inch);
+        assert_eq!(m.angle_unit, AngleUnit::Degree);
+        assert!((m.length_scale * IN - 1.0).abs() < 1e-15);
+        assert_rows(
+            m.chain.rows(),
+            &[
+                row(0.0, 0.0, 0.0, 0.0),
+                row(-90.0, 0.0, 11.9, 0.0),
+                row(0.0, 17.375, 0.0, -90.0),
+                row(-90.0, 0.0, 17.25, 0.0),
+                row(90.0, 0.0, 0.0, 0.0),
+                row(-90.0, 0.0, 0.0, 0.0),
+            ],
+        );
+        assert_limits(
+            m.chain.limits(),
+            &[
+                (-147.0, 147.0),
+                (-230.0, 56.0),
+                (-230.0, 56.0),
+                (-360.0, 360.0),
+                (-90.0, 90.0),
+                (-360.0, 360.0),
+            ],
+        );
+        assert!(m.chain.as_six().is_some() && m.chain.as_seven().is_none());
+        assert!(m.coupling.is_none());
+        let f = &m.frames;
+        assert!(f.mrf_in_wrist.is_some() && f.sensor_in_wrist.is_some());
+        assert!(f.camera_in_wrist.is_some() && f.crf_in_world.is_some());
+        assert!(f.grip_in_wrist.is_none());
+        let mrf = f.mrf_in_wrist.unwrap();
+        assert!((mrf.translation.vector - Vector3::new(0.0, 0.0, 6.0 * IN)).norm() < 1e-15);
+    }
+
+    #[test]
+    fn freflex_matches_table_1() {
+        let f = freflex();
+        assert_eq!(f.name, "freflex");
+        assert_eq!(f.dof(), 7);
+        assert_rows(
+            f.chain.rows(),
+            &[
+                row(0.0, 0.0, 0.0, 0.0),
+                row(90.0, 0.0, 0.0, 0.0),
+                row(-120.0, 0.0, 14.64, 0.0),
+                row(120.0, 1.969, 0.625, 0.0),
+                row(-70.0, -1.969, 11.77, 0.0),
+                row(70.0, 0.0, 0.0, 90.0),
+                row(90.0, 0.0, 0.0, 0.0),
+            ],
+        );
+        assert_limits(
+            f.chain.limits(),
+            &[
+                (-28.0, 18.0),
+                (-52.0, 130.0),
+                (-90.0, 90.0),
+                (-166.0, -3.0),
+                (-90.0, 90.0),
+                (51.0, 128.0),
+                (-52.0, 57.0),
+            ],
+        );
+        assert!(f.frames.grip_in_wrist.is_some() && f.frames.mrf_in_wrist.is_none());
+        let base = f.frames.base_in_world.translation.vector;
+        assert!((base - Vector3::new(-120.0 * IN, 0.0, 0.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn freflex_coupling_is_invertible_and_not_identity() {
+        let c = freflex().coupling.expect("freflex ships a coupling");
+        assert!((c.joint_from_motor - Matrix7::identity()).amax() > 0.1);
+        let prod = c.joint_from_motor * c.motor_from_joint;
+        assert!((prod - Matrix7::identity()).amax() < 1e-12);
+        // Power balance: τ_motorᵀ θ̇ = τ_jointᵀ q̇ for q̇ = C θ̇.
+        let theta_dot = SMatrix::<f64, 7, 1>::from_fn(|i, _| 0.3 * i as f64 - 1.0);
+        let tau_joint = SMatrix::<f64, 7, 1>::from_fn(|i, _| 1.0 + 0.7 * i as f64);
+        let q_dot = c.joints_from_motors(&theta_dot);
+        let p_joint = tau_joint.dot(&q_dot);
+        let p_motor = c.motor_torques(&tau_joint).dot(&theta_dot);
+        assert!((p_joint - p_motor).abs() < 1e-12);
+        let back = c.motors_from_joints(&q_dot);
+        assert!((back - theta_dot).amax() < 1e-12);
+    }
+
+    fn load_err(text: &str) -> ArmError {
+        ArmSpec::from_toml_str(text, "config/arms/test.toml").expect_err("must be rejected")
+    }
+
+    fn assert_names(e: &ArmError, key: &str) {
+        let shown = e.to_string();
+        assert!(
+            shown.starts_with("config/arms/test.toml: ") && e.key.contains(key),
+            "error should name key `{key}`: {shown}"
+        );
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let text = MERLIN.replacen("theta_offset = -90", "theta_offset = -90\nthet = 1", 1);
+        let e = load_err(&text);
+        assert_names(&e, "joints[2]");
+        assert!(e.message.contains("thet"), "{e}");
+        let e = load_err(&format!("colour = \"red\"\n{MERLIN}"));
+        assert!(e.message.contains("colour"), "{e}");
+    }
+
+    #[test]
+    fn wrong_type_is_named() {
+        let text = MERLIN.replacen("alpha_prev = 90", "alpha_prev = \"ninety\"", 1);
+        assert_names(&load_err(&text), "joints[4].alpha_prev");
+        let text = MERLIN.replacen("d = \"d2\"", "d = true", 1);
+        assert_names(&load_err(&text), "joints[1].d");
+    }
+
+    #[test]
+    fn wrong_counts_are_named() {
+        let text = MERLIN.replacen("limits = [56, -230]", "limits = [56, -230, 3]", 1);
+        let e = load_err(&text);
+        assert_names(&e, "joints[1].limits");
+        assert!(e.message.contains("expected 2 numbers"), "{e}");
+        let text = MERLIN.replacen("xyz = [0, 0, 6.0]", "xyz = [0, 6.0]", 1);
+        assert_names(&load_err(&text), "frames.mrf_in_wrist.xyz");
+        // Drop the last joint: 5 joints.
+        let cut = MERLIN.rfind("[[joints]]").unwrap();
+        let rest = &MERLIN[cut..];
+        let frames = rest.find("[frames]").unwrap();
+        let text = format!("{}{}", &MERLIN[..cut], &rest[frames..]);
+        let e = load_err(&text);
+        assert_names(&e, "joints");
+        assert!(e.message.contains("6 or 7"), "{e}");
+    }
+
+    #[test]
+    fn bad_unit_is_named() {
+        let text = MERLIN.replacen("length_unit = \"in\"", "length_unit = \"ft\"", 1);
+        assert_names(&load_err(&text), "length_unit");
+        let text = MERLIN.replacen("angle_unit = \"deg\"", "angle_unit = \"grad\"", 1);
+        assert_names(&load_err(&text), "angle_unit");
+    }
+
+    #[test]
+    fn units_convert_to_si() {
+        let text = MERLIN
+            .replacen("length_unit = \"in\"", "length_unit = \"mm\"", 1)
+            .replacen("angle_unit = \"deg\"", "angle_unit = \"rad\"", 1);
+        let m = ArmSpec::from_toml_str(&text, "x.toml").unwrap();
+        assert!((m.chain.rows()[2].a_prev - 0.017375).abs() < 1e-15);
+        assert!((m.chain.rows()[1].alpha_prev + 90.0).abs() < 1e-12);
+        assert!((m.length_scale - 1000.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn unknown_length_name_and_equal_limits_and_nonfinite() {
+        let text = MERLIN.replacen("d = \"d4\"", "d = \"d9\"", 1);
+        let e = load_err(&text);
+        assert_names(&e, "joints[3].d");
+        assert!(e.message.contains("d9"), "{e}");
+        let text = MERLIN.replacen("limits = [90, -90]", "limits = [90, 90]", 1);
+        assert_names(&load_err(&text), "joints[4].limits");
+        let text = MERLIN.replacen("a2 = 17.375", "a2 = nan", 1);
+        assert_names(&load_err(&text), "lengths.a2");
+    }
+
+    #[test]
+    fn singular_coupling_is_rejected() {
+        let text = FREFLEX.replacen(
+            "[0.0, 0.0,   0.0,  0.0, 0.0, 0.5, -0.5]",
+            "[0.0, 0.0,   0.0,  0.0, 0.0, 0.5,  0.5]",
+            1,
+        );
+        assert_ne!(text, FREFLEX);
+        let e = load_err(&text);
+        assert_names(&e, "coupling.joint_from_motor");
+        assert!(e.message.contains("invertible"), "{e}");
+        let text = FREFLEX.replacen("[1.0, 0.0,   0.0,  0.0, 0.0, 0.0,  0.0],", "", 1);
+        let e = load_err(&text);
+        assert!(e.message.contains("expected 7 rows"), "{e}");
+    }
+
+    #[test]
+    fn syntax_error_names_file_and_line() {
+        let e = load_err("name = \"x\"\nlength_unit = \n");
+        assert!(e.to_string().starts_with("config/arms/test.toml: "), "{e}");
+        assert!(e.message.contains("line 2"), "{e}");
+    }
+}
