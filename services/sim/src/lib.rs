@@ -1,0 +1,1 @@
+//! reflex-sim (being built).

@@ -1,0 +1,1 @@
+//! JR3 sensor model (being built).
