@@ -1,6 +1,6 @@
 //! Serial chain from a Craig (modified) DH table, paper eq. (2) and (3).
 
-use nalgebra::{Isometry3, SVector, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3};
 
 use crate::limits::JointLimit;
 
@@ -43,20 +43,24 @@ impl<const N: usize> Chain<N> {
 
     /// ⁰_N T: the last joint frame (the Wrist) in frame 0 (paper eq. 3).
     pub fn fk(&self, q: &SVector<f64, N>) -> Isometry3<f64> {
-        let mut t = Isometry3::identity();
+        let mut r = Matrix3::identity();
+        let mut p = Vector3::zeros();
         for (row, &qi) in self.rows.iter().zip(q.iter()) {
-            t *= row.transform(qi);
+            let (sa, ca) = row.alpha_prev.sin_cos();
+            append_link(&mut r, &mut p, row, sa, ca, qi);
         }
-        t
+        isometry(&r, &p)
     }
 
     /// ⁰_i T for i = 1..=N (index i-1 holds frame i).
     pub fn frames(&self, q: &SVector<f64, N>) -> [Isometry3<f64>; N] {
         let mut out = [Isometry3::identity(); N];
-        let mut t = Isometry3::identity();
+        let mut r = Matrix3::identity();
+        let mut p = Vector3::zeros();
         for (i, (row, &qi)) in self.rows.iter().zip(q.iter()).enumerate() {
-            t *= row.transform(qi);
-            out[i] = t;
+            let (sa, ca) = row.alpha_prev.sin_cos();
+            append_link(&mut r, &mut p, row, sa, ca, qi);
+            out[i] = isometry(&r, &p);
         }
         out
     }
@@ -68,4 +72,42 @@ impl<const N: usize> Chain<N> {
             .zip(q.iter())
             .all(|(l, &qi)| l.contains(qi))
     }
+}
+
+/// Quaternion isometry from an (orthonormal) rotation matrix and a position.
+#[inline]
+pub(crate) fn isometry(r: &Matrix3<f64>, p: &Vector3<f64>) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::from(*p),
+        UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*r)),
+    )
+}
+
+/// Appends one DH link to (r, p) = ⁰_{i-1}T, giving ⁰_iT.
+///
+/// With X, Y, Z the columns of ⁰_{i-1}R, the link rotation
+/// Rot_x(α)·Rot_z(θ) gives W = cα·Y + sα·Z, then
+/// X' = cθ·X + sθ·W, Y' = −sθ·X + cθ·W, Z' = −sα·Y + cα·Z,
+/// and the origin moves by a·X + d·Z' (paper eq. 2).
+#[inline(always)]
+pub(crate) fn append_link(
+    r: &mut Matrix3<f64>,
+    p: &mut Vector3<f64>,
+    row: &DhRow,
+    sa: f64,
+    ca: f64,
+    q: f64,
+) {
+    let (st, ct) = (q + row.theta_offset).sin_cos();
+    let x = r.column(0).into_owned();
+    let y = r.column(1).into_owned();
+    let z = r.column(2).into_owned();
+    let w = y * ca + z * sa;
+    let z_new = z * ca - y * sa;
+    let x_new = x * ct + w * st;
+    let y_new = w * ct - x * st;
+    *p += x * row.a_prev + z_new * row.d;
+    r.set_column(0, &x_new);
+    r.set_column(1, &y_new);
+    r.set_column(2, &z_new);
 }

@@ -12,5 +12,13 @@ pub mod merlin_ik;
 pub mod metrics;
 pub mod pose;
 
+pub use arm::{AngleUnit, ArmChain, ArmError, ArmSpec, Coupling, FixedFrames, LengthUnit};
 pub use dh::{Chain, DhRow};
+pub use euler::{euler_zyx_from_matrix, euler_zyx_from_rotation, rotation_from_euler_zyx};
+pub use jacobian::{FkJacobian, Jacobian, PreparedChain, jacobian_of_point, rotate_jacobian};
 pub use limits::JointLimit;
+pub use metrics::{SingularValues6, condition_number, manipulability};
+pub use pose::{
+    pose_difference, rotate_6, shift_jacobian, shift_twist, shift_wrench, transform_twist,
+    transform_wrench, twist_transform, wrench_transform,
+};
