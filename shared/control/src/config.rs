@@ -1,0 +1,123 @@
+//! Configuration of the resolved-rate solver, validated once at construction.
+
+use core::fmt;
+
+/// Largest accepted condition-number threshold. Singular values come from the
+/// eigenvalues of the 6×6 J Jᵀ, whose condition number is the square of J's;
+/// beyond ~1e6 (1e12 for J Jᵀ) the smallest eigenvalue approaches rounding
+/// noise and the damping decision would be made on noise.
+pub const MAX_COND_THRESHOLD: f64 = 1e6;
+
+/// Tuning of [`crate::ResolvedRate`] for an arm with `N` joints.
+///
+/// Units: `length_scale` in m, `joint_rate_limits` in rad/s (m/s for a
+/// prismatic joint); `max_damping` is in the units of the singular values of
+/// the *scaled* Jacobian (rad⁻¹·rad, i.e. dimensionless per radian), see
+/// [`crate::ResolvedRate`] for the scaling.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResolvedRateConfig<const N: usize> {
+    /// Characteristic length L (m) dividing the linear rows of J and Ẋ so that
+    /// 1 m/s of tool speed weighs like L rad/s of rotation. A natural choice is
+    /// about the arm's reach to the wrist centre (Merlin: ~0.5–0.9 m).
+    pub length_scale: f64,
+    /// Condition number (2-norm, of the scaled Jacobian) above which damping
+    /// starts; must lie in [1, [`MAX_COND_THRESHOLD`]].
+    pub cond_threshold: f64,
+    /// Damping λ reached at an exact singularity. Joint rates from the damped
+    /// path are bounded by ‖Ẋ‖_scaled / (2λ).
+    pub max_damping: f64,
+    /// Speed fraction reached at an exact singularity, in (0, 1]; 1 disables
+    /// the slow-down near singularities (the rate-limit scale remains).
+    pub singular_speed_floor: f64,
+    /// Per-joint rate limits, each finite and > 0.
+    pub joint_rate_limits: [f64; N],
+}
+
+/// The configuration field a [`ConfigError`] refers to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ConfigField {
+    LengthScale,
+    CondThreshold,
+    MaxDamping,
+    SingularSpeedFloor,
+    JointRateLimit(usize),
+}
+
+impl fmt::Display for ConfigField {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::LengthScale => f.write_str("length_scale"),
+            Self::CondThreshold => f.write_str("cond_threshold"),
+            Self::MaxDamping => f.write_str("max_damping"),
+            Self::SingularSpeedFloor => f.write_str("singular_speed_floor"),
+            Self::JointRateLimit(i) => write!(f, "joint_rate_limits[{i}]"),
+        }
+    }
+}
+
+/// A configuration value outside its valid range.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+#[error("resolved-rate config: `{field}` = {value} is invalid, expected {expected}")]
+pub struct ConfigError {
+    pub field: ConfigField,
+    pub value: f64,
+    pub expected: &'static str,
+}
+
+fn check(
+    field: ConfigField,
+    value: f64,
+    valid: bool,
+    expected: &'static str,
+) -> Result<(), ConfigError> {
+    // `valid` is computed by comparisons that are all false for NaN, so a NaN
+    // value is rejected by every rule below.
+    if valid && value.is_finite() {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field,
+            value,
+            expected,
+        })
+    }
+}
+
+impl<const N: usize> ResolvedRateConfig<N> {
+    /// Checks every field; the error names the first offending one.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        check(
+            ConfigField::LengthScale,
+            self.length_scale,
+            self.length_scale > 0.0,
+            "a finite length > 0 (m)",
+        )?;
+        check(
+            ConfigField::CondThreshold,
+            self.cond_threshold,
+            self.cond_threshold >= 1.0 && self.cond_threshold <= MAX_COND_THRESHOLD,
+            "a condition number in [1, 1e6]",
+        )?;
+        check(
+            ConfigField::MaxDamping,
+            self.max_damping,
+            self.max_damping > 0.0,
+            "a finite damping > 0",
+        )?;
+        check(
+            ConfigField::SingularSpeedFloor,
+            self.singular_speed_floor,
+            self.singular_speed_floor > 0.0 && self.singular_speed_floor <= 1.0,
+            "a speed fraction in (0, 1]",
+        )?;
+        for (i, &limit) in self.joint_rate_limits.iter().enumerate() {
+            check(
+                ConfigField::JointRateLimit(i),
+                limit,
+                limit > 0.0,
+                "a finite joint rate limit > 0",
+            )?;
+        }
+        Ok(())
+    }
+}
