@@ -1,1 +1,16 @@
-//! reflex-supervisor (being built).
+//! reflex-supervisor: the safety authority (DESIGN §1, §6). It spawns every
+//! service in dependency order, watches them (child exit via `waitpid`, dead
+//! iceoryx2 nodes, late heartbeats, late trigger inputs), restarts them by
+//! policy, owns the system state (disabled / engaged / fault, latched) on
+//! `system/state`, and answers the `reflex` CLI over request-response.
+//!
+//! The decisions are a pure state machine ([`core::SupervisorCore::step`]).
+
+pub mod control;
+pub mod core;
+pub mod process;
+pub mod state;
+pub mod status;
+
+pub use crate::core::{Command, RunOutcome};
+pub use status::StatusReport;

@@ -1,0 +1,202 @@
+//! CLI ↔ supervisor protocol over iceoryx2 request-response on `system/control`.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use reflex_msgs::FixedText;
+use reflex_runtime::config::SystemConfig;
+
+use crate::core::Command;
+
+/// The request-response service of the supervisor.
+pub const CONTROL_SERVICE: &str = "system/control";
+/// Node name of the supervisor; one alive per prefix.
+pub const SUPERVISOR_NODE: &str = "reflex-supervisor";
+
+/// Room for the status JSON of a few dozen services.
+pub const RESPONSE_CAPACITY: usize = 16 * 1024;
+
+#[repr(u32)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CommandCode {
+    Status = 1,
+    Stop = 2,
+    Start = 3,
+    Restart = 4,
+    Down = 5,
+    Reset = 6,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("reflex_supervisor::ControlRequest@v1")]
+pub struct ControlRequest {
+    /// `CommandCode as u32`.
+    pub command: u32,
+    pub service: FixedText<64>,
+}
+
+impl Default for ControlRequest {
+    fn default() -> Self {
+        Self {
+            command: 0,
+            service: FixedText::new(),
+        }
+    }
+}
+
+impl ControlRequest {
+    pub fn new(command: &Command) -> Self {
+        let (code, service) = match command {
+            Command::Status => (CommandCode::Status, ""),
+            Command::Stop(s) => (CommandCode::Stop, s.as_str()),
+            Command::Start(s) => (CommandCode::Start, s.as_str()),
+            Command::Restart(s) => (CommandCode::Restart, s.as_str()),
+            Command::Down => (CommandCode::Down, ""),
+            Command::Reset => (CommandCode::Reset, ""),
+        };
+        Self {
+            command: code as u32,
+            service: FixedText::from_str_truncating(service),
+        }
+    }
+
+    /// Decode; `None` for an unknown command code.
+    pub fn command(&self) -> Option<Command> {
+        let s = self.service.as_str().to_string();
+        Some(match self.command {
+            1 => Command::Status,
+            2 => Command::Stop(s),
+            3 => Command::Start(s),
+            4 => Command::Restart(s),
+            5 => Command::Down,
+            6 => Command::Reset,
+            _ => return None,
+        })
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("reflex_supervisor::ControlResponse@v1")]
+pub struct ControlResponse {
+    pub ok: bool,
+    /// A message, or the status JSON for `Status`.
+    pub text: FixedText<RESPONSE_CAPACITY>,
+}
+
+impl Default for ControlResponse {
+    fn default() -> Self {
+        Self {
+            ok: false,
+            text: FixedText::new(),
+        }
+    }
+}
+
+pub type ControlService = iceoryx2::service::port_factory::request_response::PortFactory<
+    ipc::Service,
+    ControlRequest,
+    (),
+    ControlResponse,
+    (),
+>;
+
+/// Open or create the control service with the settings both sides agree on.
+pub fn control_service(node: &Node<ipc::Service>) -> Result<ControlService, String> {
+    let name = ServiceName::new(CONTROL_SERVICE).map_err(|e| format!("{e:?}"))?;
+    node.service_builder(&name)
+        .request_response::<ControlRequest, ControlResponse>()
+        .max_servers(1)
+        .max_clients(16)
+        .max_active_requests_per_client(1)
+        .open_or_create()
+        .map_err(|e| format!("cannot open {CONTROL_SERVICE}: {e:?}"))
+}
+
+/// Why a CLI request failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    #[error("no supervisor is running on prefix \"{0}\" (start one with `reflex up`)")]
+    NoSupervisor(String),
+    #[error("the supervisor on prefix \"{prefix}\" did not answer within {timeout:?}")]
+    Timeout { prefix: String, timeout: Duration },
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+}
+
+/// Whether an alive `reflex-supervisor` node exists on this prefix; its pid if so.
+pub fn supervisor_alive(cfg: &SystemConfig) -> Result<Option<u32>, String> {
+    let mut found = None;
+    Node::<ipc::Service>::list(cfg.iceoryx2(), |state| {
+        if let NodeState::Alive(view) = &state
+            && let Some(d) = view.details()
+            && d.name().as_str() == SUPERVISOR_NODE
+        {
+            found = Some(d.process_id().value() as u32);
+            return CallbackProgression::Stop;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| format!("cannot list nodes: {e:?}"))?;
+    Ok(found)
+}
+
+/// Send `command` to the supervisor of `cfg`'s prefix and wait for its answer.
+/// Returns (ok, text).
+pub fn request(
+    cfg: &SystemConfig,
+    command: &Command,
+    timeout: Duration,
+) -> Result<(bool, String), ClientError> {
+    let prefix = cfg.prefix.clone();
+    if supervisor_alive(cfg).map_err(ClientError::Ipc)?.is_none() {
+        return Err(ClientError::NoSupervisor(prefix));
+    }
+    let node_name = NodeName::new("reflex-cli").map_err(|e| ClientError::Ipc(format!("{e:?}")))?;
+    let node = NodeBuilder::new()
+        .name(&node_name)
+        .config(cfg.iceoryx2())
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| ClientError::Ipc(format!("cannot create node: {e:?}")))?;
+    let service = control_service(&node).map_err(ClientError::Ipc)?;
+    let client = service
+        .client_builder()
+        .create()
+        .map_err(|e| ClientError::Ipc(format!("cannot create client: {e:?}")))?;
+    let deadline = Instant::now() + timeout;
+    let msg = ControlRequest::new(command);
+    loop {
+        let pending = client
+            .send_copy(msg)
+            .map_err(|e| ClientError::Ipc(format!("cannot send request: {e:?}")))?;
+        // A request sent before the server connected to this new client reaches no one:
+        // send again then. Once connected, the server holds the request: wait for it.
+        let retry_at = Instant::now() + Duration::from_millis(200);
+        loop {
+            match pending.receive() {
+                Ok(Some(response)) => {
+                    let r = response.payload();
+                    return Ok((r.ok, r.text.as_str().to_string()));
+                }
+                Ok(None) => {}
+                Err(e) => return Err(ClientError::Ipc(format!("cannot receive: {e:?}"))),
+            }
+            let now = Instant::now();
+            let connected = pending.number_of_server_connections() > 0;
+            if now >= deadline {
+                return Err(if connected {
+                    ClientError::Timeout { prefix, timeout }
+                } else {
+                    ClientError::NoSupervisor(prefix)
+                });
+            }
+            if !connected && now >= retry_at {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! The system state machine of DESIGN §6: Disabled → Engaged on a deadman press
+//! with a near-zero command; Engaged → Disabled on release; any watchdog trip →
+//! Fault, latched with its reason until a `reset` while the deadman is released.
+
+use reflex_msgs::SystemMode;
+
+/// What the supervisor knows of the operator's command (from `teleop/<slave>/command`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeleopInput {
+    pub deadman: bool,
+    /// |commanded linear rate|, m/s.
+    pub linear_rate: f64,
+    /// |commanded angular rate|, rad/s.
+    pub angular_rate: f64,
+}
+
+impl TeleopInput {
+    /// Deadman released, no command: what holds when no master is running.
+    pub const RELEASED: Self = Self {
+        deadman: false,
+        linear_rate: 0.0,
+        angular_rate: 0.0,
+    };
+}
+
+/// Thresholds of the engage rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EngageLimits {
+    pub max_linear_rate: f64,
+    pub max_angular_rate: f64,
+}
+
+/// Why a reset was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ResetRefused {
+    #[error("release the deadman before resetting the fault")]
+    DeadmanPressed,
+    #[error("the fault condition persists: {0}")]
+    StillFaulty(String),
+}
+
+/// The system state, with its latched fault reason and transition counter.
+#[derive(Debug, Clone)]
+pub struct SystemStateMachine {
+    mode: SystemMode,
+    fault: Option<String>,
+    deadman: bool,
+    transition: u64,
+    limits: EngageLimits,
+    /// A fault was latched at some point of this run (for the exit code).
+    ever_faulted: bool,
+}
+
+impl SystemStateMachine {
+    pub fn new(limits: EngageLimits) -> Self {
+        Self {
+            mode: SystemMode::Disabled,
+            fault: None,
+            deadman: false,
+            transition: 0,
+            limits,
+            ever_faulted: false,
+        }
+    }
+
+    pub fn mode(&self) -> SystemMode {
+        self.mode
+    }
+
+    /// The latched fault's reason (only in `Fault`).
+    pub fn fault(&self) -> Option<&str> {
+        self.fault.as_deref()
+    }
+
+    pub fn deadman(&self) -> bool {
+        self.deadman
+    }
+
+    /// +1 on every change of mode or reason.
+    pub fn transition(&self) -> u64 {
+        self.transition
+    }
+
+    pub fn ever_faulted(&self) -> bool {
+        self.ever_faulted
+    }
+
+    fn set(&mut self, mode: SystemMode) -> bool {
+        if self.mode == mode {
+            return false;
+        }
+        self.mode = mode;
+        self.transition += 1;
+        true
+    }
+
+    /// Feed the latest teleop command; returns true when the state changed.
+    pub fn on_teleop(&mut self, t: TeleopInput) -> bool {
+        if !(t.linear_rate.is_finite() && t.angular_rate.is_finite()) {
+            // Non-finite numbers are a fault, never propagated (DESIGN §6).
+            self.deadman = t.deadman;
+            return self.trip("teleop command is not finite");
+        }
+        self.deadman = t.deadman;
+        match self.mode {
+            SystemMode::Fault => false,
+            SystemMode::Disabled => {
+                let near_zero = t.linear_rate <= self.limits.max_linear_rate
+                    && t.angular_rate <= self.limits.max_angular_rate;
+                t.deadman && near_zero && self.set(SystemMode::Engaged)
+            }
+            SystemMode::Engaged => !t.deadman && self.set(SystemMode::Disabled),
+        }
+    }
+
+    /// A watchdog (or other safety rule) tripped: latch Fault with `reason`. The first
+    /// reason stays until reset; returns true when this trip changed the state.
+    pub fn trip(&mut self, reason: &str) -> bool {
+        self.ever_faulted = true;
+        if self.mode == SystemMode::Fault {
+            return false;
+        }
+        self.fault = Some(reason.to_string());
+        self.set(SystemMode::Fault)
+    }
+
+    /// Operator reset. Clears a latched fault only while the deadman is released and
+    /// no fault condition is active (`active_condition` names one, if any). Resetting
+    /// a system that is not in fault is a no-op.
+    pub fn reset(&mut self, active_condition: Option<&str>) -> Result<bool, ResetRefused> {
+        if self.mode != SystemMode::Fault {
+            return Ok(false);
+        }
+        if self.deadman {
+            return Err(ResetRefused::DeadmanPressed);
+        }
+        if let Some(c) = active_condition {
+            return Err(ResetRefused::StillFaulty(c.to_string()));
+        }
+        self.fault = None;
+        // Back to Disabled: motion needs a fresh deadman press (DESIGN §6).
+        Ok(self.set(SystemMode::Disabled))
+    }
+}
+
+/// "disabled" | "engaged" | "fault", as `reflex status --json` prints it.
+pub fn mode_name(mode: SystemMode) -> &'static str {
+    match mode {
+        SystemMode::Disabled => "disabled",
+        SystemMode::Engaged => "engaged",
+        SystemMode::Fault => "fault",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const LIMITS: EngageLimits = EngageLimits {
+        max_linear_rate: 0.005,
+        max_angular_rate: 0.01,
+    };
+
+    fn teleop(deadman: bool, lin: f64, ang: f64) -> TeleopInput {
+        TeleopInput {
+            deadman,
+            linear_rate: lin,
+            angular_rate: ang,
+        }
+    }
+
+    #[test]
+    fn starts_disabled() {
+        let sm = SystemStateMachine::new(LIMITS);
+        assert_eq!(sm.mode(), SystemMode::Disabled);
+        assert_eq!(sm.fault(), None);
+        assert_eq!(sm.transition(), 0);
+    }
+
+    #[test]
+    fn engages_only_with_deadman_and_near_zero_command() {
+        let mut sm = SystemStateMachine::new(LIMITS);
+        assert!(!sm.on_teleop(teleop(false, 0.0, 0.0)));
+        assert!(
+            !sm.on_teleop(teleop(true, 0.1, 0.0)),
+            "large linear rate must not engage"
+        );
+        assert!(
+            !sm.on_teleop(teleop(true, 0.0, 0.5)),
+            "large angular rate must not engage"
+        );
+        assert_eq!(sm.mode(), SystemMode::Disabled);
+        assert!(sm.on_teleop(teleop(true, 0.001, 0.001)));
+        assert_eq!(sm.mode(), SystemMode::Engaged);
+        // Once engaged, the command may grow.
+        assert!(!sm.on_teleop(teleop(true, 0.2, 0.3)));
+        assert_eq!(sm.mode(), SystemMode::Engaged);
+        assert!(sm.on_teleop(teleop(false, 0.2, 0.3)));
+        assert_eq!(sm.mode(), SystemMode::Disabled);
+        assert_eq!(sm.transition(), 2);
+    }
+
+    #[test]
+    fn trip_latches_the_first_reason() {
+        let mut sm = SystemStateMachine::new(LIMITS);
+        sm.on_teleop(teleop(true, 0.0, 0.0));
+        assert!(sm.trip("service a exited"));
+        assert!(!sm.trip("service b heartbeat late"));
+        assert_eq!(sm.mode(), SystemMode::Fault);
+        assert_eq!(sm.fault(), Some("service a exited"));
+        // Teleop cannot leave fault, neither release nor press.
+        assert!(!sm.on_teleop(teleop(false, 0.0, 0.0)));
+        assert!(!sm.on_teleop(teleop(true, 0.0, 0.0)));
+        assert_eq!(sm.mode(), SystemMode::Fault);
+    }
+
+    #[test]
+    fn reset_requires_deadman_released_and_no_active_condition() {
+        let mut sm = SystemStateMachine::new(LIMITS);
+        sm.trip("service a exited");
+        sm.on_teleop(teleop(true, 0.0, 0.0));
+        assert_eq!(sm.reset(None), Err(ResetRefused::DeadmanPressed));
+        sm.on_teleop(teleop(false, 0.0, 0.0));
+        assert_eq!(
+            sm.reset(Some("service a is not running")),
+            Err(ResetRefused::StillFaulty("service a is not running".into()))
+        );
+        assert_eq!(sm.mode(), SystemMode::Fault);
+        assert_eq!(sm.reset(None), Ok(true));
+        assert_eq!(sm.mode(), SystemMode::Disabled);
+        assert_eq!(sm.fault(), None);
+        assert!(sm.ever_faulted());
+        // A fresh press is needed to engage again.
+        assert!(sm.on_teleop(teleop(true, 0.0, 0.0)));
+        assert_eq!(sm.mode(), SystemMode::Engaged);
+    }
+
+    #[test]
+    fn reset_without_fault_is_a_no_op() {
+        let mut sm = SystemStateMachine::new(LIMITS);
+        assert_eq!(sm.reset(None), Ok(false));
+        assert!(!sm.ever_faulted());
+    }
+
+    #[test]
+    fn non_finite_command_is_a_fault() {
+        let mut sm = SystemStateMachine::new(LIMITS);
+        assert!(sm.on_teleop(teleop(true, f64::NAN, 0.0)));
+        assert_eq!(sm.mode(), SystemMode::Fault);
+        assert_eq!(sm.fault(), Some("teleop command is not finite"));
+    }
+}
