@@ -1,1 +1,20 @@
-//! JR3 sensor model (being built).
+//! JR3 wrist force/torque sensor model (DESIGN §7): raw counts → decoupling
+//! matrix → full-scale scaling → bias (tare) → low-pass filter → wrench in S,
+//! transformed to MRF and CRF, with payload gravity compensation and
+//! saturation / stale flags.
+//!
+//! Pure math over nalgebra fixed-size types: no I/O, no iceoryx2, no heap in
+//! the per-sample path. The sim uses [`Jr3Calibration::wrench_to_counts`] to
+//! produce raw counts; the reader uses the same calibration the other way.
+
+pub mod calibration;
+pub mod config;
+pub mod frames;
+pub mod gravity;
+
+pub use calibration::{Jr3Calibration, MAX_COUNT_LIMIT, MAX_DECOUPLING_CONDITION};
+pub use config::{FilterConfig, Jr3Config, Jr3ConfigError, TareConfig};
+pub use frames::{
+    Jr3Frames, exerted_from_load, load_from_exerted, wrench_mrf_to_crf, wrench_s_to_mrf,
+};
+pub use gravity::{Payload, STANDARD_GRAVITY};
