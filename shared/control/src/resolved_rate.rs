@@ -21,25 +21,23 @@
 //!   Θ̇ = Σ σᵢ/(σᵢ² + λ²) vᵢ uᵢᵀ Ẋ_s with λ² = λ_max² (1 − w/w₀)². λ rises
 //!   from zero at the threshold with zero slope, and at λ = 0 the sum is the
 //!   exact solution, so the output is continuous (C¹ in w) across the switch.
-//!   The SVD comes from the eigen-decomposition J_s J_sᵀ = U Σ² Uᵀ, using
-//!   σᵢ vᵢ = J_sᵀ uᵢ: Θ̇ = J_sᵀ U (Σ² + λ²)⁻¹ Uᵀ Ẋ_s.
+//!   With σᵢ vᵢ = J_sᵀ uᵢ the sum equals J_sᵀ (J_s J_sᵀ + λ² I)⁻¹ Ẋ_s, which
+//!   is how it is computed: one Cholesky, no singular vectors. The singular
+//!   values (for w) are the square roots of the eigenvalues of the 6×6
+//!   J_s J_sᵀ (Householder tridiagonalization + implicit QL).
 //!
 //! # Cost
-//! The spectral decomposition is the expensive part, and it is needed only
+//! The eigenvalues are the expensive part, and they are needed only
 //! near the threshold. Each cycle first forms A = J_s J_sᵀ and its Cholesky
 //! factor and computes the Frobenius condition number
 //! cond_F = √(tr A · tr A⁻¹), which bounds cond₂ ≤ cond_F ≤ 6 cond₂. When
 //! cond_F ≤ threshold the exact path is certainly right (λ would be 0) and the
-//! decomposition is skipped; otherwise it is computed and decides.
+//! eigenvalues are skipped; otherwise they are computed and decide.
 
-use nalgebra::{Matrix6, SMatrix, SVector, SymmetricEigen, Vector6};
+use nalgebra::{SMatrix, SVector, Vector6};
 
 use crate::config::{ConfigError, ResolvedRateConfig};
-use crate::linalg::{Cholesky6, Lu6, gram};
-
-/// Iteration cap of the symmetric eigen-decomposition; a 6×6 converges in
-/// ~10–20 implicit QR steps, the cap only bounds the worst case.
-const EIGEN_MAX_ITERATIONS: usize = 300;
+use crate::linalg::{Cholesky6, Lu6, Mat6, gram, symmetric_eigenvalues};
 
 /// Which computation produced [`RateSolution::qdot`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -48,7 +46,7 @@ pub enum SolvePath {
     Lu,
     /// Redundant J (N > 6): exact minimum-norm solution.
     MinNorm,
-    /// The SVD sum with damping λ ≥ 0 (λ = 0 only in the rare case where
+    /// The damped SVD sum with λ ≥ 0 (λ = 0 only in the rare case where
     /// the condition number is below the threshold yet the exact
     /// factorization rejected the matrix; the result is then the
     /// pseudo-inverse solution).
@@ -98,6 +96,8 @@ pub enum SolveError {
     Overflow,
     #[error("symmetric eigen-decomposition of J Jᵀ did not converge")]
     NoConvergence,
+    #[error("J Jᵀ + λ²I was not numerically positive definite")]
+    Factorization,
 }
 
 /// The resolved-rate solver for an arm with `N` ≥ 6 joints (6 for the
@@ -200,28 +200,36 @@ impl<const N: usize> ResolvedRate<N> {
             }
         }
 
-        let js = self.scale_jacobian(j);
-        let xs = self.scale_task(xdot);
+        // Row-major scaled copies: the kernels below run on plain arrays.
+        let mut js = [[0.0f64; N]; 6];
+        let mut xs = [0.0f64; 6];
+        for r in 0..6 {
+            let row_scale = if r < 3 { self.inv_length } else { 1.0 };
+            for c in 0..N {
+                js[r][c] = j[(r, c)] * row_scale;
+            }
+            xs[r] = xdot[r] * row_scale;
+        }
         let a = gram(&js);
-        if !a.iter().all(|v| v.is_finite()) {
+        if !a.iter().flatten().all(|v| v.is_finite()) {
             return Err(SolveError::Overflow);
         }
 
         // Cheap certificate: cond₂ ≤ cond_F ≤ threshold means λ = 0.
         let chol = Cholesky6::new(&a);
         if let Some(ch) = chol.as_ref() {
-            let cond_f = (a.trace() * ch.trace_of_inverse()).sqrt();
+            let trace: f64 = (0..6).map(|i| a[i][i]).sum();
+            let cond_f = (trace * ch.trace_of_inverse()).sqrt();
             if cond_f <= self.config.cond_threshold
-                && let Some((qdot, path)) = self.exact(&js, &xs, chol.as_ref())
+                && let Some((qdot, path)) = exact(&js, &xs, chol.as_ref())
             {
                 return self.finish(qdot, cond_f, true, 0.0, path, 1.0);
             }
         }
 
-        let eigen = SymmetricEigen::try_new(a, f64::EPSILON, EIGEN_MAX_ITERATIONS)
-            .ok_or(SolveError::NoConvergence)?;
+        let eigenvalues = symmetric_eigenvalues(&a).ok_or(SolveError::NoConvergence)?;
         let (mut e_min, mut e_max) = (f64::INFINITY, 0.0f64);
-        for &e in eigen.eigenvalues.iter() {
+        for &e in &eigenvalues {
             e_min = e_min.min(e);
             e_max = e_max.max(e);
         }
@@ -235,52 +243,33 @@ impl<const N: usize> ResolvedRate<N> {
             f64::INFINITY
         };
 
-        if inv_cond >= self.inv_cond_threshold
-            && let Some((qdot, path)) = self.exact(&js, &xs, chol.as_ref())
+        let damping = self.damping_at(inv_cond);
+        if damping == 0.0
+            && let Some((qdot, path)) = exact(&js, &xs, chol.as_ref())
         {
             return self.finish(qdot, cond, false, 0.0, path, 1.0);
         }
 
-        let damping = self.damping_at(inv_cond);
+        // Σ σᵢ/(σᵢ² + λ²) vᵢ uᵢᵀ Ẋ_s = J_sᵀ (J_s J_sᵀ + λ² I)⁻¹ Ẋ_s (with
+        // σᵢ vᵢ = J_sᵀ uᵢ): one Cholesky instead of the singular vectors.
+        let mut damped = a;
         let lambda_sq = damping * damping;
-        let mut y = eigen.eigenvectors.transpose() * xs;
-        for (yi, &e) in y.iter_mut().zip(eigen.eigenvalues.iter()) {
-            let denominator = e.max(0.0) + lambda_sq;
-            // Zero only for σᵢ = 0 with λ = 0, which needs w ≥ w₀ > 0, i.e.
-            // all σᵢ > 0; kept as the pseudo-inverse convention regardless.
-            *yi = if denominator > 0.0 {
-                *yi / denominator
-            } else {
-                0.0
-            };
+        for (i, row) in damped.iter_mut().enumerate() {
+            row[i] += lambda_sq;
         }
-        let qdot = js.transpose() * (eigen.eigenvectors * y);
+        // Positive definite: λ > 0 here, or λ = 0 with w ≥ w₀ > 0 (all
+        // σᵢ > 0) where only a failed exact factorization leads.
+        let y = Cholesky6::new(&damped)
+            .ok_or(SolveError::Factorization)?
+            .solve(&xs);
         self.finish(
-            qdot,
+            transpose_mul(&js, &y),
             cond,
             false,
             damping,
             SolvePath::Damped,
             self.singular_scale_at(inv_cond),
         )
-    }
-
-    /// The exact solution, or `None` if elimination hit a singular pivot or,
-    /// for N > 6, J_s J_sᵀ had no Cholesky factor.
-    fn exact(
-        &self,
-        js: &SMatrix<f64, 6, N>,
-        xs: &Vector6<f64>,
-        chol: Option<&Cholesky6>,
-    ) -> Option<(SVector<f64, N>, SolvePath)> {
-        if N == 6 {
-            // N == 6, so every (r, c) with c < 6 is inside `js`.
-            let square = Matrix6::from_fn(|r, c| js[(r, c)]);
-            let x6 = Lu6::new(&square).ok()?.solve(xs);
-            Some((SVector::<f64, N>::from_fn(|r, _| x6[r]), SolvePath::Lu))
-        } else {
-            Some((js.transpose() * chol?.solve(xs), SolvePath::MinNorm))
-        }
     }
 
     fn finish(
@@ -312,5 +301,36 @@ impl<const N: usize> ResolvedRate<N> {
             damping,
             path,
         })
+    }
+}
+
+/// J_sᵀ·y.
+fn transpose_mul<const N: usize>(js: &[[f64; N]; 6], y: &[f64; 6]) -> SVector<f64, N> {
+    let mut out = SVector::<f64, N>::zeros();
+    for (row, &yr) in js.iter().zip(y) {
+        for (o, &v) in out.iter_mut().zip(row) {
+            *o += v * yr;
+        }
+    }
+    out
+}
+
+/// The exact solution, or `None` if elimination hit a singular pivot or,
+/// for N > 6, J_s J_sᵀ had no Cholesky factor.
+fn exact<const N: usize>(
+    js: &[[f64; N]; 6],
+    xs: &[f64; 6],
+    chol: Option<&Cholesky6>,
+) -> Option<(SVector<f64, N>, SolvePath)> {
+    if N == 6 {
+        let mut square: Mat6 = [[0.0; 6]; 6];
+        for (dst, src) in square.iter_mut().zip(js) {
+            // N == 6: the rows have exactly 6 entries.
+            dst.copy_from_slice(&src[..6]);
+        }
+        let x6 = Lu6::from_rows(&square).ok()?.solve_array(xs);
+        Some((SVector::<f64, N>::from_fn(|r, _| x6[r]), SolvePath::Lu))
+    } else {
+        Some((transpose_mul(js, &chol?.solve(xs)), SolvePath::MinNorm))
     }
 }

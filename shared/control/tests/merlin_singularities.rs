@@ -1,49 +1,32 @@
-//! The solver on the Merlin (paper Table 2) at and through its wrist (θ5 = 0)
-//! and elbow (θ3 = 0) singularities.
-//!
-//! The arm file loader and the kinematics crate's Jacobian were not available
-//! when this was written, so the chain is built here from Table 2 with the
-//! nominal lengths, and the Jacobian of the Wrist origin in frame 0 follows
-//! the paper's eq. (5) from `Chain::frames`.
+//! The solver on the Merlin (config/arms/merlin.toml, paper Table 2) at and
+//! through its wrist (θ5 = 0) and elbow (θ3 = 0) singularities, with the
+//! kinematics crate's Jacobian of the Wrist origin in frame 0.
 
 use nalgebra::{Matrix6, SVector, Vector3, Vector6};
 use reflex_control::{RateSolution, ResolvedRate, ResolvedRateConfig, SolvePath};
-use reflex_kinematics::{Chain, DhRow, JointLimit};
+use reflex_kinematics::{ArmSpec, Chain, PreparedChain};
 
 const INCH: f64 = 0.0254;
 const JOINT_RATE_LIMIT: f64 = 1.0; // rad/s
 
-fn merlin() -> Chain<6> {
-    let deg = f64::to_radians;
-    let row = |alpha_deg: f64, a_in: f64, d_in: f64, offset_deg: f64| DhRow {
-        alpha_prev: deg(alpha_deg),
-        a_prev: a_in * INCH,
-        d: d_in * INCH,
-        theta_offset: deg(offset_deg),
-    };
-    let (a2, d2, d4) = (17.375, 11.9, 17.25);
-    let rows = [
-        row(0.0, 0.0, 0.0, 0.0),
-        row(-90.0, 0.0, d2, 0.0),
-        row(0.0, a2, 0.0, -90.0),
-        row(-90.0, 0.0, d4, 0.0),
-        row(90.0, 0.0, 0.0, 0.0),
-        row(-90.0, 0.0, 0.0, 0.0),
-    ];
-    let lim = |a: f64, b: f64| JointLimit::from_pair(deg(a), deg(b));
-    let limits = [
-        lim(147.0, -147.0),
-        lim(56.0, -230.0),
-        lim(56.0, -230.0),
-        lim(360.0, -360.0),
-        lim(90.0, -90.0),
-        lim(360.0, -360.0),
-    ];
-    Chain::new(rows, limits)
+fn merlin_chain() -> Chain<6> {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/arms/merlin.toml");
+    let text = std::fs::read_to_string(path).expect("config/arms/merlin.toml is in the repo");
+    let spec = ArmSpec::from_toml_str(&text, path).expect("the shipped Merlin file is valid");
+    *spec.chain.as_six().expect("the Merlin has 6 joints")
 }
 
-/// Eq. (5) with k = 0: column i = [z_i × (p_W − p_i); z_i].
-fn jacobian(chain: &Chain<6>, q: &SVector<f64, 6>) -> Matrix6<f64> {
+fn merlin() -> PreparedChain<6> {
+    merlin_chain().prepared()
+}
+
+fn jacobian(chain: &PreparedChain<6>, q: &SVector<f64, 6>) -> Matrix6<f64> {
+    chain.fk_and_jacobian(q).jacobian
+}
+
+/// Independent eq. (5) with k = 0 from the joint frames: column i =
+/// [z_i × (p_W − p_i); z_i]. Cross-checks the Jacobian the solver is fed.
+fn jacobian_eq5(chain: &Chain<6>, q: &SVector<f64, 6>) -> Matrix6<f64> {
     let frames = chain.frames(q);
     let p_w = frames[5].translation.vector;
     let mut j = Matrix6::zeros();
@@ -101,10 +84,18 @@ fn check_bounded(
 }
 
 #[test]
-fn home_pose_wrist_matches_the_paper() {
-    // Sanity of the local chain: q = 0 puts the Wrist at (34.625, 11.9, 0) in.
-    let p = merlin().fk(&SVector::zeros()).translation.vector / INCH;
+fn the_arm_fed_to_the_solver_is_the_papers_merlin() {
+    // q = 0 puts the Wrist at (34.625, 11.9, 0) in.
+    let p = merlin().fk_and_jacobian(&SVector::zeros()).position / INCH;
     assert!((p - Vector3::new(34.625, 11.9, 0.0)).norm() < 1e-9, "{p}");
+    let (chain, prepared) = (merlin_chain(), merlin());
+    for deg in [
+        [20.0, -40.0, -60.0, 30.0, 0.0, 10.0],
+        [-30.0, -50.0, 0.0, 40.0, 35.0, -20.0],
+    ] {
+        let d = jacobian(&prepared, &q(deg)) - jacobian_eq5(&chain, &q(deg));
+        assert!(d.amax() < 1e-12, "{d}");
+    }
 }
 
 #[test]
