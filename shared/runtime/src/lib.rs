@@ -3,8 +3,14 @@
 //! heartbeats, configuration, tracing and core pinning.
 
 pub mod channel;
+pub mod clock;
 pub mod config;
 pub mod harness;
 pub mod logging;
 pub mod node;
 pub mod pinning;
+pub mod stop;
+
+pub use channel::{ChannelError, Publisher, Stamp, Subscriber};
+pub use harness::{HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger};
+pub use node::{Clock, SystemContext, SystemNode};

@@ -1,1 +1,181 @@
-//! (being built)
+//! iceoryx2 node creation with a per-system prefix.
+//!
+//! Every iceoryx2 resource of a system (shared memory, service and node files)
+//! carries the global prefix `iox2_<system prefix>_`, so two systems, or two
+//! tests running in parallel, never see each other's channels.
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::{FileName, NodeBuilder, NodeName, SemanticString, SignalHandlingMode, ipc};
+use reflex_msgs::Instances;
+
+use crate::config::SystemConfig;
+
+/// The iceoryx2 service type every reflex channel uses (inter-process).
+pub type Ipc = ipc::Service;
+/// An iceoryx2 node of a reflex process.
+pub type IoxNode = iceoryx2::node::Node<Ipc>;
+
+/// How time advances (DESIGN §4): the config's clock mode. Realtime channels
+/// are latest-wins; lockstep channels never drop (publishers wait).
+pub use crate::config::ClockMode as Clock;
+
+/// What a process needs to join a system.
+#[derive(Debug, Clone)]
+pub struct SystemContext {
+    /// System prefix (`[a-z0-9-]`, no `_`, so one prefix is never the start of another's).
+    pub prefix: String,
+    pub clock: Clock,
+    pub instances: Instances,
+    /// Base tick rate, Hz (lockstep stamps are `tick × 1e9 / rate`).
+    pub tick_rate_hz: f64,
+    /// iceoryx2 settings to start from (the prefix is applied on top); `None`: defaults.
+    pub iceoryx2: Option<Config>,
+}
+
+impl SystemContext {
+    /// A context with default instances, 1 kHz ticks and iceoryx2 defaults.
+    pub fn new(prefix: impl Into<String>, clock: Clock) -> Self {
+        Self {
+            prefix: prefix.into(),
+            clock,
+            instances: Instances::default(),
+            tick_rate_hz: 1000.0,
+            iceoryx2: None,
+        }
+    }
+
+    /// The context of a loaded system config, with the run's clock (which
+    /// may override the config's, e.g. `reflex up --lockstep`).
+    pub fn from_config(config: &SystemConfig, clock: Clock) -> Self {
+        Self {
+            prefix: config.prefix.clone(),
+            clock,
+            instances: Instances {
+                master: config.instances.master.clone(),
+                slave: config.instances.slave.clone(),
+            },
+            tick_rate_hz: config.rate_hz,
+            iceoryx2: Some(config.iceoryx2().clone()),
+        }
+    }
+
+    /// Length of one base tick, ns.
+    pub fn tick_period_ns(&self) -> u64 {
+        (1e9 / self.tick_rate_hz).round() as u64
+    }
+
+    /// The iceoryx2 global prefix of this system.
+    pub fn iceoryx2_prefix(&self) -> String {
+        crate::config::iceoryx2_prefix(&self.prefix)
+    }
+
+    /// The iceoryx2 config every node of this system uses.
+    pub fn iceoryx2_config(&self) -> Result<Config, NodeError> {
+        validate_prefix(&self.prefix)?;
+        let mut config = self.iceoryx2.clone().unwrap_or_default();
+        let prefix = self.iceoryx2_prefix();
+        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| NodeError::Prefix {
+            prefix: self.prefix.clone(),
+            reason: format!("not a valid file name: {e:?}"),
+        })?;
+        Ok(config)
+    }
+}
+
+/// Why a node could not be created.
+#[derive(Debug, thiserror::Error)]
+pub enum NodeError {
+    #[error("system prefix `{prefix}`: {reason}")]
+    Prefix { prefix: String, reason: String },
+    #[error("node name `{name}` is invalid: {reason}")]
+    Name { name: String, reason: String },
+    #[error("cannot create iceoryx2 node `{name}` (prefix `{prefix}`): {reason}")]
+    Create {
+        name: String,
+        prefix: String,
+        reason: String,
+    },
+}
+
+/// Checks a system prefix: 1..=32 characters of `a-z`, `0-9`, `-`.
+pub fn validate_prefix(prefix: &str) -> Result<(), NodeError> {
+    let ok = !prefix.is_empty()
+        && prefix.len() <= 32
+        && prefix
+            .bytes()
+            .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-');
+    if ok {
+        Ok(())
+    } else {
+        Err(NodeError::Prefix {
+            prefix: prefix.to_owned(),
+            reason: "expected 1..=32 characters of a-z, 0-9 or `-`".into(),
+        })
+    }
+}
+
+/// A process's iceoryx2 node in one system, named `reflex-<service>`.
+pub struct SystemNode {
+    node: IoxNode,
+    context: SystemContext,
+    service: String,
+}
+
+impl std::fmt::Debug for SystemNode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SystemNode")
+            .field("service", &self.service)
+            .field("prefix", &self.context.prefix)
+            .field("clock", &self.context.clock)
+            .finish()
+    }
+}
+
+impl SystemNode {
+    /// Creates node `reflex-<service>` in the system. iceoryx2's own signal
+    /// handling is disabled: the harness installs SIGINT/SIGTERM handlers.
+    pub fn new(context: &SystemContext, service: &str) -> Result<Self, NodeError> {
+        reflex_msgs::registry::validate_name("service", service).map_err(|e| NodeError::Name {
+            name: service.to_owned(),
+            reason: e.to_string(),
+        })?;
+        let config = context.iceoryx2_config()?;
+        let name = format!("reflex-{service}");
+        let node_name = NodeName::new(&name).map_err(|e| NodeError::Name {
+            name: name.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| NodeError::Create {
+                name: name.clone(),
+                prefix: context.prefix.clone(),
+                reason: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            node,
+            context: context.clone(),
+            service: service.to_owned(),
+        })
+    }
+
+    pub fn iceoryx(&self) -> &IoxNode {
+        &self.node
+    }
+
+    pub fn context(&self) -> &SystemContext {
+        &self.context
+    }
+
+    pub fn clock(&self) -> Clock {
+        self.context.clock
+    }
+
+    /// The service name this node belongs to (without the `reflex-` prefix).
+    pub fn service(&self) -> &str {
+        &self.service
+    }
+}

@@ -1,0 +1,257 @@
+//! Steady-state cycles allocate nothing of ours (DESIGN §9): a counting
+//! global allocator counts heap allocations made by the measuring thread
+//! only, after a warm-up, over channel publish/receive and over whole harness
+//! cycles.
+//!
+//! iceoryx2 0.10 itself allocates one small `Rc` inside every
+//! `Publisher::loan_uninit` (its per-sample `ChunkMutSharedState`); the
+//! runtime flags that call ([`reflex_runtime::channel::inside_iceoryx2_loan`]),
+//! so the tests count those separately and require exactly one per published
+//! sample and zero anywhere else.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
+
+use reflex_msgs::Jr3Raw;
+use reflex_runtime::harness::{
+    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
+};
+use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+    static LOAN_ALLOCS: Cell<u64> = const { Cell::new(0) };
+    static LOAN_BYTES_MAX: Cell<usize> = const { Cell::new(0) };
+}
+
+fn note(size: usize) {
+    // `try_with`: the allocator may run during thread teardown.
+    let _ = COUNTING.try_with(|c| {
+        if c.get() {
+            if reflex_runtime::channel::inside_iceoryx2_loan() {
+                let _ = LOAN_ALLOCS.try_with(|a| a.set(a.get() + 1));
+                let _ = LOAN_BYTES_MAX.try_with(|m| m.set(m.get().max(size)));
+            } else {
+                let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
+            }
+        }
+    });
+}
+
+// SAFETY: forwards to the system allocator; only adds thread-local counting.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note(layout.size());
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note(new_size);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Allocations of one measured stretch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Counted {
+    /// Outside iceoryx2's loan: must be zero.
+    ours: u64,
+    /// Inside iceoryx2's `loan_uninit`.
+    iceoryx2_loan: u64,
+    loan_bytes_max: usize,
+}
+
+fn start_counting() {
+    ALLOCS.with(|a| a.set(0));
+    LOAN_ALLOCS.with(|a| a.set(0));
+    LOAN_BYTES_MAX.with(|a| a.set(0));
+    COUNTING.with(|c| c.set(true));
+}
+
+fn stop_counting() -> Counted {
+    COUNTING.with(|c| c.set(false));
+    Counted {
+        ours: ALLOCS.with(|a| a.get()),
+        iceoryx2_loan: LOAN_ALLOCS.with(|a| a.get()),
+        loan_bytes_max: LOAN_BYTES_MAX.with(|a| a.get()),
+    }
+}
+
+fn unique_prefix(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "a{}-{}-{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+#[test]
+fn the_counter_sees_allocations() {
+    start_counting();
+    let v: Vec<u64> = std::hint::black_box(vec![1, 2, 3]);
+    let n = stop_counting();
+    drop(v);
+    assert!(n.ours >= 1, "counting allocator is not counting");
+    assert_eq!(n.iceoryx2_loan, 0);
+}
+
+#[test]
+fn steady_state_publish_and_receive_allocate_nothing() {
+    for clock in [Clock::Realtime, Clock::Lockstep] {
+        let ctx = SystemContext::new(unique_prefix("ch"), clock);
+        let node = SystemNode::new(&ctx, "alloc").unwrap();
+        let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+        let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+        let mut cycle = |tick: u64| {
+            let stamp = Stamp {
+                tick,
+                stamp_ns: tick,
+                source_stamp_ns: tick,
+            };
+            publ.publish(stamp, |s| s.counts[0] = tick as i32).unwrap();
+            assert!(sub.wait(Duration::from_millis(100)).unwrap());
+            let got = sub.recv_tick(tick).unwrap().unwrap();
+            assert_eq!(got.counts[0], tick as i32);
+            let _ = sub.latest().unwrap();
+        };
+        for tick in 0..100 {
+            cycle(tick);
+        }
+        start_counting();
+        for tick in 100..2100 {
+            cycle(tick);
+        }
+        let n = stop_counting();
+        assert_eq!(n.ours, 0, "{clock:?}: {n:?} in 2000 publish/receive cycles");
+        assert_eq!(
+            n.iceoryx2_loan, 2000,
+            "{clock:?}: one iceoryx2 Rc per loan, {n:?}"
+        );
+        assert!(n.loan_bytes_max <= 128, "{n:?}");
+    }
+}
+
+/// Publishes its tick on `hw/jr3/raw` and reads it back: a loop through
+/// shared memory inside one service, stepping under the real harness.
+struct Loopback {
+    out: Publisher<Jr3Raw>,
+    input: Subscriber<Jr3Raw>,
+    warmup: u64,
+    steps: u64,
+    last_tick: Option<u64>,
+    received: u64,
+    published: u64,
+    published_at_warmup: u64,
+    allocs: Option<Counted>,
+}
+
+impl Service for Loopback {
+    fn trigger(&mut self) -> Trigger<'_> {
+        Trigger::Periodic
+    }
+    fn inputs_ready(&mut self, _tick: u64) -> Result<bool, ServiceError> {
+        // Lockstep: the previous tick's sample must have come back.
+        Ok(match self.last_tick {
+            None => true,
+            Some(prev) => self.input.has_tick(prev)?,
+        })
+    }
+    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
+        if self.steps == self.warmup {
+            self.published_at_warmup = self.published;
+            start_counting();
+        }
+        self.steps += 1;
+        if let Some(prev) = self.last_tick
+            && self.input.recv_tick(prev)?.is_some()
+        {
+            self.received += 1;
+        }
+        self.input.latest()?;
+        let tick = cx.tick();
+        self.out
+            .publish(cx.stamp(), |s| s.counts[0] = tick as i32)?;
+        self.published += 1;
+        self.last_tick = Some(tick);
+        Ok(())
+    }
+    fn lost_samples(&self) -> u64 {
+        self.input.lost_samples()
+    }
+    fn shutdown(&mut self) -> Result<(), ServiceError> {
+        self.allocs = Some(stop_counting());
+        self.published -= self.published_at_warmup;
+        Ok(())
+    }
+}
+
+fn run_loopback(clock: Clock, steps: u64) -> Loopback {
+    let ctx = SystemContext::new(unique_prefix("h"), clock);
+    let mut options = HarnessOptions::new("loopback", ctx, 1000.0);
+    options.max_steps = Some(steps);
+    options.handle_signals = false;
+    let mut runner = Runner::new(options).unwrap();
+    let mut service = Loopback {
+        out: Publisher::new(runner.node()).unwrap(),
+        input: Subscriber::new(runner.node()).unwrap(),
+        warmup: 50,
+        steps: 0,
+        last_tick: None,
+        received: 0,
+        published: 0,
+        published_at_warmup: 0,
+        allocs: None,
+    };
+    let stats = runner.run(&mut service).unwrap();
+    assert_eq!(stats.cycles, steps);
+    service
+}
+
+/// Our allocations must be zero; iceoryx2's loan allocations are bounded by
+/// the samples published in the window: the service's own plus heartbeats.
+fn check_counted(s: &Loopback, heartbeats_max: u64) {
+    let n = s.allocs.expect("measured");
+    assert_eq!(n.ours, 0, "allocations outside iceoryx2's loan: {n:?}");
+    assert!(
+        n.iceoryx2_loan >= s.published,
+        "{n:?} vs {} published",
+        s.published
+    );
+    assert!(
+        n.iceoryx2_loan <= s.published + heartbeats_max,
+        "{n:?} vs {} published",
+        s.published
+    );
+}
+
+#[test]
+fn steady_state_harness_cycles_allocate_nothing_lockstep() {
+    let s = run_loopback(Clock::Lockstep, 3000);
+    // Every step after the first read back the previous tick.
+    assert_eq!(s.received, 2999);
+    // Heartbeats are wall-clock paced (100 Hz); 3000 lockstep steps take well under 60 s.
+    check_counted(&s, 6000);
+}
+
+#[test]
+fn steady_state_harness_cycles_allocate_nothing_realtime() {
+    // 300 periods at 1 kHz: also covers the absolute timer and ~30 heartbeats.
+    let s = run_loopback(Clock::Realtime, 300);
+    check_counted(&s, 6000);
+}

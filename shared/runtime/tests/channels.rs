@@ -1,0 +1,141 @@
+//! Channel behaviour over real iceoryx2 shared memory, each test in its own prefix.
+
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::Duration;
+
+use reflex_msgs::{Jr3Raw, Wrench};
+use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+
+fn unique_prefix(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}-{}-{}",
+        std::process::id(),
+        tag,
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+fn stamp(tick: u64) -> Stamp {
+    Stamp {
+        tick,
+        stamp_ns: tick * 1_000_000,
+        source_stamp_ns: tick * 1_000_000 - 5,
+    }
+}
+
+#[test]
+fn publisher_to_subscriber_round_trip_fills_header() {
+    for clock in [Clock::Realtime, Clock::Lockstep] {
+        let ctx = SystemContext::new(unique_prefix("rt"), clock);
+        let node = SystemNode::new(&ctx, "roundtrip").unwrap();
+        let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+        let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+        assert_eq!(publ.channel(), "hw/jr3/raw");
+        for tick in 1..=3u64 {
+            let seq = publ
+                .publish(stamp(tick), |s| {
+                    s.counts = [tick as i32, -2, 3, -4, 5, -6];
+                    s.status = Jr3Raw::STATUS_SATURATED;
+                })
+                .unwrap();
+            assert_eq!(seq, tick - 1);
+        }
+        assert!(sub.wait(Duration::from_millis(100)).unwrap());
+        let mut got = Vec::new();
+        sub.drain(|s| got.push(*s)).unwrap();
+        assert_eq!(got.len(), 3, "{clock:?}");
+        for (i, s) in got.iter().enumerate() {
+            let tick = i as u64 + 1;
+            assert_eq!(s.header.seq, i as u64);
+            assert_eq!(s.header.tick, tick);
+            assert_eq!(s.header.stamp_ns, tick * 1_000_000);
+            assert_eq!(s.header.source_stamp_ns, tick * 1_000_000 - 5);
+            assert_eq!(s.counts[0], tick as i32);
+            assert_eq!(s.status, Jr3Raw::STATUS_SATURATED);
+        }
+        assert_eq!(sub.lost_samples(), 0);
+        assert_eq!(sub.last().unwrap().header.tick, 3);
+    }
+}
+
+#[test]
+fn two_prefixes_do_not_see_each_other() {
+    let a = SystemContext::new(unique_prefix("a"), Clock::Realtime);
+    let b = SystemContext::new(unique_prefix("b"), Clock::Realtime);
+    let node_a = SystemNode::new(&a, "iso").unwrap();
+    let node_b = SystemNode::new(&b, "iso").unwrap();
+    let mut sub_a = Subscriber::<Wrench>::new(&node_a).unwrap();
+    let mut sub_b = Subscriber::<Wrench>::new(&node_b).unwrap();
+    let mut pub_a = Publisher::<Wrench>::new(&node_a).unwrap();
+    pub_a.publish(stamp(1), |w| w.crf.force[2] = -10.0).unwrap();
+    assert!(sub_a.wait(Duration::from_millis(100)).unwrap());
+    assert_eq!(sub_a.try_recv().unwrap().unwrap().crf.force[2], -10.0);
+    assert!(!sub_b.wait(Duration::from_millis(20)).unwrap());
+    assert!(sub_b.try_recv().unwrap().is_none());
+    // And the other way round.
+    let mut pub_b = Publisher::<Wrench>::new(&node_b).unwrap();
+    pub_b.publish(stamp(2), |w| w.crf.force[0] = 1.0).unwrap();
+    assert_eq!(sub_b.try_recv().unwrap().unwrap().header.tick, 2);
+    assert!(sub_a.try_recv().unwrap().is_none());
+}
+
+#[test]
+fn tick_matched_receive_skips_older_and_keeps_newer() {
+    let ctx = SystemContext::new(unique_prefix("tick"), Clock::Lockstep);
+    let node = SystemNode::new(&ctx, "ticks").unwrap();
+    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+    for tick in [1u64, 2, 3, 5] {
+        publ.publish(stamp(tick), |_| {}).unwrap();
+    }
+    assert!(sub.recv_tick(0).unwrap().is_none());
+    assert_eq!(sub.recv_tick(2).unwrap().unwrap().header.tick, 2);
+    // Tick 4 never comes: 3 is consumed, 5 stays pending.
+    assert!(!sub.has_tick(4).unwrap());
+    assert_eq!(sub.next_tick().unwrap(), Some(5));
+    assert_eq!(sub.recv_tick(5).unwrap().unwrap().header.tick, 5);
+    assert!(sub.try_recv().unwrap().is_none());
+}
+
+#[test]
+fn realtime_overflow_keeps_latest_and_counts_loss() {
+    let ctx = SystemContext::new(unique_prefix("ovf"), Clock::Realtime);
+    let node = SystemNode::new(&ctx, "ovf").unwrap();
+    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+    let buffer = reflex_msgs::ChannelKind::Jr3Raw
+        .spec()
+        .qos
+        .subscriber_buffer as u64;
+    // One sample received first, so the subscriber knows where it stands.
+    publ.publish(stamp(1), |_| {}).unwrap();
+    assert_eq!(sub.try_recv().unwrap().unwrap().header.seq, 0);
+    let n = buffer * 3;
+    for tick in 0..n {
+        publ.publish(stamp(tick + 2), |_| {}).unwrap();
+    }
+    let latest = *sub.latest().unwrap().unwrap();
+    assert_eq!(latest.header.tick, n + 1, "latest wins");
+    // The buffer held the newest `buffer` samples; the ones before were overwritten.
+    assert_eq!(sub.received(), 1 + buffer);
+    assert_eq!(sub.lost_samples(), n - buffer);
+}
+
+#[test]
+fn late_subscriber_gets_history_of_one() {
+    let ctx = SystemContext::new(unique_prefix("hist"), Clock::Lockstep);
+    let node = SystemNode::new(&ctx, "hist").unwrap();
+    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+    publ.publish(stamp(7), |_| {}).unwrap();
+    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+    publ.update_connections();
+    assert_eq!(sub.try_recv().unwrap().unwrap().header.tick, 7);
+}
+
+#[test]
+fn bad_prefix_is_a_clear_error() {
+    let ctx = SystemContext::new("Bad_Prefix", Clock::Realtime);
+    let err = SystemNode::new(&ctx, "x").unwrap_err().to_string();
+    assert!(err.contains("Bad_Prefix") && err.contains("a-z"), "{err}");
+}
