@@ -11,6 +11,7 @@ pub mod limits;
 pub mod merlin_ik;
 pub mod metrics;
 pub mod pose;
+pub mod trig;
 
 pub use arm::{AngleUnit, ArmChain, ArmError, ArmSpec, Coupling, FixedFrames, LengthUnit};
 pub use dh::{Chain, DhRow};
