@@ -12,6 +12,7 @@ mod common;
 use common::{random_orthogonal, rng, solver};
 use criterion::{Criterion, criterion_group, criterion_main};
 use nalgebra::{Matrix6, SMatrix, Vector6};
+use reflex_control::linalg::{symmetric_eigenvalues, to_rows};
 use reflex_control::{SolvePath, lu_solve};
 
 /// J whose scaled form has singular values (2, 1.6, 1.3, 1, 0.8, σ_min).
@@ -62,6 +63,15 @@ fn benches(c: &mut Criterion) {
     });
     c.bench_function("nalgebra lu().solve 6x6 (peer)", |bn| {
         bn.iter(|| black_box(a).lu().solve(black_box(&b)))
+    });
+    // The eigenvalues of J_s J_sᵀ that the damped path needs, and nalgebra's.
+    let gram: Matrix6<f64> = a * a.transpose();
+    let rows = to_rows(&gram);
+    c.bench_function("eigenvalues 6x6 (ours)", |bn| {
+        bn.iter(|| symmetric_eigenvalues(black_box(&rows)))
+    });
+    c.bench_function("nalgebra symmetric_eigenvalues 6x6 (peer)", |bn| {
+        bn.iter(|| black_box(gram).symmetric_eigenvalues())
     });
 }
 

@@ -33,6 +33,7 @@ pub struct SingularPivot {
 #[derive(Clone, Copy, Debug)]
 pub struct Lu6 {
     lu: Mat6,
+    inv_pivot: [f64; 6],
     perm: [usize; 6],
 }
 
@@ -50,6 +51,7 @@ impl Lu6 {
     pub fn from_rows(a: &Mat6) -> Result<Self, SingularPivot> {
         let mut lu = *a;
         let mut perm = [0, 1, 2, 3, 4, 5];
+        let mut inv_pivots = [0.0; 6];
         let mut amax = 0.0f64;
         for row in a {
             for &v in row {
@@ -77,6 +79,7 @@ impl Lu6 {
             lu.swap(best, k);
             perm.swap(best, k);
             let inv_pivot = 1.0 / lu[k][k];
+            inv_pivots[k] = inv_pivot;
             let pivot_row = lu[k];
             for r in k + 1..6 {
                 let factor = lu[r][k] * inv_pivot;
@@ -86,7 +89,11 @@ impl Lu6 {
                 }
             }
         }
-        Ok(Self { lu, perm })
+        Ok(Self {
+            lu,
+            inv_pivot: inv_pivots,
+            perm,
+        })
     }
 
     /// Solves A·x = b with the stored factors.
@@ -104,7 +111,7 @@ impl Lu6 {
             for c in r + 1..6 {
                 s -= self.lu[r][c] * x[c];
             }
-            x[r] = s / self.lu[r][r];
+            x[r] = s * self.inv_pivot[r];
         }
         x
     }
@@ -318,14 +325,16 @@ pub fn symmetric_eigenvalues(m: &Mat6) -> Option<[f64; 6]> {
                 return None;
             }
             let mut g = (d[l + 1] - d[l]) / (2.0 * e[l]);
-            let mut r = g.hypot(1.0);
+            // Plain √(x² + y²) rather than libm's slow `hypot`: on the scaled
+            // matrix |g| ≤ ~1/ε, so the squares stay far from overflow.
+            let mut r = (g * g + 1.0).sqrt();
             g = d[m] - d[l] + e[l] / (g + r.copysign(g));
             let (mut s, mut c, mut p) = (1.0f64, 1.0f64, 0.0f64);
             let mut underflow = false;
             for i in (l..m).rev() {
                 let f = s * e[i];
                 let b = c * e[i];
-                r = f.hypot(g);
+                r = (f * f + g * g).sqrt();
                 e[i + 1] = r;
                 if r == 0.0 {
                     // Deflate and restart this eigenvalue.
