@@ -1,1 +1,38 @@
-//! reflex-sim (being built).
+//! reflex-sim: the simulated world (DESIGN §7), slave half — the Merlin's
+//! servo CPU and joint dynamics, the contact surfaces and the JR3.
+//!
+//! Everything here is pure: [`SlaveWorld::step`] advances one servo period
+//! from the host's bytes to the servo's bytes, the raw JR3 counts and the
+//! truth, with no I/O, no clock and no heap allocation, deterministic given
+//! the scenario's seed. The process shell (iceoryx2 publishing, the
+//! pseudo-terminal, pacing in realtime mode) wraps it.
+//!
+//! Modules:
+//! - [`config`]: the scenario's `[world]` table;
+//! - [`joints`]: joint dynamics and the PID loops;
+//! - [`servo_cpu`]: the servo end of `docs/merlin-link.md`;
+//! - [`line`]: byte-time pacing of one direction of the serial line;
+//! - [`contact`]: planes and boxes against the tool tip (MRF origin);
+//! - [`jr3_model`]: contact wrench → load in S → raw counts;
+//! - [`world`]: all of it, one tick at a time.
+
+pub mod config;
+pub mod contact;
+pub mod joints;
+pub mod jr3_model;
+pub mod line;
+pub mod rng;
+pub mod servo_cpu;
+pub mod world;
+
+pub use config::{
+    JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig, PlanePlacement, ServoConfig,
+    SurfaceConfig, SurfaceShape, WorldConfig, WorldError,
+};
+pub use contact::{BoxFace, ContactSample, ContactWorld, Surface};
+pub use joints::{ArmDynamics, JointServos};
+pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Sample};
+pub use line::{LINE_QUEUE_BYTES, SerialLine};
+pub use rng::NoiseRng;
+pub use servo_cpu::{ServoCpu, ServoCpuConfig, ServoCpuStats, ServoMode};
+pub use world::{MAX_TX_BYTES_PER_TICK, SlaveOutputs, SlaveTruth, SlaveWorld};
