@@ -74,16 +74,13 @@ fn bench_arm<const N: usize>(c: &mut Criterion, name: &str, chain: &Chain<N>) {
     group.finish();
 }
 
-/// The joint-angle trigonometry alone (six angles), libm against the fused
-/// sin/cos the chains use: the floor under FK on this machine.
+/// The joint-angle trigonometry alone (six sin_cos): the floor under FK on
+/// this machine, measured in the same run.
 fn trigonometry(c: &mut Criterion) {
     let angles = [0.3, -1.2, 2.5, 0.7, -0.4, 1.9];
     let mut group = c.benchmark_group("trig6");
     group.bench_function("std_sin_cos", |b| {
         b.iter(|| black_box(&angles).map(f64::sin_cos))
-    });
-    group.bench_function("fused_sin_cos", |b| {
-        b.iter(|| black_box(&angles).map(reflex_kinematics::trig::sin_cos))
     });
     group.finish();
 }

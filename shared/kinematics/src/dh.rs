@@ -98,7 +98,7 @@ pub(crate) fn append_link(
     ca: f64,
     q: f64,
 ) {
-    let (st, ct) = crate::trig::sin_cos(q + row.theta_offset);
+    let (st, ct) = (q + row.theta_offset).sin_cos();
     let x = r.column(0).into_owned();
     let y = r.column(1).into_owned();
     let z = r.column(2).into_owned();

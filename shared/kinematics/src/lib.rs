@@ -11,7 +11,6 @@ pub mod limits;
 pub mod merlin_ik;
 pub mod metrics;
 pub mod pose;
-pub mod trig;
 
 pub use arm::{AngleUnit, ArmChain, ArmError, ArmSpec, Coupling, FixedFrames, LengthUnit};
 pub use dh::{Chain, DhRow};
