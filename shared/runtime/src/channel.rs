@@ -531,14 +531,16 @@ impl<T: Sample> Subscriber<T> {
         if self.peek()?.is_some() {
             return Ok(true);
         }
-        let n = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|source| ChannelError::Wait {
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            // A signal (SIGTERM) interrupted the wait: not an error, the
+            // caller's loop checks for a stop request next.
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(source) => Err(ChannelError::Wait {
                 channel: self.channel.clone(),
                 source,
-            })?;
-        Ok(n > 0)
+            }),
+        }
     }
 
     /// Samples lost on this channel so far (seq gaps).

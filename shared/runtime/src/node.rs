@@ -179,3 +179,92 @@ impl SystemNode {
         &self.service
     }
 }
+
+/// Why a system's iceoryx2 files could not be removed.
+#[derive(Debug, thiserror::Error)]
+pub enum CleanupError {
+    #[error(transparent)]
+    Config(#[from] NodeError),
+    #[error("system `{prefix}` still has {alive} live node(s); not removing its files")]
+    InUse { prefix: String, alive: usize },
+    #[error("cannot list iceoryx2 nodes of `{prefix}`: {reason}")]
+    List { prefix: String, reason: String },
+    #[error("cannot remove {}: {source}", path.display())]
+    Remove {
+        path: std::path::PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// Removes what a system's iceoryx2 use left in `/dev/shm` and under the
+/// iceoryx2 root (`/tmp/iceoryx2`): stale resources of dead nodes, and the
+/// per-prefix files iceoryx2 never deletes (its `global_mgmt` segment).
+/// Refuses while any node of the system is alive. Returns the files removed.
+/// For `reflex down` and for tests, which must leave no shared memory behind.
+pub fn remove_system_files(context: &SystemContext) -> Result<usize, CleanupError> {
+    use iceoryx2::prelude::CallbackProgression;
+    use iceoryx2::prelude::NodeState;
+
+    let config = context.iceoryx2_config()?;
+    let mut alive = 0;
+    let mut dead = Vec::new();
+    iceoryx2::node::Node::<Ipc>::list(&config, |state| {
+        match state {
+            NodeState::Alive(_) => alive += 1,
+            NodeState::Dead(view) => dead.push(view),
+            NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| CleanupError::List {
+        prefix: context.prefix.clone(),
+        reason: format!("{e:?}"),
+    })?;
+    if alive > 0 {
+        return Err(CleanupError::InUse {
+            prefix: context.prefix.clone(),
+            alive,
+        });
+    }
+    for view in dead {
+        // Best effort: whatever it leaves is removed file by file below.
+        let _ = view.try_remove_stale_resources();
+    }
+    let prefix = context.iceoryx2_prefix();
+    let root = std::str::from_utf8(config.global.root_path().as_bytes())
+        .unwrap_or("/tmp/iceoryx2")
+        .to_owned();
+    let root = std::path::PathBuf::from(root);
+    let mut removed = 0;
+    let mut dirs = vec![
+        std::path::PathBuf::from("/dev/shm"),
+        root.clone(),
+        root.join("services"),
+    ];
+    if let Ok(nodes) = std::fs::read_dir(root.join("nodes")) {
+        dirs.push(root.join("nodes"));
+        dirs.extend(nodes.flatten().map(|e| e.path()).filter(|p| p.is_dir()));
+    }
+    for dir in &dirs {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            continue;
+        };
+        let removed_before = removed;
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            if name.to_string_lossy().starts_with(&prefix) && !entry.path().is_dir() {
+                std::fs::remove_file(entry.path()).map_err(|source| CleanupError::Remove {
+                    path: entry.path(),
+                    source,
+                })?;
+                removed += 1;
+            }
+        }
+        // A node directory that held this system's files and is now empty was
+        // one of its nodes (`remove_dir` fails, harmlessly, if it is not empty).
+        if removed > removed_before && dir.parent() == Some(root.join("nodes").as_path()) {
+            let _ = std::fs::remove_dir(dir);
+        }
+    }
+    Ok(removed)
+}

@@ -18,6 +18,7 @@ use reflex_msgs::Jr3Raw;
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
+use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 struct Counting;
@@ -115,7 +116,15 @@ fn the_counter_sees_allocations() {
 fn steady_state_publish_and_receive_allocate_nothing() {
     for clock in [Clock::Realtime, Clock::Lockstep] {
         let ctx = SystemContext::new(unique_prefix("ch"), clock);
-        let node = SystemNode::new(&ctx, "alloc").unwrap();
+        publish_receive_cycles(&ctx);
+        remove_system_files(&ctx).unwrap();
+    }
+}
+
+fn publish_receive_cycles(ctx: &SystemContext) {
+    let clock = ctx.clock;
+    {
+        let node = SystemNode::new(ctx, "alloc").unwrap();
         let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
         let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
         let mut cycle = |tick: u64| {
@@ -201,8 +210,22 @@ impl Service for Loopback {
     }
 }
 
-fn run_loopback(clock: Clock, steps: u64) -> Loopback {
+/// What a loopback run measured.
+struct Measured {
+    received: u64,
+    published: u64,
+    allocs: Option<Counted>,
+}
+
+fn run_loopback(clock: Clock, steps: u64) -> Measured {
     let ctx = SystemContext::new(unique_prefix("h"), clock);
+    let measured = run_loopback_in(&ctx, steps);
+    remove_system_files(&ctx).unwrap();
+    measured
+}
+
+fn run_loopback_in(ctx: &SystemContext, steps: u64) -> Measured {
+    let ctx = ctx.clone();
     let mut options = HarnessOptions::new("loopback", ctx, 1000.0);
     options.max_steps = Some(steps);
     options.handle_signals = false;
@@ -220,12 +243,16 @@ fn run_loopback(clock: Clock, steps: u64) -> Loopback {
     };
     let stats = runner.run(&mut service).unwrap();
     assert_eq!(stats.cycles, steps);
-    service
+    Measured {
+        received: service.received,
+        published: service.published,
+        allocs: service.allocs,
+    }
 }
 
 /// Our allocations must be zero; iceoryx2's loan allocations are bounded by
 /// the samples published in the window: the service's own plus heartbeats.
-fn check_counted(s: &Loopback, heartbeats_max: u64) {
+fn check_counted(s: &Measured, heartbeats_max: u64) {
     let n = s.allocs.expect("measured");
     assert_eq!(n.ours, 0, "allocations outside iceoryx2's loan: {n:?}");
     assert!(

@@ -4,6 +4,7 @@ use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use reflex_msgs::{Jr3Raw, Wrench};
+use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 fn unique_prefix(tag: &str) -> String {
@@ -14,6 +15,51 @@ fn unique_prefix(tag: &str) -> String {
         tag,
         N.fetch_add(1, Ordering::Relaxed)
     )
+}
+
+/// Removes the system's iceoryx2 files when dropped; declare it before the
+/// nodes so it drops after them.
+struct Cleanup(SystemContext);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        if let Err(e) = remove_system_files(&self.0) {
+            eprintln!("cleanup of {}: {e}", self.0.prefix);
+        }
+    }
+}
+
+fn shm_files_of(ctx: &SystemContext) -> usize {
+    let prefix = ctx.iceoryx2_prefix();
+    std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .count()
+}
+
+#[test]
+fn cleanup_removes_every_file_of_a_stopped_system_only() {
+    let ctx = SystemContext::new(unique_prefix("clean"), Clock::Realtime);
+    let other = SystemContext::new(unique_prefix("other"), Clock::Realtime);
+    let _other_cleanup = Cleanup(other.clone());
+    let other_node = SystemNode::new(&other, "keep").unwrap();
+    let _other_pub = Publisher::<Jr3Raw>::new(&other_node).unwrap();
+    {
+        let node = SystemNode::new(&ctx, "clean").unwrap();
+        let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+        let _sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+        publ.publish(stamp(1), |_| {}).unwrap();
+        assert!(shm_files_of(&ctx) > 0);
+        // Refused while a node of the system lives.
+        assert!(remove_system_files(&ctx).is_err());
+    }
+    remove_system_files(&ctx).unwrap();
+    assert_eq!(shm_files_of(&ctx), 0, "files of {} left", ctx.prefix);
+    assert!(
+        shm_files_of(&other) > 0,
+        "another system's files were touched"
+    );
 }
 
 fn stamp(tick: u64) -> Stamp {
@@ -28,6 +74,7 @@ fn stamp(tick: u64) -> Stamp {
 fn publisher_to_subscriber_round_trip_fills_header() {
     for clock in [Clock::Realtime, Clock::Lockstep] {
         let ctx = SystemContext::new(unique_prefix("rt"), clock);
+        let _cleanup_ctx = Cleanup(ctx.clone());
         let node = SystemNode::new(&ctx, "roundtrip").unwrap();
         let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
         let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
@@ -62,7 +109,9 @@ fn publisher_to_subscriber_round_trip_fills_header() {
 #[test]
 fn two_prefixes_do_not_see_each_other() {
     let a = SystemContext::new(unique_prefix("a"), Clock::Realtime);
+    let _cleanup_a = Cleanup(a.clone());
     let b = SystemContext::new(unique_prefix("b"), Clock::Realtime);
+    let _cleanup_b = Cleanup(b.clone());
     let node_a = SystemNode::new(&a, "iso").unwrap();
     let node_b = SystemNode::new(&b, "iso").unwrap();
     let mut sub_a = Subscriber::<Wrench>::new(&node_a).unwrap();
@@ -83,6 +132,7 @@ fn two_prefixes_do_not_see_each_other() {
 #[test]
 fn tick_matched_receive_skips_older_and_keeps_newer() {
     let ctx = SystemContext::new(unique_prefix("tick"), Clock::Lockstep);
+    let _cleanup_ctx = Cleanup(ctx.clone());
     let node = SystemNode::new(&ctx, "ticks").unwrap();
     let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
     let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
@@ -101,6 +151,7 @@ fn tick_matched_receive_skips_older_and_keeps_newer() {
 #[test]
 fn realtime_overflow_keeps_latest_and_counts_loss() {
     let ctx = SystemContext::new(unique_prefix("ovf"), Clock::Realtime);
+    let _cleanup_ctx = Cleanup(ctx.clone());
     let node = SystemNode::new(&ctx, "ovf").unwrap();
     let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
     let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
@@ -125,6 +176,7 @@ fn realtime_overflow_keeps_latest_and_counts_loss() {
 #[test]
 fn late_subscriber_gets_history_of_one() {
     let ctx = SystemContext::new(unique_prefix("hist"), Clock::Lockstep);
+    let _cleanup_ctx = Cleanup(ctx.clone());
     let node = SystemNode::new(&ctx, "hist").unwrap();
     let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
     publ.publish(stamp(7), |_| {}).unwrap();
