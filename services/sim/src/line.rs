@@ -131,8 +131,8 @@ mod tests {
             }
         }
         assert_eq!(total, 41);
-        // Last byte completes at 1 ms + 3.5590 ms.
-        assert_eq!(done_at, Some(4559));
+        // Last byte completes at 1 ms + 41 × 86.806 µs = 4.559027 ms.
+        assert_eq!(done_at, Some(4560));
         assert_eq!(line.backlog(), 0);
     }
 
