@@ -37,7 +37,7 @@
 use nalgebra::{SMatrix, SVector, Vector6};
 
 use crate::config::{ConfigError, ResolvedRateConfig};
-use crate::linalg::{Cholesky6, Lu6, Mat6, gram, symmetric_eigenvalues};
+use crate::linalg::{Cholesky6, Mat6, gram, lu_solve_rows, symmetric_eigenvalues};
 
 /// Which computation produced [`RateSolution::qdot`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -328,7 +328,7 @@ fn exact<const N: usize>(
             // N == 6: the rows have exactly 6 entries.
             dst.copy_from_slice(&src[..6]);
         }
-        let x6 = Lu6::from_rows(&square).ok()?.solve_array(xs);
+        let x6 = lu_solve_rows(&square, xs).ok()?;
         Some((SVector::<f64, N>::from_fn(|r, _| x6[r]), SolvePath::Lu))
     } else {
         Some((transpose_mul(js, &chol?.solve(xs)), SolvePath::MinNorm))
