@@ -12,8 +12,13 @@ pub const MAX_COND_THRESHOLD: f64 = 1e6;
 ///
 /// Units: `length_scale` in m, `joint_rate_limits` in rad/s (m/s for a
 /// prismatic joint); `max_damping` is in the units of the singular values of
-/// the *scaled* Jacobian (rad⁻¹·rad, i.e. dimensionless per radian), see
-/// [`crate::ResolvedRate`] for the scaling.
+/// the *scaled* Jacobian, which are dimensionless (it maps rad/s to task rates
+/// in rad/s-equivalents), see [`crate::ResolvedRate`] for the scaling.
+///
+/// Guidance for the Merlin, from 5000 random in-limit configurations: with
+/// L = 0.3–0.6 m the scaled condition number has median ≈ 30–36 and 10th
+/// percentile ≈ 12–14, so a threshold of 50–100 keeps damping to the real
+/// singular neighbourhoods.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ResolvedRateConfig<const N: usize> {
     /// Characteristic length L (m) dividing the linear rows of J and Ẋ so that
