@@ -106,7 +106,6 @@ pub enum SolveError {
 pub struct ResolvedRate<const N: usize> {
     config: ResolvedRateConfig<N>,
     inv_length: f64,
-    inv_cond_threshold: f64,
 }
 
 impl<const N: usize> ResolvedRate<N> {
@@ -122,7 +121,6 @@ impl<const N: usize> ResolvedRate<N> {
         Ok(Self {
             config,
             inv_length: 1.0 / config.length_scale,
-            inv_cond_threshold: 1.0 / config.cond_threshold,
         })
     }
 
