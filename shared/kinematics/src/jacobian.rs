@@ -114,7 +114,12 @@ impl<const N: usize> PreparedChain<N> {
     /// ⁰_N T and ⁰J of the Wrist origin in one pass.
     #[inline]
     pub fn fk_and_jacobian(&self, q: &SVector<f64, N>) -> FkJacobian<N> {
-        self.fk_and_jacobian_at(q, &Vector3::zeros(), &Matrix3::identity())
+        let (r, p, axes, origins) = self.joint_frames(q);
+        FkJacobian {
+            rotation: r,
+            position: p,
+            jacobian: columns(&p, &axes, &origins),
+        }
     }
 
     /// Pose ⁰T and ⁰J of a frame rigidly attached to the Wrist, given as
@@ -125,20 +130,28 @@ impl<const N: usize> PreparedChain<N> {
         q: &SVector<f64, N>,
         tool_in_wrist: &IsometryMatrix3<f64>,
     ) -> FkJacobian<N> {
-        self.fk_and_jacobian_at(
-            q,
-            &tool_in_wrist.translation.vector,
-            tool_in_wrist.rotation.matrix(),
-        )
+        let (r, p, axes, origins) = self.joint_frames(q);
+        let point = p + r * tool_in_wrist.translation.vector;
+        FkJacobian {
+            rotation: r * tool_in_wrist.rotation.matrix(),
+            position: point,
+            jacobian: columns(&point, &axes, &origins),
+        }
     }
 
-    #[inline]
-    fn fk_and_jacobian_at(
+    /// One forward pass: ⁰_N R, ⁰P_N and the axis z_i and origin o_i of every
+    /// joint frame, all in frame 0.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    fn joint_frames(
         &self,
         q: &SVector<f64, N>,
-        tool_position: &Vector3<f64>,
-        tool_rotation: &Matrix3<f64>,
-    ) -> FkJacobian<N> {
+    ) -> (
+        Matrix3<f64>,
+        Vector3<f64>,
+        [Vector3<f64>; N],
+        [Vector3<f64>; N],
+    ) {
         let mut r = Matrix3::identity();
         let mut p = Vector3::zeros();
         let mut axes = [Vector3::zeros(); N];
@@ -155,20 +168,25 @@ impl<const N: usize> PreparedChain<N> {
             axes[i] = r.column(2).into_owned();
             origins[i] = p;
         }
-        let point = p + r * tool_position;
-        let mut jacobian = Jacobian::<N>::zeros();
-        for i in 0..N {
-            let z = axes[i];
-            let v = z.cross(&(point - origins[i]));
-            jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
-            jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
-        }
-        FkJacobian {
-            rotation: r * tool_rotation,
-            position: point,
-            jacobian,
-        }
+        (r, p, axes, origins)
     }
+}
+
+/// Eq. 5 in frame 0: column i = [z_i × (point − o_i); z_i].
+#[inline(always)]
+fn columns<const N: usize>(
+    point: &Vector3<f64>,
+    axes: &[Vector3<f64>; N],
+    origins: &[Vector3<f64>; N],
+) -> Jacobian<N> {
+    let mut jacobian = Jacobian::<N>::zeros();
+    for i in 0..N {
+        let z = axes[i];
+        let v = z.cross(&(point - origins[i]));
+        jacobian.fixed_view_mut::<3, 1>(0, i).copy_from(&v);
+        jacobian.fixed_view_mut::<3, 1>(3, i).copy_from(&z);
+    }
+    jacobian
 }
 
 impl<const N: usize> Chain<N> {
