@@ -71,6 +71,8 @@ pub fn rotate_jacobian<const N: usize>(k_from_0: &Matrix3<f64>, j: &Jacobian<N>)
 /// per-cycle evaluation only pays for the joint angles.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PreparedChain<const N: usize> {
+    /// The chain the cache was built from. Read it freely; to change it,
+    /// build a new `PreparedChain` (the cached α trigonometry would go stale).
     pub chain: Chain<N>,
     sin_alpha: [f64; N],
     cos_alpha: [f64; N],
