@@ -6,6 +6,15 @@
 //! Pure math over nalgebra fixed-size types: no I/O, no iceoryx2, no heap in
 //! the per-sample path. The sim uses [`Jr3Calibration::wrench_to_counts`] to
 //! produce raw counts; the reader uses the same calibration the other way.
+//!
+//! Conventions, each documented where it is implemented:
+//! - counts ↔ load: [`calibration`] (16384 counts = full scale by default);
+//! - the sensor reads the *load* (tool side on sensor); every reported
+//!   wrench is the one the slave exerts ON the environment: [`frames`];
+//! - payload weight with a general centre of mass: [`gravity`];
+//! - the order of the per-sample chain, and why the bias is subtracted after
+//!   the (linear, unit-DC-gain) filter: [`pipeline`];
+//! - status bits (aligned with `reflex_msgs::Wrench::STATUS_*`): [`status`].
 
 pub mod calibration;
 pub mod config;
