@@ -1,0 +1,1 @@
+//! reflex-jr3-reader (being built).

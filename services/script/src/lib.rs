@@ -1,0 +1,1 @@
+//! reflex-script (being built).
