@@ -18,7 +18,7 @@
 //! in B axes becomes f_A = R f_B, n_A = R n_B + p × f_A about A's origin
 //! ([`reflex_kinematics::pose::transform_wrench`]).
 
-use nalgebra::{Isometry3, Vector6};
+use nalgebra::{Isometry3, UnitQuaternion, Vector6};
 use reflex_kinematics::ArmSpec;
 use reflex_kinematics::pose::{rotate_6, transform_wrench};
 
@@ -84,5 +84,10 @@ impl Jr3Frames {
     /// ᵂT_S for the current ᶜT_M.
     pub fn world_from_s(&self, crf_from_mrf: &Isometry3<f64>) -> Isometry3<f64> {
         self.world_from_crf * crf_from_mrf * self.mrf_from_s
+    }
+
+    /// ᵂR_S for the current ᶜT_M (all that gravity needs).
+    pub fn world_from_s_rotation(&self, crf_from_mrf: &Isometry3<f64>) -> UnitQuaternion<f64> {
+        self.world_from_crf.rotation * crf_from_mrf.rotation * self.mrf_from_s.rotation
     }
 }

@@ -149,8 +149,8 @@ impl Jr3Pipeline {
         }
 
         let load_s = self.calibration.counts_to_wrench(&sample.counts);
-        let world_from_s = self.frames.world_from_s(crf_from_mrf);
-        let gravity_load_s = self.payload.gravity_load_in_s(&world_from_s.rotation);
+        let world_from_s = self.frames.world_from_s_rotation(crf_from_mrf);
+        let gravity_load_s = self.payload.gravity_load_in_s(&world_from_s);
         let compensated = load_s - gravity_load_s;
         // Inputs are finite and bounded, so this holds unless a pose is so
         // large that products overflow; checked before any state changes.

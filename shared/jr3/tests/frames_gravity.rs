@@ -199,3 +199,12 @@ fn tare_removes_a_constant_bias_exactly() {
     t.reset();
     assert!(!t.is_tared() && *t.bias() == Vector6::zeros());
 }
+
+#[test]
+fn world_orientation_of_s_matches_the_full_composition() {
+    let f = common::frames();
+    let crf_from_mrf = pose([0.3, -0.2, 0.4], [0.3, -1.1, 2.0]);
+    let full = f.world_from_s(&crf_from_mrf);
+    let r = f.world_from_s_rotation(&crf_from_mrf);
+    assert!(full.rotation.angle_to(&r) < 1e-12);
+}
