@@ -1,0 +1,332 @@
+//! The supervisor process: feeds the pure core with what happens (children
+//! reaped, heartbeats, dead nodes, teleop input, CLI requests, signals) and
+//! carries out its actions.
+
+use std::collections::HashMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+use reflex_runtime::config::{ClockMode, Invocation, ServiceKind, SystemConfig};
+use reflex_runtime::node::SystemNode;
+
+use crate::control::{ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive};
+use crate::core::{Action, Event, HealthReport, Reply, RunOutcome, ShutdownCause, SupervisorCore};
+use crate::ipc::Channels;
+use crate::process::{Children, LaunchSpec};
+
+/// Loop period: heartbeats, requests and reaping are looked at this often.
+const LOOP_PERIOD: Duration = Duration::from_millis(5);
+
+/// Everything one run needs.
+pub struct RunOptions {
+    pub config: SystemConfig,
+    /// Which of `config.services` take part (e.g. the logger not with `--no-record`).
+    pub enabled: Vec<bool>,
+    /// Effective clock mode (CLI > scenario > config).
+    pub clock: ClockMode,
+    pub scenario: Option<PathBuf>,
+    pub duration: Option<Duration>,
+    /// MCAP path handed to the logger.
+    pub record: Option<PathBuf>,
+    /// Names `<run_dir>/<run_id>/`.
+    pub run_id: String,
+    /// The `reflex` executable (built-in services run as `reflex service NAME`).
+    pub self_exe: PathBuf,
+    /// Called once when every service is healthy.
+    pub on_ready: Option<Box<dyn FnOnce()>>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    #[error(
+        "another supervisor{} is already running on system prefix \"{prefix}\"; stop it with `reflex down` or use another prefix",
+        pid.map(|p| format!(" (pid {p})")).unwrap_or_default()
+    )]
+    AnotherSupervisor { prefix: String, pid: Option<u32> },
+    #[error("{0}")]
+    Setup(String),
+}
+
+/// The command line of service `i` of the run: `reflex service BUILTIN <invocation>
+/// [-- args]` or `EXE args <invocation>`.
+pub fn launch_spec(opts: &RunOptions, i: usize) -> LaunchSpec {
+    let cfg = &opts.config;
+    let s = &cfg.services[i];
+    let mut inv = Invocation::new(s.name.clone(), cfg.path.clone());
+    inv.clock = Some(opts.clock);
+    inv.run_dir = Some(cfg.run_dir.join(&opts.run_id));
+    inv.scenario = opts.scenario.clone();
+    let (program, args) = match &s.kind {
+        ServiceKind::Builtin(builtin) => {
+            if builtin == "logger" {
+                inv.record = opts.record.clone();
+            }
+            let mut a = vec!["service".to_string(), builtin.clone()];
+            a.extend(inv.to_args());
+            a.extend(s.args.iter().cloned());
+            (opts.self_exe.clone(), a)
+        }
+        ServiceKind::External(exe) => {
+            let mut a = s.args.clone();
+            a.extend(inv.to_args());
+            (exe.clone(), a)
+        }
+    };
+    LaunchSpec {
+        program,
+        args,
+        env: Vec::new(),
+        stderr_log: None,
+    }
+}
+
+/// Run the system until the duration ends, a signal, or `reflex down`.
+pub fn run(mut opts: RunOptions) -> Result<RunOutcome, RunError> {
+    let cfg = opts.config.clone();
+    if let Some(pid) = supervisor_alive(&cfg).map_err(RunError::Setup)? {
+        return Err(RunError::AnotherSupervisor {
+            prefix: cfg.prefix.clone(),
+            pid: Some(pid),
+        });
+    }
+    reflex_runtime::stop::install_signal_handlers()
+        .map_err(|e| RunError::Setup(format!("cannot install signal handlers: {e}")))?;
+    let ctx = crate::ipc::context(&cfg, opts.clock);
+    // Creating the node also removes the stale resources of dead nodes of this prefix.
+    let node = SystemNode::new(&ctx, SUPERVISOR_NODE.trim_start_matches("reflex-"))
+        .map_err(|e| RunError::Setup(e.to_string()))?;
+    let control = control_service(node.iceoryx()).map_err(RunError::Setup)?;
+    let server = control.server_builder().create().map_err(|e| {
+        // max_servers is 1: a second server means a second supervisor (started at the same time).
+        tracing::debug!(error = ?e, "server creation failed");
+        RunError::AnotherSupervisor {
+            prefix: cfg.prefix.clone(),
+            pid: None,
+        }
+    })?;
+
+    // Index in the core ↔ index in the config.
+    let members: Vec<usize> = (0..cfg.services.len())
+        .filter(|&i| opts.enabled.get(i).copied().unwrap_or(true))
+        .collect();
+    let names: Vec<String> = members
+        .iter()
+        .map(|&i| cfg.services[i].name.clone())
+        .collect();
+    let mut channels = Channels::open(&node, &names).map_err(RunError::Setup)?;
+    let started = Instant::now();
+    let mut core = SupervisorCore::from_config(&cfg, &opts.enabled, started);
+    let node_to_service: HashMap<String, usize> = names
+        .iter()
+        .enumerate()
+        .map(|(k, n)| (format!("reflex-{n}"), k))
+        .collect();
+
+    let mut children = Children::default();
+    let mut pending = HashMap::new();
+    let mut next_request: u64 = 0;
+    let mut events: Vec<Event> = Vec::new();
+    let state_period = Duration::from_secs_f64(1.0 / cfg.supervisor.state_rate_hz);
+    let scan_period = Duration::from_secs_f64(1.0 / cfg.supervisor.node_scan_hz);
+    let mut next_state = started;
+    let mut next_scan = started;
+    let mut shutdown_sent = false;
+    tracing::info!(prefix = %cfg.prefix, clock = %opts.clock, services = %names.join(", "), "supervisor up");
+
+    let outcome = loop {
+        let now = Instant::now();
+        let mut reaped = false;
+        for (pid, exit) in children.reap() {
+            reaped = true;
+            events.push(Event::Exited { pid, exit });
+        }
+        if reaped || now >= next_scan {
+            next_scan = now + scan_period;
+            scan_nodes(&cfg, &node_to_service, &mut events);
+        }
+        for (k, report) in channels.heartbeats() {
+            events.push(Event::Heartbeat { service: k, report });
+        }
+        if let Some(t) = channels.teleop() {
+            events.push(Event::Teleop(t));
+        }
+        loop {
+            match server.receive() {
+                Ok(Some(active)) => {
+                    let command = active.payload().command();
+                    match command {
+                        Some(command) => {
+                            next_request += 1;
+                            events.push(Event::Request {
+                                id: next_request,
+                                command,
+                            });
+                            pending.insert(next_request, active);
+                        }
+                        None => respond(&active, false, "unknown command code"),
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    tracing::warn!(error = ?e, "control request receive failed");
+                    break;
+                }
+            }
+        }
+        if !shutdown_sent
+            && let Some(d) = opts.duration
+            && now.duration_since(started) >= d
+            && core.is_running()
+        {
+            shutdown_sent = true;
+            events.push(Event::Shutdown(ShutdownCause::DurationElapsed));
+        }
+
+        let mut actions = core.step(now, events.drain(..));
+        let mut exit = None;
+        // Spawns are fed back at once so that pids are known before the next request.
+        while !actions.is_empty() {
+            let mut feedback = Vec::new();
+            for a in actions.drain(..) {
+                match a {
+                    Action::Spawn(k) => {
+                        let spec = launch_spec(&opts, members[k]);
+                        match children.spawn(&spec) {
+                            Ok(pid) => {
+                                tracing::info!(service = %names[k], pid, "spawned");
+                                feedback.push(Event::Spawned { service: k, pid });
+                            }
+                            Err(e) => feedback.push(Event::SpawnFailed {
+                                service: k,
+                                error: format!("{}: {e}", spec.program.display()),
+                            }),
+                        }
+                    }
+                    Action::Terminate { pid, .. } => children.signal(pid, libc::SIGTERM),
+                    Action::Kill { pid, .. } => children.signal(pid, libc::SIGKILL),
+                    Action::PublishState => {
+                        let sm = core.system();
+                        tracing::info!(state = ?sm.mode(), fault = ?sm.fault(), "system state");
+                        channels.publish_state(sm);
+                        next_state = now + state_period;
+                    }
+                    Action::Reply { id, reply } => {
+                        if let Some(active) = pending.remove(&id) {
+                            match reply {
+                                Reply::Ok(m) => respond(&active, true, &m),
+                                Reply::Err(m) => respond(&active, false, &m),
+                                Reply::Status(s) => match serde_json::to_string(&s) {
+                                    Ok(json) => respond(&active, true, &json),
+                                    Err(e) => respond(&active, false, &e.to_string()),
+                                },
+                            }
+                        }
+                    }
+                    Action::Exit(outcome) => exit = Some(outcome),
+                }
+            }
+            if feedback.is_empty() {
+                break;
+            }
+            actions = core.step(now, feedback);
+        }
+        if let Some(o) = exit {
+            break o;
+        }
+        if core.is_running()
+            && let Some(ready) = opts.on_ready.take()
+        {
+            ready();
+        }
+        if now >= next_state {
+            channels.publish_state(core.system());
+            next_state = now + state_period;
+        }
+        std::thread::sleep(LOOP_PERIOD);
+        if reflex_runtime::stop::requested() && !shutdown_sent {
+            // SIGINT / SIGTERM: stop the services in order.
+            shutdown_sent = true;
+            events.push(Event::Shutdown(ShutdownCause::Signal));
+        }
+    };
+    channels.publish_state(core.system());
+    // Children of an earlier instance cannot outlive the run.
+    children.kill_all();
+    tracing::info!(?outcome, "supervisor done");
+    Ok(outcome)
+}
+
+type ActiveRequest = iceoryx2::active_request::ActiveRequest<
+    ipc::Service,
+    crate::control::ControlRequest,
+    (),
+    ControlResponse,
+    (),
+>;
+
+fn respond(active: &ActiveRequest, ok: bool, text: &str) {
+    let sent = active.loan_uninit().map(|r| {
+        let mut r = r.write_payload(ControlResponse::default());
+        let p = r.payload_mut();
+        p.ok = ok;
+        if !p.text.set(text) {
+            tracing::warn!("response truncated to {} bytes", p.text.len());
+        }
+        r.send()
+    });
+    if !matches!(sent, Ok(Ok(()))) {
+        tracing::warn!("could not send a control response (the client left?)");
+    }
+}
+
+/// Find dead nodes of this prefix: report our services' and clean up every one.
+fn scan_nodes(
+    cfg: &SystemConfig,
+    node_to_service: &HashMap<String, usize>,
+    events: &mut Vec<Event>,
+) {
+    let mut dead = Vec::new();
+    let listed = Node::<ipc::Service>::list(cfg.iceoryx2(), |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    if let Err(e) = listed {
+        tracing::warn!(error = ?e, "node list failed");
+        return;
+    }
+    for view in dead {
+        if let Some(d) = view.details() {
+            let name = d.name().as_str().to_string();
+            let pid = d.process_id().value() as u32;
+            if let Some(&k) = node_to_service.get(&name) {
+                events.push(Event::NodeDead { service: k, pid });
+            }
+            tracing::info!(node = %name, pid, "removing stale resources of a dead node");
+        }
+        if let Err(e) = view.try_remove_stale_resources() {
+            tracing::warn!(error = ?e, "stale resource cleanup failed");
+        }
+    }
+}
+
+/// Heartbeat content the core uses.
+pub(crate) fn report_of(h: &reflex_msgs::Health) -> HealthReport {
+    let fault = (h.status & reflex_msgs::Health::STATUS_FAULT != 0).then(|| {
+        let t = h.last_fault.as_str();
+        if t.is_empty() {
+            "unspecified".to_string()
+        } else {
+            t.to_string()
+        }
+    });
+    HealthReport {
+        pid: h.pid,
+        cycles: h.cycles,
+        misses: h.deadline_misses,
+        fault,
+    }
+}
