@@ -1,0 +1,348 @@
+//! `reflex up`: load the config, become the supervisor (or start one detached),
+//! run until the duration ends, Ctrl-C or `reflex down`.
+
+use std::io::Read;
+use std::os::fd::{FromRawFd, OwnedFd};
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::time::Duration;
+
+use reflex_runtime::config::{
+    ClockMode, RestartMode, RestartPolicy, ScenarioHeader, ServiceConfig, ServiceKind,
+    SystemConfig, WatchdogBounds,
+};
+use reflex_supervisor::{RunError, RunOptions, RunOutcome};
+
+use crate::exit;
+
+pub const EXIT_CODES: &str = "\
+Exit codes:
+  0  the run ended without a fault
+  1  a fault was latched during the run (even if reset later)
+  2  usage or configuration error (the message names the file and key)
+  3  another supervisor is already running on this system prefix
+  4  services did not all become healthy within supervisor.startup_timeout_s
+  5  internal error (iceoryx2 or the operating system refused something)";
+
+/// Start the system: the supervisor and every configured service.
+#[derive(Debug, clap::Args)]
+#[command(after_help = EXIT_CODES)]
+pub struct UpArgs {
+    /// System configuration.
+    #[arg(long, default_value = "config/system.toml")]
+    pub config: PathBuf,
+    /// Scenario file (its `duration_s` and `clock` apply unless given here); passed to
+    /// every service.
+    #[arg(long)]
+    pub scenario: Option<PathBuf>,
+    /// Lockstep clock: the simulator is the clock (overrides config and scenario).
+    #[arg(long, conflicts_with = "realtime")]
+    pub lockstep: bool,
+    /// Realtime clock: devices set the beat (overrides config and scenario).
+    #[arg(long)]
+    pub realtime: bool,
+    /// Stop after this many seconds (default: the scenario's duration_s, else run
+    /// until Ctrl-C or `reflex down`).
+    #[arg(long, value_name = "SECS")]
+    pub duration: Option<f64>,
+    /// Record to this MCAP file (default: <run_dir>/<UTC timestamp>.mcap).
+    #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
+    pub record: Option<PathBuf>,
+    /// Run without the logger service.
+    #[arg(long)]
+    pub no_record: bool,
+    /// Return once every service is healthy, leaving the supervisor running.
+    #[arg(long)]
+    pub detach: bool,
+}
+
+/// Environment variable carrying the readiness pipe of a detached supervisor.
+const READY_FD_ENV: &str = "REFLEX_READY_FD";
+/// Environment variable carrying the run id from a detaching parent.
+const RUN_ID_ENV: &str = "REFLEX_RUN_ID";
+
+pub fn run(args: UpArgs) -> ExitCode {
+    let cfg = match SystemConfig::load(&args.config) {
+        Ok(c) => c,
+        Err(e) => return exit::config_error(&e),
+    };
+    let scenario = match &args.scenario {
+        Some(p) => match ScenarioHeader::load(p) {
+            Ok(h) => h,
+            Err(e) => return exit::config_error(&e),
+        },
+        None => ScenarioHeader::default(),
+    };
+    let duration = match args.duration.or(scenario.duration_s) {
+        Some(d) if !(d.is_finite() && d > 0.0) => {
+            eprintln!("error: --duration: expected a positive number of seconds, got {d}");
+            return ExitCode::from(exit::USAGE);
+        }
+        d => d.map(Duration::from_secs_f64),
+    };
+    let clock = if args.lockstep {
+        ClockMode::Lockstep
+    } else if args.realtime {
+        ClockMode::Realtime
+    } else {
+        scenario.clock.unwrap_or(cfg.clock)
+    };
+    // A detached supervisor gets its run id from the parent, so both name the same log.
+    let run_id = std::env::var(RUN_ID_ENV).unwrap_or_else(|_| utc_timestamp());
+    if args.detach {
+        return detach(&args, &cfg, &run_id);
+    }
+
+    let (cfg, enabled, record) = match select_services(cfg, &args, &run_id) {
+        Ok(x) => x,
+        Err(msg) => {
+            eprintln!("error: {msg}");
+            return ExitCode::from(exit::USAGE);
+        }
+    };
+    let self_exe = match std::env::current_exe() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: cannot find the reflex executable: {e}");
+            return ExitCode::from(exit::INTERNAL);
+        }
+    };
+    let ready_pipe = take_ready_pipe();
+    crate::service::init_process("supervisor", Some(&cfg.run_dir.join(&run_id)));
+    let opts = RunOptions {
+        config: cfg,
+        enabled,
+        clock,
+        scenario: args.scenario.clone(),
+        duration,
+        record,
+        run_id,
+        self_exe,
+        on_ready: ready_pipe.map(|fd| {
+            Box::new(move || {
+                let mut f = std::fs::File::from(fd);
+                // The parent only waits for this byte; if it is gone, nothing to tell.
+                let _ = std::io::Write::write_all(&mut f, &[0u8]);
+            }) as Box<dyn FnOnce()>
+        }),
+    };
+    match reflex_supervisor::run(opts) {
+        Ok(RunOutcome::Clean) => ExitCode::SUCCESS,
+        Ok(outcome) => ExitCode::from(outcome as u8),
+        Err(e @ RunError::AnotherSupervisor { .. }) => {
+            eprintln!("error: {e}");
+            ExitCode::from(exit::ANOTHER_SUPERVISOR)
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(exit::INTERNAL)
+        }
+    }
+}
+
+/// The services of this run: all configured ones, plus a logger unless `--no-record`.
+/// Returns the config (with a default logger added when it had none), which services
+/// run, and the recording path.
+fn select_services(
+    mut cfg: SystemConfig,
+    args: &UpArgs,
+    run_id: &str,
+) -> Result<(SystemConfig, Vec<bool>, Option<PathBuf>), String> {
+    let is_logger = |s: &ServiceConfig| s.kind == ServiceKind::Builtin("logger".into());
+    if args.no_record {
+        let enabled = cfg.services.iter().map(|s| !is_logger(s)).collect();
+        return Ok((cfg, enabled, None));
+    }
+    let record = args
+        .record
+        .clone()
+        .unwrap_or_else(|| cfg.run_dir.join(format!("{run_id}.mcap")));
+    if !cfg.services.iter().any(is_logger) {
+        if cfg.service("logger").is_some() {
+            return Err(format!(
+                "{}: a service is named \"logger\" but is not the built-in logger; rename it or pass --no-record",
+                cfg.path.display()
+            ));
+        }
+        // The recorder is part of every recorded run, configured or not.
+        cfg.services.push(ServiceConfig {
+            name: "logger".into(),
+            kind: ServiceKind::Builtin("logger".into()),
+            args: Vec::new(),
+            core: None,
+            rate_hz: cfg.rate_hz,
+            divider: 1,
+            restart: RestartPolicy {
+                mode: RestartMode::Never,
+                max_restarts: 0,
+                backoff: Duration::from_millis(500),
+                backoff_max: Duration::from_secs(5),
+            },
+            watchdog: WatchdogBounds {
+                heartbeat_timeout: Duration::from_secs(1),
+                trigger_timeout: None,
+            },
+            depends_on: Vec::new(),
+        });
+        // First to start, last to stop: it sees every sample of the run.
+        let idx = cfg.services.len() - 1;
+        cfg.start_order.insert(0, idx);
+    }
+    let enabled = vec![true; cfg.services.len()];
+    Ok((cfg, enabled, Some(record)))
+}
+
+/// `--detach`: start this command again without `--detach` in its own session and
+/// wait until it reports every service healthy (or exits).
+fn detach(args: &UpArgs, cfg: &SystemConfig, run_id: &str) -> ExitCode {
+    let log_path = cfg.run_dir.join(run_id).join("supervisor.stderr");
+    let log = match log_path
+        .parent()
+        .map(std::fs::create_dir_all)
+        .unwrap_or(Ok(()))
+        .and_then(|()| std::fs::File::create(&log_path))
+    {
+        Ok(f) => f,
+        Err(e) => {
+            eprintln!("error: cannot create {}: {e}", log_path.display());
+            return ExitCode::from(exit::INTERNAL);
+        }
+    };
+    let mut fds = [0 as libc::c_int; 2];
+    // SAFETY: pipe2 writes two descriptors into `fds`.
+    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
+        eprintln!("error: pipe: {}", std::io::Error::last_os_error());
+        return ExitCode::from(exit::INTERNAL);
+    }
+    // SAFETY: both descriptors were just created and are owned here.
+    let (read_end, write_end) =
+        unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    let exe = match std::env::current_exe() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: cannot find the reflex executable: {e}");
+            return ExitCode::from(exit::INTERNAL);
+        }
+    };
+    let child_args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| a != "--detach")
+        .collect();
+    let write_raw = std::os::fd::AsRawFd::as_raw_fd(&write_end);
+    let mut cmd = std::process::Command::new(exe);
+    cmd.args(&child_args)
+        .env(READY_FD_ENV, write_raw.to_string())
+        .env(RUN_ID_ENV, run_id)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        // Not our stderr: a caller reading it to the end must not wait for the supervisor.
+        .stderr(log);
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
+            if libc::setsid() < 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // Keep the write end across exec (it was created close-on-exec).
+            if libc::fcntl(write_raw, libc::F_SETFD, 0) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        });
+    }
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("error: cannot start the supervisor: {e}");
+            return ExitCode::from(exit::INTERNAL);
+        }
+    };
+    drop(write_end);
+    let mut byte = [0u8; 1];
+    let mut reader = std::fs::File::from(read_end);
+    match reader.read(&mut byte) {
+        Ok(1) => {
+            println!(
+                "supervisor running (pid {}), log {}; stop it with `reflex down --config {}`",
+                child.id(),
+                log_path.display(),
+                args.config.display()
+            );
+            ExitCode::SUCCESS
+        }
+        _ => {
+            // The supervisor ended before everything was healthy: report its code.
+            match child.wait() {
+                Ok(status) => ExitCode::from(status.code().unwrap_or(exit::INTERNAL as i32) as u8),
+                Err(e) => {
+                    eprintln!("error: waiting for the supervisor: {e}");
+                    ExitCode::from(exit::INTERNAL)
+                }
+            }
+        }
+    }
+}
+
+fn take_ready_pipe() -> Option<OwnedFd> {
+    let fd: libc::c_int = std::env::var(READY_FD_ENV).ok()?.parse().ok()?;
+    // SAFETY: called before the supervisor starts any thread, so no other thread
+    // reads the environment concurrently.
+    unsafe {
+        std::env::remove_var(READY_FD_ENV);
+        std::env::remove_var(RUN_ID_ENV);
+    }
+    // Only adopt a descriptor that is open.
+    // SAFETY: F_GETFD has no memory effects.
+    if unsafe { libc::fcntl(fd, libc::F_GETFD) } < 0 {
+        return None;
+    }
+    // SAFETY: the detaching parent passed us this descriptor for our sole use.
+    let owned = unsafe { OwnedFd::from_raw_fd(fd) };
+    // Not inherited by the services.
+    // SAFETY: F_SETFD on a descriptor we own.
+    unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
+    Some(owned)
+}
+
+/// `20261214T093015Z` for the current UTC time.
+pub fn utc_timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = ((secs / 86_400) as i64, secs % 86_400);
+    let (y, m, d) = civil_from_days(days);
+    format!(
+        "{y:04}{m:02}{d:02}T{:02}{:02}{:02}Z",
+        rem / 3600,
+        (rem / 60) % 60,
+        rem % 60
+    )
+}
+
+/// Days since 1970-01-01 → (year, month, day), proleptic Gregorian (H. Hinnant's algorithm).
+fn civil_from_days(z: i64) -> (i64, u32, u32) {
+    let z = z + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let y = yoe + era * 400;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (if m <= 2 { y + 1 } else { y }, m, d)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::civil_from_days;
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(civil_from_days(0), (1970, 1, 1));
+        assert_eq!(civil_from_days(11_016), (2000, 2, 29));
+        // 2026-12-14
+        assert_eq!(civil_from_days(20_801), (2026, 12, 14));
+    }
+}
