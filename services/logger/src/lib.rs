@@ -1,1 +1,147 @@
-//! reflex-logger (being built).
+//! reflex-logger: the flight recorder of DESIGN §8.
+//!
+//! Every registry channel is written to one MCAP file per run with a
+//! `reflex_msgs/msg/<Type>` schema (topic `/a/b/c` for channel `a/b/c`),
+//! beside standard ROS 2 views that any Foxglove or ROS 2 user reads without
+//! our schemas (joint states, poses, wrenches, twist, `/tf`) and
+//! `/system/events`. Bodies are CDR (little-endian, with the encapsulation
+//! header `00 01 00 00`), schemas `ros2msg`, chunks zstd and ended at least
+//! every 100 ms; `publish_time` is the sample's `stamp_ns`, `log_time` the
+//! receive time (CLOCK_REALTIME, ns since the Unix epoch).
+//!
+//! Entry point for `reflex service logger`: [`run`] with [`LoggerArgs`]
+//! (a `clap::Args`, so the CLI can flatten it into its subcommand).
+
+pub mod cdr;
+pub mod events;
+pub mod inputs;
+pub mod msgdef;
+pub mod recorder;
+pub mod records;
+pub mod ros2;
+pub mod service;
+pub mod tf;
+pub mod views;
+
+pub use service::{Logger, LoggerError, RecordingPlan, RecordingSummary};
+
+use reflex_kinematics::arm::ArmSpec;
+use reflex_runtime::config::{ClockMode, SystemConfig};
+use reflex_runtime::node::{Clock, SystemContext};
+use std::path::{Path, PathBuf};
+
+/// Command line of `reflex service logger`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct LoggerArgs {
+    /// The system configuration (prefix, clock, instances, services).
+    #[arg(long, value_name = "FILE")]
+    pub config: PathBuf,
+    /// Scenario of the run; only noted in the recording's metadata.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Output file; default `<run_dir>/<UTC timestamp>.mcap`.
+    #[arg(long, value_name = "FILE")]
+    pub record: Option<PathBuf>,
+    /// Directory of the arm files (`<slave>.toml`, `<master>.toml`) used for
+    /// `/tf`; default `arms/` beside the config file. A missing file leaves
+    /// that arm's frames out of `/tf` (with a warning).
+    #[arg(long, value_name = "DIR")]
+    pub arms: Option<PathBuf>,
+    /// This logger's service name (node `reflex-<name>`, heartbeat
+    /// `system/health/<name>`).
+    #[arg(long, default_value = "logger")]
+    pub name: String,
+}
+
+/// The system context every node of the configured system uses.
+pub fn context_from_config(cfg: &SystemConfig) -> SystemContext {
+    SystemContext {
+        prefix: cfg.prefix.clone(),
+        clock: match cfg.clock {
+            ClockMode::Lockstep => Clock::Lockstep,
+            ClockMode::Realtime => Clock::Realtime,
+        },
+        instances: reflex_msgs::Instances {
+            master: cfg.instances.master.clone(),
+            slave: cfg.instances.slave.clone(),
+        },
+        tick_rate_hz: cfg.rate_hz,
+        iceoryx2: Some(cfg.iceoryx2().clone()),
+    }
+}
+
+/// Loads `<dir>/<instance>.toml` if it exists.
+fn load_arm(dir: &Path, instance: &str) -> Result<Option<ArmSpec>, LoggerError> {
+    let path = dir.join(format!("{instance}.toml"));
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            tracing::warn!(path = %path.display(), "no arm file: its frames are left out of /tf");
+            return Ok(None);
+        }
+        Err(e) => {
+            return Err(LoggerError::Setup(format!(
+                "{}: cannot read arm file: {e}",
+                path.display()
+            )));
+        }
+    };
+    ArmSpec::from_toml_str(&text, &path.display().to_string())
+        .map(Some)
+        .map_err(|e| LoggerError::Setup(e.to_string()))
+}
+
+/// The plan `reflex service logger` records with.
+pub fn plan_from_args(args: &LoggerArgs) -> Result<RecordingPlan, LoggerError> {
+    let cfg = SystemConfig::load(&args.config).map_err(|e| LoggerError::Setup(e.to_string()))?;
+    let context = context_from_config(&cfg);
+    let path = match &args.record {
+        Some(p) => p.clone(),
+        None => recorder::default_path(&cfg.run_dir, unix_ns()),
+    };
+    let mut plan = RecordingPlan::new(context, &args.name, path);
+    plan.services = cfg.services.iter().map(|s| s.name.clone()).collect();
+    // The supervisor heartbeats too, but is not one of the configured services.
+    if !plan.services.iter().any(|s| s == "supervisor") {
+        plan.services.push("supervisor".to_string());
+    }
+    let arms_dir = match &args.arms {
+        Some(d) => d.clone(),
+        None => args.config.parent().unwrap_or(Path::new(".")).join("arms"),
+    };
+    plan.slave_arm = load_arm(&arms_dir, &cfg.instances.slave)?;
+    plan.master_arm = load_arm(&arms_dir, &cfg.instances.master)?;
+    let meta = &mut plan.metadata;
+    meta.insert("config".into(), args.config.display().to_string());
+    if let Some(s) = &args.scenario {
+        meta.insert("scenario".into(), s.display().to_string());
+    }
+    meta.insert("prefix".into(), cfg.prefix.clone());
+    meta.insert("clock".into(), cfg.clock.as_str().into());
+    meta.insert("rate_hz".into(), cfg.rate_hz.to_string());
+    meta.insert("master".into(), cfg.instances.master.clone());
+    meta.insert("slave".into(), cfg.instances.slave.clone());
+    Ok(plan)
+}
+
+fn unix_ns() -> u128 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos())
+}
+
+/// `reflex service logger`: records until SIGINT/SIGTERM, then writes the
+/// summary and index and returns. A SIGKILL leaves the file readable up to
+/// its last chunk (at most ~100 ms of data lost). Tracing must already be
+/// initialised by the caller.
+pub fn run(args: LoggerArgs) -> Result<RecordingSummary, LoggerError> {
+    let plan = plan_from_args(&args)?;
+    reflex_runtime::stop::install_signal_handlers()
+        .map_err(|e| LoggerError::Setup(format!("cannot install SIGINT/SIGTERM handlers: {e}")))?;
+    let mut logger = Logger::new(plan)?;
+    let result = logger.run_until(reflex_runtime::stop::requested);
+    // Finish the file whatever happened: what was recorded stays readable.
+    let summary = logger.finish();
+    result?;
+    summary
+}

@@ -1,0 +1,295 @@
+//! One subscriber per recorded channel, and what each sample type adds to
+//! the recording beside its own topic (the standard views, `/tf`, events).
+
+use crate::events::EventTracker;
+use crate::recorder::{RecordError, Recorder, TopicId};
+use crate::records::{Rec, Recordable};
+use crate::tf::TfTree;
+use crate::views::{MasterViews, SlaveViews};
+use reflex_msgs::{
+    FreflexIo, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample, SimTruth,
+    SlaveState, SystemState, TeleopCommand, Wrench,
+};
+use reflex_runtime::channel::{ChannelError, Subscriber};
+use serde::Serialize;
+use std::time::{Duration, Instant};
+
+/// Topics of the derived views (DESIGN §8 table).
+#[derive(Debug, Clone, Copy)]
+pub struct ViewTopics {
+    pub slave_joint_states: TopicId,
+    pub slave_mrf_pose: TopicId,
+    pub slave_wrench_crf: TopicId,
+    pub master_joint_states: TopicId,
+    pub master_grip_pose: TopicId,
+    pub teleop_twist: TopicId,
+    pub sim_contact_wrench: TopicId,
+    pub sim_hand_wrench: TopicId,
+    pub tf: TopicId,
+    pub events: TopicId,
+}
+
+/// Everything a sample may write into.
+pub struct Sink {
+    pub recorder: Recorder,
+    pub topics: ViewTopics,
+    pub slave: SlaveViews,
+    pub master: MasterViews,
+    pub tf: TfTree,
+    pub events: EventTracker,
+    /// Receive time of the sample being handled (CLOCK_REALTIME, ns).
+    pub log_time: u64,
+    pub now: Instant,
+}
+
+/// Receive time as MCAP readers expect it: ns since the Unix epoch.
+pub fn realtime_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid out-pointer; CLOCK_REALTIME always exists on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_REALTIME, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+impl Sink {
+    fn view<M: Serialize + ?Sized>(
+        recorder: &mut Recorder,
+        topic: TopicId,
+        stamp_ns: u64,
+        log_time: u64,
+        now: Instant,
+        msg: &M,
+    ) -> Result<(), RecordError> {
+        recorder.write(topic, stamp_ns, log_time, msg, now)
+    }
+}
+
+/// What a sample type contributes beyond its own topic.
+pub trait Derive: Sample + Recordable {
+    /// `index` and `source` identify the channel (the service of a health channel).
+    fn derive(&self, _sink: &mut Sink, _index: usize, _source: &str) -> Result<(), RecordError> {
+        Ok(())
+    }
+}
+
+impl Derive for FreflexIo {}
+impl Derive for MotorCommand {}
+impl Derive for Jr3Raw {}
+
+impl Derive for SlaveState {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        let (t, lt, now, stamp) = (sink.topics, sink.log_time, sink.now, self.header.stamp_ns);
+        let r = &mut sink.recorder;
+        Sink::view(
+            r,
+            t.slave_joint_states,
+            stamp,
+            lt,
+            now,
+            sink.slave.joint_states(self),
+        )?;
+        Sink::view(
+            r,
+            t.slave_mrf_pose,
+            stamp,
+            lt,
+            now,
+            sink.slave.mrf_pose(self),
+        )?;
+        if let Some(tf) = sink.tf.slave_q(&self.q, stamp) {
+            Sink::view(r, t.tf, stamp, lt, now, &tf)?;
+        }
+        Ok(())
+    }
+}
+
+impl Derive for Wrench {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        let msg = sink.slave.wrench_crf(self);
+        let t = sink.topics.slave_wrench_crf;
+        Sink::view(
+            &mut sink.recorder,
+            t,
+            self.header.stamp_ns,
+            sink.log_time,
+            sink.now,
+            msg,
+        )
+    }
+}
+
+impl Derive for MasterState {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        let (t, lt, now, stamp) = (sink.topics, sink.log_time, sink.now, self.header.stamp_ns);
+        let r = &mut sink.recorder;
+        Sink::view(
+            r,
+            t.master_joint_states,
+            stamp,
+            lt,
+            now,
+            sink.master.joint_states(self),
+        )?;
+        Sink::view(
+            r,
+            t.master_grip_pose,
+            stamp,
+            lt,
+            now,
+            sink.master.grip_pose(self),
+        )?;
+        if let Some(tf) = sink.tf.master_q(&self.q, stamp) {
+            Sink::view(r, t.tf, stamp, lt, now, &tf)?;
+        }
+        Ok(())
+    }
+}
+
+impl Derive for MasterTorque {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        sink.master.note_torque(self);
+        Ok(())
+    }
+}
+
+impl Derive for TeleopCommand {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        let msg = sink.slave.twist(self);
+        let t = sink.topics.teleop_twist;
+        Sink::view(
+            &mut sink.recorder,
+            t,
+            self.header.stamp_ns,
+            sink.log_time,
+            sink.now,
+            msg,
+        )
+    }
+}
+
+impl Derive for SimTruth {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        let (t, lt, now, stamp) = (sink.topics, sink.log_time, sink.now, self.header.stamp_ns);
+        let r = &mut sink.recorder;
+        Sink::view(
+            r,
+            t.sim_contact_wrench,
+            stamp,
+            lt,
+            now,
+            sink.slave.contact_wrench(self),
+        )?;
+        Sink::view(
+            r,
+            t.sim_hand_wrench,
+            stamp,
+            lt,
+            now,
+            sink.slave.hand_wrench(self),
+        )
+    }
+}
+
+impl Derive for SystemState {
+    fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
+        if let Some(event) = sink.events.system_state(self) {
+            tracing::info!(
+                kind = %event.kind, from = %event.previous_state, to = %event.state,
+                reason = %event.reason, "system event"
+            );
+            let t = sink.topics.events;
+            sink.recorder
+                .write(t, self.header.stamp_ns, sink.log_time, &event, sink.now)?;
+        }
+        Ok(())
+    }
+}
+
+impl Derive for Health {
+    fn derive(&self, sink: &mut Sink, index: usize, source: &str) -> Result<(), RecordError> {
+        if let Some(event) = sink.events.health(index, source, self) {
+            tracing::info!(service = %source, reason = %event.reason, "service fault recorded");
+            let t = sink.topics.events;
+            sink.recorder
+                .write(t, self.header.stamp_ns, sink.log_time, &event, sink.now)?;
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum InputError {
+    #[error(transparent)]
+    Channel(#[from] ChannelError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+}
+
+/// A recorded channel, type-erased so the logger can hold them all in one list.
+pub trait Input {
+    fn channel(&self) -> &str;
+    /// Records up to `max` available samples; returns how many.
+    fn drain(&mut self, sink: &mut Sink, max: usize) -> Result<usize, InputError>;
+    /// Sleeps until this channel's publisher notifies, or `timeout`.
+    fn wait(&mut self, timeout: Duration) -> Result<bool, ChannelError>;
+    fn lost_samples(&self) -> u64;
+    fn received(&self) -> u64;
+}
+
+pub struct TypedInput<T: Derive> {
+    subscriber: Subscriber<T>,
+    topic: TopicId,
+    index: usize,
+    /// Service name of a health channel (else empty).
+    source: String,
+}
+
+impl<T: Derive> TypedInput<T> {
+    pub fn new(subscriber: Subscriber<T>, topic: TopicId, index: usize, source: &str) -> Self {
+        TypedInput {
+            subscriber,
+            topic,
+            index,
+            source: source.to_string(),
+        }
+    }
+}
+
+impl<T: Derive> Input for TypedInput<T>
+where
+    for<'a> Rec<'a, T>: Serialize,
+{
+    fn channel(&self) -> &str {
+        self.subscriber.channel()
+    }
+
+    fn drain(&mut self, sink: &mut Sink, max: usize) -> Result<usize, InputError> {
+        let mut n = 0;
+        while n < max {
+            let Some(sample) = self.subscriber.try_recv()? else {
+                break;
+            };
+            sink.log_time = realtime_ns();
+            let stamp = sample.header().stamp_ns;
+            sink.recorder
+                .write(self.topic, stamp, sink.log_time, &Rec(&sample), sink.now)?;
+            sample.derive(sink, self.index, &self.source)?;
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> Result<bool, ChannelError> {
+        self.subscriber.wait(timeout)
+    }
+
+    fn lost_samples(&self) -> u64 {
+        self.subscriber.lost_samples()
+    }
+
+    fn received(&self) -> u64 {
+        self.subscriber.received()
+    }
+}

@@ -1,0 +1,279 @@
+//! `reflex_msgs/msg/<Type>` encodings of the registry sample types.
+//!
+//! The sample structs live in `reflex-msgs` and carry no serde impls, so
+//! [`Rec`] gives each one a `Serialize` impl here. Every impl destructures
+//! its struct exhaustively: a field added to or removed from a sample type
+//! stops this crate compiling until the recording follows it, so the
+//! recorded schema always mirrors the struct field by field, by name.
+//! The schema text and the CDR body both come from this one impl.
+
+use crate::msgdef::{self, MsgDefError};
+use reflex_msgs::{
+    FixedText, FreflexIo, Header, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, Pose,
+    SimTruth, SlaveState, SystemState, TeleopCommand, Twist, Wrench, Wrench6,
+};
+use serde::ser::{Serialize, SerializeStruct, Serializer};
+
+/// ROS package of our own schemas.
+pub const PACKAGE: &str = "reflex_msgs";
+
+/// A borrowed sample seen through its recorded encoding.
+#[derive(Clone, Copy)]
+pub struct Rec<'a, T>(pub &'a T);
+
+/// A sample type that the logger can record under its own schema.
+pub trait Recordable: Sized + Default {
+    /// The MCAP schema name, `reflex_msgs/msg/<Type>`.
+    const SCHEMA_NAME: &'static str;
+    fn rec(&self) -> Rec<'_, Self> {
+        Rec(self)
+    }
+}
+
+/// ros2msg schema text of a recordable type.
+pub fn schema_text<T: Recordable>() -> Result<String, MsgDefError>
+where
+    for<'a> Rec<'a, T>: Serialize,
+{
+    msgdef::definition_text(PACKAGE, &Rec(&T::default()))
+}
+
+impl<const N: usize> Serialize for Rec<'_, FixedText<N>> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.0.as_str())
+    }
+}
+
+macro_rules! count {
+    () => { 0usize };
+    ($head:ident $($tail:ident)*) => { 1usize + count!($($tail)*) };
+}
+
+/// `record!(Type { plain_field, nested: rec, ... })`: `rec` marks a field whose
+/// type is itself a `Rec`-encoded struct or text; other fields are serde
+/// primitives or arrays of them.
+macro_rules! record {
+    ($ty:ident { $($field:ident $(: $wrap:ident)?),* $(,)? }) => {
+        impl Serialize for Rec<'_, $ty> {
+            fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+                // Exhaustive on purpose (see the module doc).
+                let $ty { $($field),* } = self.0;
+                let mut st = s.serialize_struct(stringify!($ty), count!($($field)*))?;
+                $( record!(@field st, $field $(, $wrap)?); )*
+                st.end()
+            }
+        }
+    };
+    (@field $st:ident, $field:ident) => {
+        $st.serialize_field(stringify!($field), $field)?
+    };
+    (@field $st:ident, $field:ident, rec) => {
+        $st.serialize_field(stringify!($field), &Rec($field))?
+    };
+}
+
+macro_rules! recordable {
+    ($($ty:ident),* $(,)?) => {
+        $(impl Recordable for $ty {
+            const SCHEMA_NAME: &'static str = concat!("reflex_msgs/msg/", stringify!($ty));
+        })*
+    };
+}
+
+record!(Header {
+    seq,
+    tick,
+    stamp_ns,
+    source_stamp_ns
+});
+record!(Pose {
+    position,
+    orientation
+});
+record!(Twist { linear, angular });
+record!(Wrench6 { force, torque });
+record!(FreflexIo {
+    header: rec,
+    motor_angle,
+    deadman,
+    index,
+    reflect,
+});
+record!(MotorCommand {
+    header: rec,
+    torque,
+    enable
+});
+record!(Jr3Raw {
+    header: rec,
+    counts,
+    status
+});
+record!(MasterState {
+    header: rec,
+    q,
+    qd,
+    grip_pose: rec,
+    reference_pose: rec,
+    deadman,
+    index,
+    reflect,
+});
+record!(MasterTorque {
+    header: rec,
+    tau,
+    task,
+    gravity,
+    return_to_centre,
+    walls,
+    damping,
+    reflection_scale,
+    status,
+});
+record!(TeleopCommand {
+    header: rec,
+    mode,
+    twist: rec,
+    pose: rec,
+    deadman,
+    valid,
+});
+record!(Wrench {
+    header: rec,
+    s: rec,
+    mrf: rec,
+    crf: rec,
+    status,
+});
+record!(SlaveState {
+    header: rec,
+    q,
+    qd,
+    q_cmd,
+    qd_cmd,
+    mrf_pose: rec,
+    xdot_rate: rec,
+    xdot_pose: rec,
+    xdot_force: rec,
+    xdot_total: rec,
+    condition_number,
+    speed_scale,
+    solver,
+    status,
+    crc_errors,
+    framing_errors,
+    sequence_errors,
+});
+record!(SystemState {
+    header: rec,
+    state,
+    deadman,
+    transition,
+    fault_reason: rec,
+});
+record!(Health {
+    header: rec,
+    pid,
+    status,
+    cycles,
+    deadline_misses,
+    max_cycle_ns,
+    mean_cycle_ns,
+    lost_samples,
+    service: rec,
+    last_fault: rec,
+});
+record!(SimTruth {
+    header: rec,
+    contact_wrench_crf: rec,
+    hand_wrench: rec,
+    merlin_q,
+    merlin_qd,
+    freflex_q,
+    freflex_qd,
+    mrf_pose: rec,
+    in_contact,
+});
+
+recordable!(
+    Header,
+    Pose,
+    Twist,
+    Wrench6,
+    FreflexIo,
+    MotorCommand,
+    Jr3Raw,
+    MasterState,
+    MasterTorque,
+    TeleopCommand,
+    Wrench,
+    SlaveState,
+    SystemState,
+    Health,
+    SimTruth,
+);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cdr::CdrBuffer;
+    use crate::msgdef::SEPARATOR;
+    use reflex_msgs::registry;
+
+    #[test]
+    fn schema_names_agree_with_the_registry() {
+        fn check<T: Recordable + reflex_msgs::Sample>() {
+            assert_eq!(T::SCHEMA_NAME, registry::spec_of::<T>().schema_name);
+        }
+        check::<FreflexIo>();
+        check::<MotorCommand>();
+        check::<Jr3Raw>();
+        check::<MasterState>();
+        check::<MasterTorque>();
+        check::<TeleopCommand>();
+        check::<Wrench>();
+        check::<SlaveState>();
+        check::<SystemState>();
+        check::<Health>();
+        check::<SimTruth>();
+    }
+
+    #[test]
+    fn wrench_schema_text() {
+        let text = schema_text::<Wrench>().unwrap();
+        let expected = format!(
+            "reflex_msgs/Header header\nreflex_msgs/Wrench6 s\nreflex_msgs/Wrench6 mrf\n\
+             reflex_msgs/Wrench6 crf\nuint32 status\n{SEPARATOR}\nMSG: reflex_msgs/Header\n\
+             uint64 seq\nuint64 tick\nuint64 stamp_ns\nuint64 source_stamp_ns\n{SEPARATOR}\n\
+             MSG: reflex_msgs/Wrench6\nfloat64[3] force\nfloat64[3] torque\n"
+        );
+        assert_eq!(text, expected);
+    }
+
+    #[test]
+    fn text_fields_are_strings_and_bodies_carry_them() {
+        let text = schema_text::<SystemState>().unwrap();
+        assert!(text.contains("\nstring fault_reason\n"), "{text}");
+        let mut s = SystemState::default();
+        s.fault_reason.set("watchdog: jr3-reader heartbeat late");
+        let mut b = CdrBuffer::default();
+        let bytes = b.encode(&s.rec()).unwrap();
+        let needle = b"watchdog: jr3-reader heartbeat late\0";
+        assert!(bytes.windows(needle.len()).any(|w| w == needle));
+    }
+
+    #[test]
+    fn header_encodes_as_four_u64() {
+        let h = Header {
+            seq: 1,
+            tick: 2,
+            stamp_ns: 3,
+            source_stamp_ns: 4,
+        };
+        let mut b = CdrBuffer::default();
+        let bytes = b.encode(&h.rec()).unwrap();
+        assert_eq!(bytes.len(), 4 + 32);
+        assert_eq!(&bytes[4..12], &1u64.to_le_bytes());
+        assert_eq!(&bytes[28..36], &4u64.to_le_bytes());
+    }
+}

@@ -1,0 +1,282 @@
+//! The standard ROS 2 message types the logger writes as views (DESIGN §8).
+//!
+//! Each struct is named with its ROS package through `serde(rename)`, so
+//! [`crate::msgdef::definition_text`] produces the standard `.msg` text with
+//! the right dependency blocks, from the same impl that encodes the CDR body.
+
+use crate::msgdef::{self, MsgDefError};
+use serde::{Deserialize, Serialize};
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "builtin_interfaces/Time")]
+pub struct Time {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+impl Time {
+    pub const fn from_ns(ns: u64) -> Time {
+        Time {
+            // Truncation after 2^31 s (68 years) of monotonic/sim time: not reachable.
+            sec: (ns / 1_000_000_000) as i32,
+            nanosec: (ns % 1_000_000_000) as u32,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "std_msgs/Header")]
+pub struct Header {
+    pub stamp: Time,
+    pub frame_id: String,
+}
+
+impl Header {
+    pub fn with_frame(frame_id: &str) -> Header {
+        Header {
+            stamp: Time::default(),
+            frame_id: frame_id.to_string(),
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/Vector3")]
+pub struct Vector3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+impl Vector3 {
+    pub fn from_slice(v: &[f64]) -> Vector3 {
+        let g = |i: usize| v.get(i).copied().unwrap_or(0.0);
+        Vector3 {
+            x: g(0),
+            y: g(1),
+            z: g(2),
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/Point")]
+pub struct Point {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
+#[serde(rename = "geometry_msgs/Quaternion")]
+pub struct Quaternion {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+    pub w: f64,
+}
+
+impl Default for Quaternion {
+    /// Identity, as the ROS 2 definition's default value `w = 1`.
+    fn default() -> Self {
+        Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        }
+    }
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/Pose")]
+pub struct Pose {
+    pub position: Point,
+    pub orientation: Quaternion,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/PoseStamped")]
+pub struct PoseStamped {
+    pub header: Header,
+    pub pose: Pose,
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/Wrench")]
+pub struct Wrench {
+    pub force: Vector3,
+    pub torque: Vector3,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/WrenchStamped")]
+pub struct WrenchStamped {
+    pub header: Header,
+    pub wrench: Wrench,
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/Twist")]
+pub struct Twist {
+    pub linear: Vector3,
+    pub angular: Vector3,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/TwistStamped")]
+pub struct TwistStamped {
+    pub header: Header,
+    pub twist: Twist,
+}
+
+#[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/Transform")]
+pub struct Transform {
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "geometry_msgs/TransformStamped")]
+pub struct TransformStamped {
+    pub header: Header,
+    pub child_frame_id: String,
+    pub transform: Transform,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "sensor_msgs/JointState")]
+pub struct JointState {
+    pub header: Header,
+    pub name: Vec<String>,
+    pub position: Vec<f64>,
+    pub velocity: Vec<f64>,
+    pub effort: Vec<f64>,
+}
+
+#[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
+#[serde(rename = "tf2_msgs/TFMessage")]
+pub struct TfMessage {
+    pub transforms: Vec<TransformStamped>,
+}
+
+/// A message type with a fixed MCAP schema name and ros2msg text.
+pub trait RosMessage: Serialize {
+    /// The MCAP schema name, `pkg/msg/Name`.
+    const SCHEMA_NAME: &'static str;
+    /// A value whose sequences have one element each, so the element types
+    /// can be seen by [`msgdef`].
+    fn schema_sample() -> Self;
+
+    fn schema_text() -> Result<String, MsgDefError>
+    where
+        Self: Sized,
+    {
+        let package = Self::SCHEMA_NAME.split('/').next().unwrap_or_default();
+        msgdef::definition_text(package, &Self::schema_sample())
+    }
+}
+
+macro_rules! fixed_size_ros_message {
+    ($($t:ty => $name:literal),* $(,)?) => {
+        $(impl RosMessage for $t {
+            const SCHEMA_NAME: &'static str = $name;
+            fn schema_sample() -> Self {
+                <$t>::default()
+            }
+        })*
+    };
+}
+
+fixed_size_ros_message! {
+    PoseStamped => "geometry_msgs/msg/PoseStamped",
+    WrenchStamped => "geometry_msgs/msg/WrenchStamped",
+    TwistStamped => "geometry_msgs/msg/TwistStamped",
+}
+
+impl RosMessage for JointState {
+    const SCHEMA_NAME: &'static str = "sensor_msgs/msg/JointState";
+    fn schema_sample() -> Self {
+        JointState {
+            header: Header::default(),
+            name: vec![String::new()],
+            position: vec![0.0],
+            velocity: vec![0.0],
+            effort: vec![0.0],
+        }
+    }
+}
+
+impl RosMessage for TfMessage {
+    const SCHEMA_NAME: &'static str = "tf2_msgs/msg/TFMessage";
+    fn schema_sample() -> Self {
+        TfMessage {
+            transforms: vec![TransformStamped::default()],
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::msgdef::SEPARATOR;
+
+    /// The standard definitions (comments and default values stripped).
+    #[test]
+    fn joint_state_text_is_the_standard_definition() {
+        let expected = format!(
+            "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\n\
+             float64[] effort\n{SEPARATOR}\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\n\
+             string frame_id\n{SEPARATOR}\nMSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+        );
+        assert_eq!(JointState::schema_text().unwrap(), expected);
+    }
+
+    #[test]
+    fn tf_message_text_lists_every_dependency_once() {
+        let text = TfMessage::schema_text().unwrap();
+        assert!(text.starts_with("geometry_msgs/TransformStamped[] transforms\n"));
+        for dep in [
+            "geometry_msgs/TransformStamped",
+            "std_msgs/Header",
+            "builtin_interfaces/Time",
+            "geometry_msgs/Transform",
+            "geometry_msgs/Vector3",
+            "geometry_msgs/Quaternion",
+        ] {
+            assert_eq!(
+                text.matches(&format!("MSG: {dep}\n")).count(),
+                1,
+                "{dep} in\n{text}"
+            );
+        }
+        assert!(text.contains(
+            "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+        ));
+    }
+
+    #[test]
+    fn wrench_and_pose_texts() {
+        let w = WrenchStamped::schema_text().unwrap();
+        assert!(w.starts_with("std_msgs/Header header\ngeometry_msgs/Wrench wrench\n"));
+        assert!(w.contains(
+            "MSG: geometry_msgs/Wrench\ngeometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque\n"
+        ));
+        let p = PoseStamped::schema_text().unwrap();
+        assert!(p.contains("MSG: geometry_msgs/Pose\ngeometry_msgs/Point position\ngeometry_msgs/Quaternion orientation\n"));
+        let t = TwistStamped::schema_text().unwrap();
+        assert!(t.contains("MSG: geometry_msgs/Twist\ngeometry_msgs/Vector3 linear\ngeometry_msgs/Vector3 angular\n"));
+    }
+
+    #[test]
+    fn time_from_ns() {
+        assert_eq!(
+            Time::from_ns(3_000_000_123),
+            Time {
+                sec: 3,
+                nanosec: 123
+            }
+        );
+    }
+}

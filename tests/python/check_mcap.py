@@ -1,0 +1,189 @@
+#!/usr/bin/env python3
+"""Independent check of a reflex MCAP recording (DESIGN §8).
+
+Reads the file with PyPI `mcap` + `mcap-ros2-support` (no reflex code) and
+exits non-zero on any problem:
+
+- the file has a summary section (it was finished) unless --allow-unfinished;
+- every message is CDR with the encapsulation header 00 01 00 00 and every
+  schema is ros2msg;
+- `/system/events` (reflex_msgs/msg/SystemEvent) decodes, holds at least
+  --min-events events, and each one is well-formed;
+- every standard view present (JointState, PoseStamped, WrenchStamped,
+  TwistStamped, TFMessage) decodes, with its frame ids and array lengths
+  as DESIGN §8 says; the views named with --view must hold messages.
+
+Usage:
+    python3 tests/python/check_mcap.py FILE [--view TOPIC]... [--min-events N]
+
+Prints a JSON summary (message count per topic) on success.
+"""
+
+import argparse
+import json
+import math
+import sys
+from collections import Counter
+
+try:
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+except ImportError as e:  # pragma: no cover - environment problem
+    print(f"check_mcap: missing package ({e}); run: pip install mcap mcap-ros2-support",
+          file=sys.stderr)
+    sys.exit(3)
+
+CDR_HEADER = b"\x00\x01\x00\x00"
+EVENT_KINDS = {"state", "fault", "service_fault"}
+STATES = {"disabled", "engaged", "fault"}
+STANDARD_SCHEMAS = {
+    "sensor_msgs/msg/JointState",
+    "geometry_msgs/msg/PoseStamped",
+    "geometry_msgs/msg/WrenchStamped",
+    "geometry_msgs/msg/TwistStamped",
+    "tf2_msgs/msg/TFMessage",
+}
+# Expected header.frame_id per standard topic suffix.
+FRAME_IDS = {
+    "mrf_pose": "crf",
+    "grip_pose": "world",
+    "wrench_crf": "crf",
+    "twist": "crf",
+    "contact_wrench_crf": "crf",
+    "hand_wrench": "world",
+}
+
+
+class Problems:
+    def __init__(self):
+        self.items = []
+
+    def add(self, msg):
+        if len(self.items) < 50:
+            self.items.append(msg)
+        elif len(self.items) == 50:
+            self.items.append("... (more problems not shown)")
+
+    def __bool__(self):
+        return bool(self.items)
+
+
+def finite(*values):
+    return all(math.isfinite(v) for v in values)
+
+
+def check_event(topic, ev, problems):
+    if ev.kind not in EVENT_KINDS:
+        problems.add(f"{topic}: unknown event kind {ev.kind!r}")
+    if ev.state not in STATES | {"unknown"}:
+        problems.add(f"{topic}: unknown state {ev.state!r}")
+    if ev.previous_state not in STATES | {"unknown"}:
+        problems.add(f"{topic}: unknown previous_state {ev.previous_state!r}")
+    if ev.kind == "fault" and (ev.state != "fault" or not ev.reason):
+        problems.add(f"{topic}: fault event without fault state or reason: {ev}")
+    if ev.kind == "service_fault" and (not ev.source or not ev.reason):
+        problems.add(f"{topic}: service_fault without source or reason: {ev}")
+    if not isinstance(ev.reason, str):
+        problems.add(f"{topic}: reason is not text")
+
+
+def check_view(topic, schema, msg, problems):
+    suffix = topic.rsplit("/", 1)[-1]
+    if schema == "sensor_msgs/msg/JointState":
+        n = len(msg.name)
+        if n == 0 or len(msg.position) != n or len(msg.velocity) != n:
+            problems.add(f"{topic}: name/position/velocity lengths differ: "
+                         f"{n}/{len(msg.position)}/{len(msg.velocity)}")
+        if msg.effort and len(msg.effort) != n:
+            problems.add(f"{topic}: effort has {len(msg.effort)} values for {n} joints")
+        if not finite(*msg.position, *msg.velocity, *msg.effort):
+            problems.add(f"{topic}: non-finite joint value")
+    elif schema == "geometry_msgs/msg/PoseStamped":
+        q = msg.pose.orientation
+        norm = math.sqrt(q.x ** 2 + q.y ** 2 + q.z ** 2 + q.w ** 2)
+        # An all-zero quaternion is what a zeroed (not yet computed) pose holds.
+        if norm != 0.0 and abs(norm - 1.0) > 1e-6:
+            problems.add(f"{topic}: orientation is not a unit quaternion (|q| = {norm})")
+    elif schema == "geometry_msgs/msg/WrenchStamped":
+        f, t = msg.wrench.force, msg.wrench.torque
+        if not finite(f.x, f.y, f.z, t.x, t.y, t.z):
+            problems.add(f"{topic}: non-finite wrench")
+    elif schema == "geometry_msgs/msg/TwistStamped":
+        a, b = msg.twist.linear, msg.twist.angular
+        if not finite(a.x, a.y, a.z, b.x, b.y, b.z):
+            problems.add(f"{topic}: non-finite twist")
+    elif schema == "tf2_msgs/msg/TFMessage":
+        if not msg.transforms:
+            problems.add(f"{topic}: empty TFMessage")
+        for tr in msg.transforms:
+            if not tr.header.frame_id or not tr.child_frame_id:
+                problems.add(f"{topic}: transform without parent or child frame")
+            r = tr.transform.rotation
+            norm = math.sqrt(r.x ** 2 + r.y ** 2 + r.z ** 2 + r.w ** 2)
+            if abs(norm - 1.0) > 1e-6:
+                problems.add(f"{topic}: {tr.child_frame_id}: rotation |q| = {norm}")
+        return
+    expected = FRAME_IDS.get(suffix)
+    if expected is not None and msg.header.frame_id != expected:
+        problems.add(f"{topic}: frame_id {msg.header.frame_id!r}, expected {expected!r}")
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("file")
+    ap.add_argument("--view", action="append", default=[],
+                    help="standard view topic that must hold messages (repeatable)")
+    ap.add_argument("--min-events", type=int, default=1,
+                    help="fewest /system/events messages accepted (default 1)")
+    ap.add_argument("--allow-unfinished", action="store_true",
+                    help="accept a file without summary (a killed logger)")
+    args = ap.parse_args()
+
+    problems = Problems()
+    counts = Counter()
+    with open(args.file, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        summary = reader.get_summary()
+        if summary is None and not args.allow_unfinished:
+            problems.add("no summary section: the recording was not finished")
+        header = reader.get_header()
+        if header.profile != "ros2":
+            problems.add(f"profile {header.profile!r}, expected 'ros2'")
+        try:
+            for schema, channel, message, decoded in reader.iter_decoded_messages():
+                topic = channel.topic
+                counts[topic] += 1
+                if channel.message_encoding != "cdr":
+                    problems.add(f"{topic}: message encoding {channel.message_encoding!r}")
+                if schema is None or schema.encoding != "ros2msg":
+                    problems.add(f"{topic}: schema is not ros2msg")
+                    continue
+                if not message.data.startswith(CDR_HEADER):
+                    problems.add(f"{topic}: message {message.sequence} lacks the CDR header")
+                if topic == "/system/events":
+                    if schema.name != "reflex_msgs/msg/SystemEvent":
+                        problems.add(f"{topic}: schema {schema.name}")
+                    check_event(topic, decoded, problems)
+                elif schema.name in STANDARD_SCHEMAS:
+                    check_view(topic, schema.name, decoded, problems)
+        except Exception as e:  # any decode failure is a problem with the file
+            problems.add(f"decoding failed after {sum(counts.values())} messages: "
+                         f"{type(e).__name__}: {e}")
+
+    if counts["/system/events"] < args.min_events:
+        problems.add(f"/system/events holds {counts['/system/events']} events, "
+                     f"expected at least {args.min_events}")
+    for view in args.view:
+        if counts[view] == 0:
+            problems.add(f"{view}: no messages")
+
+    if problems:
+        for p in problems.items:
+            print(f"check_mcap: {args.file}: {p}", file=sys.stderr)
+        return 1
+    print(json.dumps({"file": args.file, "messages": dict(sorted(counts.items()))}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
