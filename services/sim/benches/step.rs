@@ -49,7 +49,7 @@ fn bench(c: &mut Criterion) {
     c.bench_function("slave_world_step_contact_streaming", |b| {
         b.iter(|| {
             k += 1;
-            if k % 4 == 0 {
+            if k.is_multiple_of(4) {
                 let n = writer
                     .encode(&Message::JointTargets(targets), &mut frame)
                     .expect("encode");

@@ -61,8 +61,12 @@ fn steady_state_steps_do_not_allocate() {
     world.step(&hb, &mut out);
     let before = allocs();
     let mut bytes_out = 0usize;
-    for k in 0..2000 {
-        let input: &[u8] = if k % 4 == 0 { &frames[k / 4] } else { &[] };
+    for k in 0..2000usize {
+        let input: &[u8] = if k.is_multiple_of(4) {
+            &frames[k / 4]
+        } else {
+            &[]
+        };
         world.step(input, &mut out);
         bytes_out += out.tx_bytes().len();
     }

@@ -61,7 +61,7 @@ fn drive(world: &mut SlaveWorld, goal: [f64; 6], seconds: f64) -> (SlaveOutputs,
     let mut n = 0.0;
     for k in 1..ticks {
         let mut bytes = Vec::new();
-        if k % 4 == 0 {
+        if k.is_multiple_of(4) {
             let frac = (k as f64 / 500.0).min(1.0);
             let q: [f64; 6] = std::array::from_fn(|i| q0[i] + frac * (goal[i] - q0[i]));
             bytes = host.targets(TargetFlags::ENABLE, scale.to_counts(&q).unwrap());
@@ -163,9 +163,9 @@ fn runs_are_bit_identical_for_a_seed_and_differ_across_seeds() {
         let mut out = SlaveOutputs::default();
         let mut trace = Vec::new();
         let q0 = world.arm().q;
-        for k in 0..400 {
+        for k in 0..400u32 {
             let mut bytes = Vec::new();
-            if k % 4 == 0 {
+            if k.is_multiple_of(4) {
                 let mut q = q0;
                 q[1] += 1e-4 * k as f64;
                 bytes = host.targets(
