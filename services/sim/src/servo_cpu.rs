@@ -260,6 +260,12 @@ impl ServoCpu {
         self.host_handshake
     }
 
+    /// The line's baud rate (8N1, both directions): with
+    /// `reflex_merlin_proto::frame_time(type, baud)` a shell can pace writes.
+    pub fn baud(&self) -> u32 {
+        self.cfg.baud
+    }
+
     /// The servo→host line (backlog, byte time, overflow).
     pub fn tx_line(&self) -> &SerialLine {
         &self.tx
@@ -372,6 +378,9 @@ impl ServoCpu {
     /// how many. Bytes that do not fit in `out` leave on the next call.
     pub fn transmit(&mut self, until_ns: u64, out: &mut [u8]) -> usize {
         if self.close_requested {
+            // A closed port loses what the servo sends meanwhile; draining
+            // keeps stale frames from flooding out after a reopen.
+            while self.tx.pop_due(until_ns, out) > 0 {}
             return 0;
         }
         let mut n = self.tx.pop_due(until_ns, out);

@@ -297,6 +297,16 @@ impl SlaveWorld {
         out.tx_len = self.cpu.transmit(t0 + period_ns, &mut out.tx);
     }
 
+    /// Length of one step (the servo period), ns.
+    pub fn tick_period_ns(&self) -> u64 {
+        self.cpu.period_ns()
+    }
+
+    /// Steps taken so far.
+    pub fn tick_count(&self) -> u64 {
+        self.cpu.tick_count()
+    }
+
     /// The shell reopened the port after a requested close.
     pub fn port_reopened(&mut self) {
         self.cpu.port_reopened();

@@ -358,4 +358,10 @@ fn injected_line_faults_are_seen_by_the_host_and_the_port_close_is_flagged() {
     assert_eq!(rig.host.states.len(), states);
     // The servo, left without commands, holds on its own.
     assert!(rig.world.servo_cpu().status().command_timeout());
+    // Reopened: fresh idle frames only (what was sent while closed is lost).
+    rig.world.port_reopened();
+    rig.idle(300);
+    let fresh = rig.host.states.len() - states;
+    assert!((2..=4).contains(&fresh), "{fresh} states after reopening");
+    assert!(rig.host.states.last().unwrap().status.command_timeout());
 }

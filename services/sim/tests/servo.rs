@@ -83,6 +83,11 @@ fn step_target_settles_with_small_overshoot_and_zero_steady_state_error() {
         }
     }
     let res = servo.scale.resolution_rad();
+    eprintln!(
+        "step 0.02 rad: overshoot % {:?}",
+        peak.map(|p| ((p - 1.0) * 1000.0).round() / 10.0)
+    );
+    eprintln!("step 0.02 rad: settled within 2 % at ms {settled_at:?}");
     for j in 0..6 {
         let overshoot = peak[j] - 1.0;
         assert!(
