@@ -189,3 +189,58 @@ fn runs_are_bit_identical_for_a_seed_and_differ_across_seeds() {
         "the arm does not depend on sensor noise"
     );
 }
+
+#[test]
+fn a_stiff_frictional_wall_stays_stable_and_friction_opposes_the_slide() {
+    // k = 1e5 N/m, μ = 0.5: press 1 mm, then slide 2 cm along +x.
+    let text = "[world.merlin]\ninitial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]\n\
+        [[world.surfaces]]\nkind = \"plane\"\nnormal = [0.0, 0.0, 1.0]\ngap_m = 0.0\n\
+        stiffness_n_per_m = 1e5\ndamping_ns_per_m = 100.0\nfriction = 0.5\n";
+    let mut world = common::world(text);
+    let press = press_targets(&world, 0.001);
+    let (out, _) = drive(&mut world, press, 2.0);
+    assert!(out.truth.in_contact);
+    // Slide: targets for +2 cm in x at the pressed depth, streamed over 2 s
+    // (CRF = frame 0 in the shipped arm file, so ⁰J serves).
+    let j0 = world.mrf_jacobian_0();
+    let dq = j0
+        .lu()
+        .solve(&Vector6::new(0.02, 0.0, 0.0, 0.0, 0.0, 0.0))
+        .expect("not singular");
+    let mut host = Host::new();
+    let mut out = SlaveOutputs::default();
+    let hb = host.heartbeat(4000);
+    world.step(&hb, &mut out);
+    let start = world.arm().q;
+    let mut seen_sliding = 0;
+    for k in 1..2000u32 {
+        let mut bytes = Vec::new();
+        if k.is_multiple_of(4) {
+            let frac = f64::from(k) / 2000.0;
+            let q: [f64; 6] = std::array::from_fn(|i| start[i] + frac * dq[i]);
+            bytes = host.targets(
+                TargetFlags::ENABLE,
+                EncoderScale::DEFAULT.to_counts(&q).unwrap(),
+            );
+        }
+        world.step(&bytes, &mut out);
+        let t = out.truth;
+        let f = t.contact_wrench_crf;
+        assert!(
+            f.iter().all(|x| x.is_finite()) && f[2] < 400.0,
+            "tick {k}: {f:?}"
+        );
+        let v = t.mrf_velocity_crf;
+        if t.in_contact && v[0] > 1e-3 {
+            seen_sliding += 1;
+            assert!(f[0] < 0.0, "friction opposes +x sliding: {f:?}");
+            let ft = (f[0] * f[0] + f[1] * f[1]).sqrt();
+            assert!(ft <= 0.5 * f[2] * (1.0 + 1e-9), "bounded by μ F_n: {f:?}");
+        }
+    }
+    assert!(
+        seen_sliding > 500,
+        "slid in contact for {seen_sliding} ticks"
+    );
+    assert!(!out.servo_status.fault_latched());
+}
