@@ -20,7 +20,7 @@
 //! one linearly over the host period announced in its heartbeat;
 //! `Faulted` holds the setpoint it had when the fault latched. Faults:
 //! target out of range (4), target step (5), command timeout (6), encoder
-//! (7), protocol version (9), scale mismatch (10); each sends one `Fault`
+//! (7), emergency stop (8, injected), protocol version (9), scale mismatch (10); each sends one `Fault`
 //! frame when it latches and stays latched until a `JointTargets` with
 //! RESET_FAULTS arrives once its cause is gone.
 
@@ -123,6 +123,7 @@ pub struct ServoCpu {
     drop_rx: usize,
     drop_tx: usize,
     close_requested: bool,
+    estop: bool,
 }
 
 impl ServoCpu {
@@ -156,6 +157,7 @@ impl ServoCpu {
             drop_rx: 0,
             drop_tx: 0,
             close_requested: false,
+            estop: false,
             cfg,
         };
         cpu.latch_encoders(q0);
@@ -293,6 +295,16 @@ impl ServoCpu {
     /// The next `n` bytes from the host are lost on the line.
     pub fn drop_rx_bytes(&mut self, n: usize) {
         self.drop_rx = self.drop_rx.saturating_add(n);
+    }
+
+    /// Presses (true) or releases the emergency stop input. Pressed, it
+    /// latches fault 8 and the arm holds; the fault can be reset only once
+    /// it is released.
+    pub fn set_estop(&mut self, pressed: bool) {
+        self.estop = pressed;
+        if pressed {
+            self.latch(FaultCode::ESTOP, None, 0);
+        }
     }
 
     /// Asks the shell to close the port (it reads [`Self::port_close_requested`]).
@@ -475,6 +487,9 @@ impl ServoCpu {
         }
         if self.joint_faults != 0 {
             keep |= fault_bit(FaultCode::ENCODER);
+        }
+        if self.estop {
+            keep |= fault_bit(FaultCode::ESTOP);
         }
         self.latched &= keep;
         if self.latched == 0 && self.mode == ServoMode::Faulted {

@@ -365,3 +365,27 @@ fn injected_line_faults_are_seen_by_the_host_and_the_port_close_is_flagged() {
     assert!((2..=4).contains(&fresh), "{fresh} states after reopening");
     assert!(rig.host.states.last().unwrap().status.command_timeout());
 }
+
+#[test]
+fn an_emergency_stop_holds_until_released_and_reset() {
+    let mut rig = Rig::new();
+    rig.handshake();
+    let c0 = rig.initial_counts();
+    rig.stream(10, ENABLE, |_| c0);
+    rig.world.servo_cpu_mut().set_estop(true);
+    rig.stream(10, ENABLE | RESET, |_| c0);
+    let s = rig.host.states.last().unwrap().status;
+    assert!(s.estop() && s.fault_latched() && s.holding());
+    assert_eq!(
+        rig.host
+            .faults
+            .iter()
+            .filter(|f| f.code == FaultCode::ESTOP)
+            .count(),
+        1
+    );
+    rig.world.servo_cpu_mut().set_estop(false);
+    rig.stream(3, ENABLE | RESET, |_| c0);
+    let s = rig.host.states.last().unwrap().status;
+    assert!(!s.estop() && !s.fault_latched() && s.tracking());
+}
