@@ -6,7 +6,8 @@
 //! - **Realtime, periodic source**: steps on an absolute `clock_nanosleep`
 //!   timer at `rate_hz`; a wake-up or a step end later than one period past
 //!   its deadline counts a deadline miss (missed periods are skipped, not
-//!   caught up). `tick` counts periods since start, `stamp_ns` is CLOCK_MONOTONIC.
+//!   caught up). `tick` counts base-rate periods since start (0, n, 2n, …, as in
+//!   lockstep), `stamp_ns` is CLOCK_MONOTONIC at wake-up.
 //! - **Realtime, triggered**: sleeps on the trigger's event; when woken, skips
 //!   to the newest trigger sample (older ones count as misses) and steps once;
 //!   a step that ends more than one period after the trigger's `stamp_ns`
@@ -445,7 +446,10 @@ impl Runner {
         if periodic {
             let start = monotonic_ns();
             let mut deadline = start + period;
-            let mut tick: u64 = 0;
+            // Ticks count base-rate periods in both modes (a 250 Hz source on a
+            // 1 kHz system steps ticks 0, 4, 8, …); missed periods are skipped.
+            let step_ticks = self.ticks_per_step();
+            let mut index: u64 = 0;
             while !self.done() {
                 if !sleep_until_ns(deadline) {
                     continue; // interrupted: re-check stop, sleep again
@@ -456,14 +460,14 @@ impl Runner {
                     let skipped = late / period;
                     self.stats.deadline_misses += skipped;
                     deadline += skipped * period;
-                    tick += skipped;
+                    index += skipped;
                 }
-                tick += 1;
                 let stamp = Stamp {
-                    tick,
+                    tick: index * step_ticks,
                     stamp_ns: woke,
                     source_stamp_ns: woke,
                 };
+                index += 1;
                 let end = self.do_step(service, stamp)?;
                 if end > deadline + period {
                     self.stats.deadline_misses += 1;
@@ -529,6 +533,11 @@ impl Runner {
         }
     }
 
+    /// Base ticks per step of a periodic source (base rate / service rate, ≥ 1).
+    fn ticks_per_step(&self) -> u64 {
+        ((self.options.context.tick_rate_hz / self.options.rate_hz).round() as u64).max(1)
+    }
+
     fn lockstep_stamp(&self, tick: u64, source_stamp_ns: Option<u64>) -> Stamp {
         let stamp_ns = tick.saturating_mul(self.tick_period_ns);
         Stamp {
@@ -541,8 +550,7 @@ impl Runner {
     fn run_lockstep<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
         let periodic = matches!(service.trigger(), Trigger::Periodic);
         if periodic {
-            let ticks_per_step =
-                ((self.options.context.tick_rate_hz / self.options.rate_hz).round() as u64).max(1);
+            let ticks_per_step = self.ticks_per_step();
             let mut tick = 0u64;
             while !self.done() {
                 if !self.wait_ready(service, tick)? {
