@@ -9,8 +9,9 @@
 //! every 100 ms; `publish_time` is the sample's `stamp_ns`, `log_time` the
 //! receive time (CLOCK_REALTIME, ns since the Unix epoch).
 //!
-//! Entry point for `reflex service logger`: [`run`] with [`LoggerArgs`]
-//! (a `clap::Args`, so the CLI can flatten it into its subcommand).
+//! Entry points for `reflex service logger`: [`run_invocation`] with the
+//! supervisor's [`Invocation`] (honours `--clock`), or [`run`] with
+//! [`LoggerArgs`] (a `clap::Args`). Both record until SIGINT/SIGTERM.
 
 pub mod cdr;
 pub mod events;
@@ -26,7 +27,7 @@ pub mod views;
 pub use service::{Logger, LoggerError, RecordingPlan, RecordingSummary};
 
 use reflex_kinematics::arm::ArmSpec;
-use reflex_runtime::config::{ClockMode, SystemConfig};
+use reflex_runtime::config::{ClockMode, Invocation, SystemConfig};
 use reflex_runtime::node::{Clock, SystemContext};
 use std::path::{Path, PathBuf};
 
@@ -53,20 +54,11 @@ pub struct LoggerArgs {
     pub name: String,
 }
 
-/// The system context every node of the configured system uses.
-pub fn context_from_config(cfg: &SystemConfig) -> SystemContext {
-    SystemContext {
-        prefix: cfg.prefix.clone(),
-        clock: match cfg.clock {
-            ClockMode::Lockstep => Clock::Lockstep,
-            ClockMode::Realtime => Clock::Realtime,
-        },
-        instances: reflex_msgs::Instances {
-            master: cfg.instances.master.clone(),
-            slave: cfg.instances.slave.clone(),
-        },
-        tick_rate_hz: cfg.rate_hz,
-        iceoryx2: Some(cfg.iceoryx2().clone()),
+/// The runtime clock of a config clock mode.
+pub fn clock_of(mode: ClockMode) -> Clock {
+    match mode {
+        ClockMode::Lockstep => Clock::Lockstep,
+        ClockMode::Realtime => Clock::Realtime,
     }
 }
 
@@ -91,10 +83,16 @@ fn load_arm(dir: &Path, instance: &str) -> Result<Option<ArmSpec>, LoggerError> 
         .map_err(|e| LoggerError::Setup(e.to_string()))
 }
 
-/// The plan `reflex service logger` records with.
-pub fn plan_from_args(args: &LoggerArgs) -> Result<RecordingPlan, LoggerError> {
+/// The plan `reflex service logger` records with. `clock` overrides the
+/// config's clock (`reflex up --lockstep`); every process of a run must
+/// agree on it, or the channels refuse to open.
+pub fn plan_from_args(
+    args: &LoggerArgs,
+    clock: Option<ClockMode>,
+) -> Result<RecordingPlan, LoggerError> {
     let cfg = SystemConfig::load(&args.config).map_err(|e| LoggerError::Setup(e.to_string()))?;
-    let context = context_from_config(&cfg);
+    let clock = clock.unwrap_or(cfg.clock);
+    let context = SystemContext::from_config(&cfg, clock_of(clock));
     let path = match &args.record {
         Some(p) => p.clone(),
         None => recorder::default_path(&cfg.run_dir, unix_ns()),
@@ -117,7 +115,7 @@ pub fn plan_from_args(args: &LoggerArgs) -> Result<RecordingPlan, LoggerError> {
         meta.insert("scenario".into(), s.display().to_string());
     }
     meta.insert("prefix".into(), cfg.prefix.clone());
-    meta.insert("clock".into(), cfg.clock.as_str().into());
+    meta.insert("clock".into(), clock.as_str().into());
     meta.insert("rate_hz".into(), cfg.rate_hz.to_string());
     meta.insert("master".into(), cfg.instances.master.clone());
     meta.insert("slave".into(), cfg.instances.slave.clone());
@@ -135,7 +133,41 @@ fn unix_ns() -> u128 {
 /// its last chunk (at most ~100 ms of data lost). Tracing must already be
 /// initialised by the caller.
 pub fn run(args: LoggerArgs) -> Result<RecordingSummary, LoggerError> {
-    let plan = plan_from_args(&args)?;
+    record(plan_from_args(&args, None)?)
+}
+
+/// [`run`] from the supervisor's service arguments (`--name`, `--config`,
+/// `--clock`, `--scenario`, `--record`; `--arms DIR` among the service's own
+/// arguments), honouring a clock override.
+pub fn run_invocation(inv: &Invocation) -> Result<RecordingSummary, LoggerError> {
+    let mut args = LoggerArgs {
+        config: inv.config.clone(),
+        scenario: inv.scenario.clone(),
+        record: inv.record.clone(),
+        arms: None,
+        name: inv.name.clone(),
+    };
+    let mut rest = inv.rest.iter();
+    while let Some(a) = rest.next() {
+        match (a.as_str(), a.strip_prefix("--arms=")) {
+            (_, Some(dir)) => args.arms = Some(dir.into()),
+            ("--arms", None) => {
+                let dir = rest.next().ok_or_else(|| {
+                    LoggerError::Setup("logger: --arms: expected a directory".into())
+                })?;
+                args.arms = Some(dir.into());
+            }
+            (other, None) => {
+                return Err(LoggerError::Setup(format!(
+                    "logger: unknown argument `{other}` (expected --arms DIR)"
+                )));
+            }
+        }
+    }
+    record(plan_from_args(&args, inv.clock)?)
+}
+
+fn record(plan: RecordingPlan) -> Result<RecordingSummary, LoggerError> {
     reflex_runtime::stop::install_signal_handlers()
         .map_err(|e| LoggerError::Setup(format!("cannot install SIGINT/SIGTERM handlers: {e}")))?;
     let mut logger = Logger::new(plan)?;
