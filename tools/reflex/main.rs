@@ -1,2 +1,67 @@
 //! `reflex`: the operator's CLI and the one executable of the system.
-fn main() {}
+//!
+//! A small dispatcher: each subcommand lives in its own module and returns
+//! `anyhow::Result`; errors end here as one line on stderr.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod kin;
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "reflex",
+    version,
+    about = "Force-reflecting teleoperation runtime"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Arm kinematics: forward pose and Jacobian, Merlin inverse pose.
+    Kin(kin::KinArgs),
+}
+
+/// A bad invocation or bad input data (exit code 2, like clap's usage errors).
+#[derive(Debug)]
+pub struct UsageError(pub String);
+
+impl std::fmt::Display for UsageError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for UsageError {}
+
+/// Shorthand for returning a [`UsageError`].
+#[macro_export]
+macro_rules! usage_error {
+    ($($arg:tt)*) => {
+        anyhow::Error::new($crate::UsageError(format!($($arg)*)))
+    };
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Kin(args) => kin::run(args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            // `{:#}` joins the context chain with ": ", keeping it one line.
+            let text = format!("{error:#}").replace('\n', " ");
+            eprintln!("reflex: error: {text}");
+            if error.chain().any(|cause| cause.is::<UsageError>()) {
+                ExitCode::from(2)
+            } else {
+                ExitCode::FAILURE
+            }
+        }
+    }
+}
