@@ -1,12 +1,20 @@
 //! Control laws of the reflex teleoperation runtime (DESIGN §5). Pure math
 //! over nalgebra fixed-size types: no I/O, no heap in any per-cycle path.
 //!
-//! This first part is the resolved-rate solver ([`ResolvedRate`]).
+//! The resolved-rate solver ([`ResolvedRate`]) and the slave Cartesian
+//! controller of paper Fig. 7 ([`SlaveController`]).
 
 pub mod config;
 pub mod linalg;
 pub mod resolved_rate;
+pub mod slave;
+pub mod slave_config;
 
 pub use config::{ConfigError, ConfigField, MAX_COND_THRESHOLD, ResolvedRateConfig};
 pub use linalg::{SingularPivot, lu_solve};
 pub use resolved_rate::{RateSolution, ResolvedRate, SolveError, SolvePath};
+pub use slave::{
+    NonFiniteInput, OperatorCommand, QUATERNION_NORM_TOLERANCE, REPORTED_COND_MAX, SlaveController,
+    SlaveFault, SlaveInputs, SlaveOutputs, SlaveSetupError, status,
+};
+pub use slave_config::{SlaveConfig, SlaveConfigError, SlaveOverrides, SolverSettings};
