@@ -26,7 +26,7 @@ import sys
 from collections import Counter
 
 try:
-    from mcap.reader import make_reader
+    from mcap.reader import NonSeekingReader, make_reader
     from mcap_ros2.decoder import DecoderFactory
 except ImportError as e:  # pragma: no cover - environment problem
     print(f"check_mcap: missing package ({e}); run: pip install mcap mcap-ros2-support",
@@ -143,14 +143,29 @@ def main():
     counts = Counter()
     with open(args.file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        summary = reader.get_summary()
-        if summary is None and not args.allow_unfinished:
+        header = None
+        try:
+            summary = reader.get_summary()
+        except Exception as e:  # a cut-off file has no footer to find the summary by
+            summary = None
+            # A non-seeking reader answers one query: one for the header,
+            # a fresh one for the messages.
+            f.seek(0)
+            header = NonSeekingReader(f).get_header()
+            f.seek(0)
+            reader = NonSeekingReader(f, decoder_factories=[DecoderFactory()])
+            if not args.allow_unfinished:
+                problems.add(f"no readable summary ({type(e).__name__}): not finished")
+        if summary is None and not args.allow_unfinished and not problems:
             problems.add("no summary section: the recording was not finished")
-        header = reader.get_header()
+        if header is None:
+            header = reader.get_header()
         if header.profile != "ros2":
             problems.add(f"profile {header.profile!r}, expected 'ros2'")
         try:
-            for schema, channel, message, decoded in reader.iter_decoded_messages():
+            # File order: a cut-off file yields everything before the cut.
+            for schema, channel, message, decoded in reader.iter_decoded_messages(
+                    log_time_order=False):
                 topic = channel.topic
                 counts[topic] += 1
                 if channel.message_encoding != "cdr":
@@ -167,8 +182,10 @@ def main():
                 elif schema.name in STANDARD_SCHEMAS:
                     check_view(topic, schema.name, decoded, problems)
         except Exception as e:  # any decode failure is a problem with the file
-            problems.add(f"decoding failed after {sum(counts.values())} messages: "
-                         f"{type(e).__name__}: {e}")
+            # A killed logger's file ends in a cut-off chunk: accepted on request.
+            if not (args.allow_unfinished and summary is None):
+                problems.add(f"decoding failed after {sum(counts.values())} messages: "
+                             f"{type(e).__name__}: {e}")
 
     if counts["/system/events"] < args.min_events:
         problems.add(f"/system/events holds {counts['/system/events']} events, "

@@ -17,7 +17,7 @@ use reflex_msgs::{
 };
 use reflex_runtime::channel::{ChannelError, Publisher, Stamp, Subscriber};
 use reflex_runtime::clock::monotonic_ns;
-use reflex_runtime::node::{NodeError, SystemContext, SystemNode};
+use reflex_runtime::node::{Clock, NodeError, SystemContext, SystemNode};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -272,7 +272,18 @@ impl Logger {
 
     /// Sleeps until a sample is likely there (the last active channel
     /// notifies) or the next heartbeat/flush is due, at most [`IDLE_WAIT`].
+    ///
+    /// In lockstep the logger never sleeps, it only yields: a publisher that
+    /// appears mid-run (a service starting) sends its first ticks within
+    /// microseconds, and iceoryx2 drops what exceeds the buffer of a
+    /// subscriber that has not yet connected (it connects on its next
+    /// receive). Lockstep runs are batch runs, so the spent CPU only slows
+    /// them; realtime keeps the short sleep.
     pub fn wait(&mut self) -> Result<(), LoggerError> {
+        if self.node.clock() == Clock::Lockstep {
+            std::thread::yield_now();
+            return Ok(());
+        }
         let now = Instant::now();
         let mut timeout = IDLE_WAIT.min(self.next_heartbeat.saturating_duration_since(now));
         if let Some(t) = self.sink.recorder.time_to_flush(now) {

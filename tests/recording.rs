@@ -1,0 +1,274 @@
+//! End-to-end recording: a 10 s lockstep run at 1 kHz through `reflex up`
+//! with the fixture services records every channel with zero `seq` gaps.
+//! The MCAP is opened with the mcap crate's reader (schemas, topics, counts,
+//! seq continuity), then checked independently by Python's `mcap` +
+//! `mcap-ros2-support` (tests/python/check_mcap.py) when those are installed.
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use support::{GENEROUS, TempSystem, fixture, service};
+
+/// Lockstep ticks of the run: 10 s of simulated time at 1 kHz.
+const TICKS: u64 = 10_000;
+
+/// `reflex up` with recording; SIGTERM (then SIGKILL) if the test ends early.
+struct Up {
+    child: Option<Child>,
+    log: std::path::PathBuf,
+}
+
+impl Up {
+    fn start(sys: &TempSystem, record: &Path) -> Up {
+        let log = sys.dir.join("up-record.stderr");
+        let stderr = std::fs::File::create(&log).expect("create log");
+        let child = Command::new(support::reflex_exe())
+            .arg("up")
+            .arg("--config")
+            .arg(&sys.config)
+            .arg("--record")
+            .arg(record)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(stderr)
+            .spawn()
+            .expect("spawn reflex up");
+        Up {
+            child: Some(child),
+            log,
+        }
+    }
+
+    fn wait_exit(&mut self, timeout: Duration) -> Option<i32> {
+        let child = self.child.as_mut()?;
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            if let Ok(Some(status)) = child.try_wait() {
+                self.child = None;
+                return status.code();
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        None
+    }
+
+    fn log_text(&self) -> String {
+        std::fs::read_to_string(&self.log).unwrap_or_default()
+    }
+}
+
+impl Drop for Up {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            // SAFETY: kill(2) on our own unreaped child.
+            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+            let deadline = Instant::now() + Duration::from_secs(20);
+            while Instant::now() < deadline {
+                if let Ok(Some(_)) = child.try_wait() {
+                    return;
+                }
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// The logger first (it must subscribe before anything publishes), then a
+/// lockstep source of exactly TICKS ticks and a transformer fed by it.
+fn body() -> String {
+    format!(
+        r#"[supervisor]
+startup_timeout_s = 60.0
+stop_grace_s = 10.0
+
+[[services]]
+name = "logger"
+builtin = "logger"
+watchdog = {{ heartbeat_timeout_s = 5.0 }}
+
+[[services]]
+name = "source"
+exe = "{src}"
+args = ["--max-ticks", "{TICKS}"]
+depends_on = ["logger"]
+watchdog = {{ heartbeat_timeout_s = 5.0 }}
+
+[[services]]
+name = "transformer"
+exe = "{xf}"
+depends_on = ["source"]
+watchdog = {{ heartbeat_timeout_s = 5.0 }}
+"#,
+        src = fixture("fixture-source").display(),
+        xf = fixture("fixture-transformer").display(),
+    )
+}
+
+fn python_with_mcap() -> bool {
+    Command::new("python3")
+        .args(["-c", "import mcap, mcap_ros2.decoder"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success())
+}
+
+#[test]
+fn lockstep_run_records_every_channel_without_seq_gaps() {
+    let help = Command::new(support::reflex_exe())
+        .args(["up", "--help"])
+        .output()
+        .expect("run reflex");
+    assert!(
+        help.status.success(),
+        "`reflex up` is not available in this build (tools/reflex/main.rs must dispatch \
+         `up`, `down`, `status` and `service`): {}",
+        String::from_utf8_lossy(&help.stderr)
+    );
+    let sys = TempSystem::new("rec", "lockstep", &body());
+    let record = sys.dir.join("run.mcap");
+    let mut up = Up::start(&sys, &record);
+
+    // The source ends after TICKS steps; then the transformer has nothing
+    // more to do and the run is stopped.
+    sys.wait_status("the source to finish its ticks", |s| {
+        let src = service(s, "source");
+        src["cycles"].as_u64().is_some_and(|c| c >= TICKS)
+            || matches!(src["state"].as_str(), Some("exited" | "failed"))
+    });
+    // Let the logger drain the last tick's samples before stopping it.
+    std::thread::sleep(Duration::from_millis(500));
+    let down = sys.reflex(&["down"]);
+    assert!(
+        down.status.success(),
+        "reflex down: {}",
+        String::from_utf8_lossy(&down.stderr)
+    );
+    assert!(
+        up.wait_exit(GENEROUS).is_some(),
+        "reflex up did not end: {}",
+        up.log_text()
+    );
+
+    let bytes = std::fs::read(&record)
+        .unwrap_or_else(|e| panic!("{}: {e}\n{}", record.display(), up.log_text()));
+    let summary = mcap::Summary::read(&bytes)
+        .expect("readable summary")
+        .expect("the logger finished the file on SIGTERM");
+    let mut schemas: BTreeMap<String, String> = BTreeMap::new();
+    for ch in summary.channels.values() {
+        let schema = ch.schema.as_ref().expect("every channel has a schema");
+        assert_eq!(schema.encoding, "ros2msg", "{}", ch.topic);
+        assert_eq!(ch.message_encoding, "cdr", "{}", ch.topic);
+        schemas.insert(ch.topic.clone(), schema.name.clone());
+    }
+    // Every registry channel of this system is in the file, with its schema.
+    for (topic, schema) in [
+        ("/hw/freflex/io", "reflex_msgs/msg/FreflexIo"),
+        ("/hw/freflex/motor", "reflex_msgs/msg/MotorCommand"),
+        ("/hw/jr3/raw", "reflex_msgs/msg/Jr3Raw"),
+        ("/master/freflex/state", "reflex_msgs/msg/MasterState"),
+        ("/master/freflex/torque", "reflex_msgs/msg/MasterTorque"),
+        ("/teleop/merlin/command", "reflex_msgs/msg/TeleopCommand"),
+        ("/slave/merlin/wrench", "reflex_msgs/msg/Wrench"),
+        ("/slave/merlin/state", "reflex_msgs/msg/SlaveState"),
+        ("/system/state", "reflex_msgs/msg/SystemState"),
+        ("/system/health/logger", "reflex_msgs/msg/Health"),
+        ("/system/health/source", "reflex_msgs/msg/Health"),
+        ("/system/health/transformer", "reflex_msgs/msg/Health"),
+        ("/sim/truth", "reflex_msgs/msg/SimTruth"),
+        ("/slave/merlin/joint_states", "sensor_msgs/msg/JointState"),
+        ("/slave/merlin/mrf_pose", "geometry_msgs/msg/PoseStamped"),
+        (
+            "/slave/merlin/wrench_crf",
+            "geometry_msgs/msg/WrenchStamped",
+        ),
+        ("/master/freflex/joint_states", "sensor_msgs/msg/JointState"),
+        ("/master/freflex/grip_pose", "geometry_msgs/msg/PoseStamped"),
+        ("/teleop/merlin/twist", "geometry_msgs/msg/TwistStamped"),
+        ("/sim/contact_wrench_crf", "geometry_msgs/msg/WrenchStamped"),
+        ("/sim/hand_wrench", "geometry_msgs/msg/WrenchStamped"),
+        ("/tf", "tf2_msgs/msg/TFMessage"),
+        ("/system/events", "reflex_msgs/msg/SystemEvent"),
+    ] {
+        assert_eq!(
+            schemas.get(topic).map(String::as_str),
+            Some(schema),
+            "{topic} in {schemas:#?}"
+        );
+    }
+
+    // Counts and seq continuity, message by message.
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut next_seq: BTreeMap<String, u64> = BTreeMap::new();
+    let mut gaps: Vec<String> = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let m = m.expect("every message decodes");
+        assert_eq!(&m.data[..4], &[0, 1, 0, 0], "{}", m.channel.topic);
+        let topic = m.channel.topic.clone();
+        *counts.entry(topic.clone()).or_default() += 1;
+        let schema = &schemas[&topic];
+        if schema.starts_with("reflex_msgs/msg/") && schema != "reflex_msgs/msg/SystemEvent" {
+            // Header.seq is the first field of every sample.
+            let seq = u64::from_le_bytes(m.data[4..12].try_into().expect("8 bytes"));
+            if let Some(&expected) = next_seq.get(&topic)
+                && seq != expected
+                && gaps.len() < 20
+            {
+                gaps.push(format!("{topic}: seq {seq} after {}", expected - 1));
+            }
+            next_seq.insert(topic, seq + 1);
+        }
+    }
+    assert!(gaps.is_empty(), "seq gaps: {gaps:#?}");
+    for topic in [
+        "/hw/jr3/raw",
+        "/slave/merlin/wrench",
+        "/slave/merlin/wrench_crf",
+    ] {
+        assert_eq!(counts.get(topic), Some(&TICKS), "{topic}: {counts:#?}");
+    }
+    // Every 1 kHz sample from tick 0 on: the first seq recorded is 0.
+    for topic in ["/hw/jr3/raw", "/slave/merlin/wrench"] {
+        assert_eq!(next_seq.get(topic), Some(&TICKS), "{topic}");
+    }
+    for topic in [
+        "/system/state",
+        "/system/health/logger",
+        "/system/health/source",
+        "/system/health/transformer",
+        "/system/events",
+    ] {
+        assert!(
+            counts.get(topic).is_some_and(|&n| n > 0),
+            "{topic}: {counts:#?}"
+        );
+    }
+
+    if python_with_mcap() {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_mcap.py");
+        let out = Command::new("python3")
+            .arg(&script)
+            .arg(&record)
+            .args(["--view", "/slave/merlin/wrench_crf"])
+            .output()
+            .expect("run python3");
+        assert!(
+            out.status.success(),
+            "check_mcap.py failed:\n{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    } else {
+        println!(
+            "notice: python3 with the PyPI packages mcap and mcap-ros2-support is not available; \
+             skipping the independent decode (pip install mcap mcap-ros2-support)"
+        );
+    }
+}
