@@ -372,12 +372,12 @@ fn degrees6(q: &MerlinJoints) -> [f64; 6] {
     out
 }
 
-fn ik_output<'a>(spec: &'a ArmSpec, current: &MerlinJoints, result: &IkSolutions) -> IkOutput<'a> {
+fn ik_output<'a>(spec: &'a ArmSpec, current_deg: [f64; 6], result: &IkSolutions) -> IkOutput<'a> {
     IkOutput {
         arm: &spec.name,
         reachability: reachability_name(result.reachability),
         in_workspace: result.reachability.in_workspace(),
-        current_deg: degrees6(current),
+        current_deg,
         wrist_singular: result.wrist_singular,
         shoulder_singular: result.shoulder_singular,
         rejected_by_limits: result.rejected_by_limits,
@@ -416,19 +416,18 @@ fn run_ik(args: IkArgs) -> Result<()> {
     })?;
     let ik = MerlinIk::new(*chain).map_err(|e| usage_error!("arm '{}': {e}", spec.name))?;
 
-    let current = match &args.current_deg {
-        Some(values) => {
-            let degrees = parse_degrees(values, "--current-deg")?;
-            if degrees.len() != 6 {
-                return Err(usage_error!(
-                    "--current-deg needs 6 angles, got {}",
-                    degrees.len()
-                ));
-            }
-            MerlinJoints::from_iterator(degrees.iter().map(|v| v.to_radians()))
+    let mut current_deg = [0.0; 6];
+    if let Some(values) = &args.current_deg {
+        let degrees = parse_degrees(values, "--current-deg")?;
+        if degrees.len() != 6 {
+            return Err(usage_error!(
+                "--current-deg needs 6 angles, got {}",
+                degrees.len()
+            ));
         }
-        None => MerlinJoints::zeros(),
-    };
+        current_deg.copy_from_slice(&degrees);
+    }
+    let current = MerlinJoints::from_iterator(current_deg.iter().map(|v| v.to_radians()));
 
     let (text, origin) = if args.pose_json == "-" {
         let mut text = String::new();
@@ -448,7 +447,7 @@ fn run_ik(args: IkArgs) -> Result<()> {
 
     let stdout = std::io::stdout();
     let mut out = BufWriter::new(stdout.lock());
-    serde_json::to_writer(&mut out, &ik_output(&spec, &current, &result))
+    serde_json::to_writer(&mut out, &ik_output(&spec, current_deg, &result))
         .context("writing JSON")?;
     out.write_all(b"\n").context("writing to stdout")?;
     out.flush().context("writing to stdout")?;
