@@ -309,3 +309,23 @@ fn non_finite_input_is_an_error() {
         Some(MerlinIkError::NonFiniteCurrent)
     );
 }
+
+#[test]
+fn shipped_merlin_arm_file_is_merlin_structured() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/arms/merlin.toml");
+    let text = std::fs::read_to_string(path).expect("config/arms/merlin.toml is shipped");
+    let spec = reflex_kinematics::ArmSpec::from_toml_str(&text, path).expect("valid arm file");
+    let chain = *spec.chain.as_six().expect("six joints");
+    let reference = merlin();
+    for (loaded, expected) in chain.rows.iter().zip(&reference.rows) {
+        assert!((loaded.alpha_prev - expected.alpha_prev).abs() < 1e-12);
+        assert!((loaded.a_prev - expected.a_prev).abs() < 1e-12);
+        assert!((loaded.d - expected.d).abs() < 1e-12);
+        assert!((loaded.theta_offset - expected.theta_offset).abs() < 1e-12);
+    }
+    let ik = MerlinIk::new(chain).expect("the shipped Merlin is Merlin-structured");
+    let q = deg([-20.0, -100.0, 40.0, -200.0, 60.0, 300.0]);
+    let target = chain.fk(&q);
+    let result = ik.solve(&target, &q).expect("finite input");
+    assert!((result.nearest().expect("reachable").q - q).amax() < 1e-9);
+}
