@@ -1,1 +1,20 @@
-//! reflex-jr3-reader (being built).
+//! reflex-jr3-reader: the JR3 board's service (DESIGN §1, §7; issue #4
+//! item 4). Raw counts → `reflex_jr3::Jr3Pipeline` → `slave/<slave>/wrench`.
+//!
+//! - [`sensor`]: the [`ForceSensor`] device trait and the sim backend
+//!   ([`SimJr3`], on `hw/jr3/raw`);
+//! - [`reader`]: the pure per-sample step ([`Jr3Reader::step`]): tare on
+//!   command or at configured ticks, sample age → stale, fault verdict;
+//! - [`pose`]: where ᶜT_M comes from (slave state, else FK of sim truth,
+//!   else the initial pose);
+//! - [`service`]: the harness shell and the entry point [`run`].
+
+pub mod pose;
+pub mod reader;
+pub mod sensor;
+pub mod service;
+
+pub use pose::{PoseOrigin, PoseSource};
+pub use reader::{Jr3Reader, ReaderFault, ReaderOutput};
+pub use sensor::{ForceSensor, RawSample, SensorError, SimJr3};
+pub use service::{Jr3ReaderService, ReaderArgs, build_reader, run};

@@ -1,0 +1,168 @@
+//! The pure per-sample step of the reader: [`Jr3Reader::step`] turns one raw
+//! sample and the current ᶜT_M into the published wrench and its status,
+//! with no I/O and no heap allocation.
+//!
+//! The signal chain itself is `reflex_jr3::Jr3Pipeline` (decoupling + full
+//! scale → payload gravity at this pose → tare → unit-DC-gain low-pass → S →
+//! MRF → CRF, saturation/stale bits). This layer adds what a service needs
+//! around it: the age of a sample from its stamp, tares on command (now or
+//! at configured ticks), and a fault verdict with a fixed reason text. A
+//! sample the pipeline refuses (counts beyond the rail, non-finite pose)
+//! yields zero wrenches flagged `SENSOR_ERROR`, so nothing bad propagates and
+//! a lockstep consumer still gets its tick.
+
+use nalgebra::{Isometry3, Vector6};
+use reflex_jr3::{Jr3Error, Jr3Pipeline, Jr3Sample, status};
+use reflex_msgs::Wrench6;
+
+use crate::sensor::RawSample;
+
+/// Why a sample is not to be trusted. Each has a fixed reason text (no
+/// allocation on the hot path).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ReaderFault {
+    /// The sample is older than `status.stale_after_s`.
+    Stale,
+    /// A raw channel is at full scale.
+    Saturated,
+    /// The board flagged an error.
+    SensorError,
+    /// The pipeline refused the sample.
+    Rejected(Jr3Error),
+}
+
+impl ReaderFault {
+    pub fn reason(&self) -> &'static str {
+        match self {
+            Self::Stale => "jr3-reader: JR3 sample stale (older than status.stale_after_s)",
+            Self::Saturated => "jr3-reader: JR3 saturated (a channel at full scale)",
+            Self::SensorError => "jr3-reader: JR3 board reports a sensor error",
+            Self::Rejected(Jr3Error::CountOutOfRange { .. }) => {
+                "jr3-reader: JR3 raw counts beyond the count limit"
+            }
+            Self::Rejected(Jr3Error::NonFinite { .. }) => {
+                "jr3-reader: non-finite input (sample age or MRF pose)"
+            }
+        }
+    }
+}
+
+/// One processed sample: the payload of `slave/<slave>/wrench`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReaderOutput {
+    /// Tick of the raw sample.
+    pub tick: u64,
+    /// Wrench the slave exerts on the environment: S axes about S, MRF axes
+    /// about MRF, CRF axes about MRF.
+    pub s: Wrench6,
+    pub mrf: Wrench6,
+    pub crf: Wrench6,
+    /// `reflex_jr3::status` bits (bits 0–2 = `Wrench::STATUS_*`; bit 3
+    /// TARING, bit 4 SENSOR_ERROR).
+    pub status: u32,
+    /// Age of the sample when processed, s.
+    pub age_s: f64,
+    /// Set when the sample must not be trusted (most severe first:
+    /// rejected, sensor error, stale, saturated).
+    pub fault: Option<ReaderFault>,
+}
+
+fn w6(v: &Vector6<f64>) -> Wrench6 {
+    Wrench6::from_array([v[0], v[1], v[2], v[3], v[4], v[5]])
+}
+
+/// The reader's state: the pipeline and the tare schedule.
+#[derive(Debug, Clone)]
+pub struct Jr3Reader {
+    pipeline: Jr3Pipeline,
+    /// Ticks at which a tare starts (sorted); `next_tare` indexes the next one.
+    tare_ticks: Vec<u64>,
+    next_tare: usize,
+    tare_requested: bool,
+}
+
+impl Jr3Reader {
+    /// `tare_ticks`: ticks at which a new tare starts (the arm must be
+    /// unloaded for `tare.samples` samples from there).
+    pub fn new(pipeline: Jr3Pipeline, mut tare_ticks: Vec<u64>) -> Self {
+        tare_ticks.sort_unstable();
+        tare_ticks.dedup();
+        Self {
+            pipeline,
+            tare_ticks,
+            next_tare: 0,
+            tare_requested: false,
+        }
+    }
+
+    /// Tare on command: starts with the next sample.
+    pub fn request_tare(&mut self) {
+        self.tare_requested = true;
+    }
+
+    pub fn pipeline(&self) -> &Jr3Pipeline {
+        &self.pipeline
+    }
+
+    /// Processes `raw` at system time `now_ns` with ᶜT_M `crf_from_mrf`.
+    pub fn step(
+        &mut self,
+        raw: &RawSample,
+        now_ns: u64,
+        crf_from_mrf: &Isometry3<f64>,
+    ) -> ReaderOutput {
+        while self.next_tare < self.tare_ticks.len() && self.tare_ticks[self.next_tare] <= raw.tick
+        {
+            self.next_tare += 1;
+            self.tare_requested = true;
+        }
+        if self.tare_requested {
+            self.pipeline.start_tare();
+            self.tare_requested = false;
+        }
+        // A stamp ahead of `now` (clock skew between processes) counts as fresh.
+        let age_s = now_ns.saturating_sub(raw.stamp_ns) as f64 * 1e-9;
+        let sample = Jr3Sample {
+            counts: raw.counts,
+            raw_status: raw.status,
+            age_s,
+        };
+        match self.pipeline.process(&sample, crf_from_mrf) {
+            Ok(out) => {
+                let fault = if out.status & status::SENSOR_ERROR != 0 {
+                    Some(ReaderFault::SensorError)
+                } else if out.status & status::STALE != 0 {
+                    Some(ReaderFault::Stale)
+                } else if out.status & status::SATURATED != 0 {
+                    Some(ReaderFault::Saturated)
+                } else {
+                    None
+                };
+                ReaderOutput {
+                    tick: raw.tick,
+                    s: w6(&out.s),
+                    mrf: w6(&out.mrf),
+                    crf: w6(&out.crf),
+                    status: out.status,
+                    age_s,
+                    fault,
+                }
+            }
+            Err(e) => {
+                let mut bits = status::SENSOR_ERROR;
+                if self.pipeline.tare().is_tared() {
+                    bits |= status::TARED;
+                }
+                ReaderOutput {
+                    tick: raw.tick,
+                    s: Wrench6::default(),
+                    mrf: Wrench6::default(),
+                    crf: Wrench6::default(),
+                    status: bits,
+                    age_s,
+                    fault: Some(ReaderFault::Rejected(e)),
+                }
+            }
+        }
+    }
+}

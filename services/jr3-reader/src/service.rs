@@ -1,0 +1,269 @@
+//! The process shell: [`Jr3Reader`] under the harness. Triggered by the
+//! sensor (the sim's `hw/jr3/raw`), reads `slave/<slave>/state` and
+//! `sim/truth` as latest values for ᶜT_M, publishes `slave/<slave>/wrench`
+//! with `tick` and `source_stamp_ns` of the raw sample, and reports a fault
+//! to the harness (heartbeat `last_fault`) when a sample is stale,
+//! saturated, flagged by the board or refused.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, anyhow};
+use reflex_jr3::{Jr3Config, Jr3Frames, Jr3Pipeline};
+use reflex_kinematics::ArmSpec;
+use reflex_msgs::{SimTruth, SlaveState, Wrench};
+use reflex_runtime::clock::monotonic_ns;
+use reflex_runtime::config::{Invocation, SystemConfig};
+use reflex_runtime::harness::{
+    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
+};
+use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
+
+use crate::pose::{DEFAULT_INITIAL_Q_DEG, PoseOrigin, PoseSource};
+use crate::reader::{Jr3Reader, ReaderFault};
+use crate::sensor::{ForceSensor, SensorError, SimJr3};
+
+/// A state or truth this much older than the raw sample is not used for ᶜT_M, s.
+pub const MAX_POSE_AGE_S: f64 = 0.05;
+
+/// The reader's own arguments (after the supervisor's):
+/// `[--jr3 FILE] [--arm FILE] [--tare-at-tick N]...`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ReaderArgs {
+    /// Default: `jr3.toml` beside the system config.
+    pub jr3: Option<PathBuf>,
+    /// Default: `arms/<slave>.toml` beside the system config.
+    pub arm: Option<PathBuf>,
+    /// Ticks at which a tare (re)starts, besides the start-up one of `jr3.toml`.
+    pub tare_ticks: Vec<u64>,
+}
+
+impl ReaderArgs {
+    pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
+        let mut out = Self::default();
+        let mut it = rest.iter();
+        while let Some(a) = it.next() {
+            let (flag, inline) = match a.split_once('=') {
+                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
+                _ => (a.as_str(), None),
+            };
+            let mut value = || {
+                inline
+                    .clone()
+                    .or_else(|| it.next().cloned())
+                    .ok_or_else(|| anyhow!("{flag}: expected a value after it"))
+            };
+            match flag {
+                "--jr3" => out.jr3 = Some(value()?.into()),
+                "--arm" => out.arm = Some(value()?.into()),
+                "--tare-at-tick" => {
+                    let v = value()?;
+                    out.tare_ticks.push(v.parse().map_err(|_| {
+                        anyhow!("--tare-at-tick: expected a tick number ≥ 0, got `{v}`")
+                    })?);
+                }
+                other => return Err(anyhow!("jr3-reader: unknown argument `{other}`")),
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// The initial joint angles (rad): the scenario's `world.merlin.initial_q_deg`,
+/// else [`DEFAULT_INITIAL_Q_DEG`]. Only that key is read (the sim validates
+/// the rest of `[world]`).
+pub fn initial_q_from_scenario(path: Option<&Path>) -> anyhow::Result<[f64; 6]> {
+    let default = DEFAULT_INITIAL_Q_DEG.map(f64::to_radians);
+    let Some(path) = path else {
+        return Ok(default);
+    };
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read the scenario", path.display()))?;
+    let doc: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| anyhow!("{}: {}", path.display(), e.message()))?;
+    let q = doc
+        .get("world")
+        .and_then(|w| w.get("merlin"))
+        .and_then(|m| m.get("initial_q_deg"));
+    let Some(q) = q else {
+        return Ok(default);
+    };
+    let key = "world.merlin.initial_q_deg";
+    let bad = || {
+        anyhow!(
+            "{}: {key}: expected an array of 6 numbers (deg)",
+            path.display()
+        )
+    };
+    let a = q.as_array().filter(|a| a.len() == 6).ok_or_else(bad)?;
+    let mut out = [0.0; 6];
+    for (o, v) in out.iter_mut().zip(a) {
+        let deg = v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
+        *o = deg.filter(|d| d.is_finite()).ok_or_else(bad)?.to_radians();
+    }
+    Ok(out)
+}
+
+/// Loads `jr3.toml` and the arm file and builds the reader and its pose
+/// source; `rate_hz` is the service's sample rate (must match the filter's).
+pub fn build_reader(
+    jr3_path: &Path,
+    arm_path: &Path,
+    rate_hz: f64,
+    initial_q: [f64; 6],
+    tare_ticks: Vec<u64>,
+) -> anyhow::Result<(Jr3Reader, PoseSource)> {
+    let jr3_origin = jr3_path.display().to_string();
+    let text = std::fs::read_to_string(jr3_path)
+        .with_context(|| format!("{jr3_origin}: cannot read the JR3 config"))?;
+    let config = Jr3Config::from_toml_str(&text, &jr3_origin)?;
+    let fs = config.filter.sample_rate_hz;
+    if (fs - rate_hz).abs() > 1e-6 * rate_hz {
+        return Err(anyhow!(
+            "{jr3_origin}: filter.sample_rate_hz = {fs} Hz, but the JR3 reader runs at \
+             {rate_hz} Hz (the service's rate): the filter would have the wrong cutoff"
+        ));
+    }
+    let arm_origin = arm_path.display().to_string();
+    let text = std::fs::read_to_string(arm_path)
+        .with_context(|| format!("{arm_origin}: cannot read the arm file"))?;
+    let arm = ArmSpec::from_toml_str(&text, &arm_origin)?;
+    let frames = Jr3Frames::from_arm(&arm)?;
+    let pipeline = Jr3Pipeline::new(&config, frames, &jr3_origin)?;
+    let max_age_ticks = (MAX_POSE_AGE_S * rate_hz).ceil() as u64;
+    let pose = PoseSource::new(&arm, initial_q, max_age_ticks)?;
+    Ok((Jr3Reader::new(pipeline, tare_ticks), pose))
+}
+
+/// The reader service over any [`ForceSensor`].
+pub struct Jr3ReaderService<S: ForceSensor> {
+    sensor: S,
+    reader: Jr3Reader,
+    pose: PoseSource,
+    state: Subscriber<SlaveState>,
+    truth: Subscriber<SimTruth>,
+    out: Publisher<Wrench>,
+    last_fault: Option<ReaderFault>,
+    last_origin: Option<PoseOrigin>,
+    skipped: u64,
+}
+
+impl<S: ForceSensor> Jr3ReaderService<S> {
+    pub fn new(
+        node: &SystemNode,
+        sensor: S,
+        reader: Jr3Reader,
+        pose: PoseSource,
+    ) -> Result<Self, ServiceError> {
+        Ok(Self {
+            sensor,
+            reader,
+            pose,
+            state: Subscriber::new(node)?,
+            truth: Subscriber::new(node)?,
+            out: Publisher::new(node)?,
+            last_fault: None,
+            last_origin: None,
+            skipped: 0,
+        })
+    }
+
+    pub fn reader_mut(&mut self) -> &mut Jr3Reader {
+        &mut self.reader
+    }
+}
+
+impl<S: ForceSensor> Service for Jr3ReaderService<S> {
+    fn trigger(&mut self) -> Trigger<'_> {
+        self.sensor.trigger()
+    }
+
+    fn idle(&mut self) -> Result<(), ServiceError> {
+        self.out.update_connections();
+        // Keep the pose inputs drained while waiting (lockstep publishers
+        // wait for full subscribers).
+        self.state.latest()?;
+        self.truth.latest()?;
+        Ok(())
+    }
+
+    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
+        // The harness steps once the sample of this tick is next; older ones
+        // (a realtime catch-up) are skipped on the way.
+        let raw = loop {
+            match self.sensor.read() {
+                Ok(r) if r.tick < cx.tick() => self.skipped += 1,
+                Ok(r) => break r,
+                Err(SensorError::NoSample) => return Ok(()),
+                Err(SensorError::Channel(e)) => return Err(e.into()),
+            }
+        };
+        let state = self.state.latest()?.copied();
+        let truth = self.truth.latest()?.copied();
+        let (crf_from_mrf, origin) = self.pose.select(raw.tick, state.as_ref(), truth.as_ref());
+        if self.last_origin != Some(origin) {
+            tracing::info!(tick = raw.tick, ?origin, "MRF pose source");
+            self.last_origin = Some(origin);
+        }
+        let now_ns = match cx.clock() {
+            Clock::Realtime => monotonic_ns(),
+            Clock::Lockstep => cx.stamp().stamp_ns,
+        };
+        let out = self.reader.step(&raw, now_ns, &crf_from_mrf);
+        if let Some(f) = out.fault {
+            cx.report_fault(f.reason());
+            if self.last_fault != Some(f) {
+                tracing::warn!(tick = raw.tick, age_s = out.age_s, fault = ?f, "{}", f.reason());
+            }
+        }
+        self.last_fault = out.fault;
+        let stamp = Stamp {
+            tick: raw.tick,
+            stamp_ns: cx.stamp().stamp_ns,
+            source_stamp_ns: raw.stamp_ns,
+        };
+        self.out.publish(stamp, |w| {
+            w.s = out.s;
+            w.mrf = out.mrf;
+            w.crf = out.crf;
+            w.status = out.status;
+        })?;
+        Ok(())
+    }
+
+    fn lost_samples(&self) -> u64 {
+        self.sensor.lost_samples() + self.skipped
+    }
+}
+
+fn beside_config(config: &SystemConfig, rel: &str) -> PathBuf {
+    config
+        .path
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(rel)
+}
+
+/// `reflex service jr3-reader`. Logging is the caller's (the `reflex`
+/// dispatcher sets it up).
+pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+    let args = ReaderArgs::parse(&inv.rest)?;
+    let (config, clock) = inv.load()?;
+    let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
+    let jr3 = args
+        .jr3
+        .clone()
+        .unwrap_or_else(|| beside_config(&config, "jr3.toml"));
+    let arm = args.arm.clone().unwrap_or_else(|| {
+        beside_config(&config, &format!("arms/{}.toml", config.instances.slave))
+    });
+    let initial_q = initial_q_from_scenario(inv.scenario.as_deref())?;
+    let (reader, pose) = build_reader(&jr3, &arm, options.rate_hz, initial_q, args.tare_ticks)?;
+    let mut runner = Runner::new(options)?;
+    let sensor = SimJr3::new(runner.node())?;
+    let mut service = Jr3ReaderService::new(runner.node(), sensor, reader, pose)?;
+    runner
+        .run(&mut service)
+        .with_context(|| format!("service `{}`", inv.name))?;
+    Ok(())
+}
