@@ -7,7 +7,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod builtin;
+mod ctl;
+mod exit;
 mod kin;
+mod service;
+mod up;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -24,6 +29,22 @@ struct Cli {
 enum Command {
     /// Arm kinematics: forward pose and Jacobian, Merlin inverse pose.
     Kin(kin::KinArgs),
+    /// Start the system: the supervisor and every configured service.
+    Up(up::UpArgs),
+    /// System state and every service's pid, state, cycles, misses, restarts, last fault.
+    Status(ctl::StatusArgs),
+    /// Stop one service (not a fault; it is not watched while stopped).
+    Stop(ctl::ServiceArgs),
+    /// Start a stopped service.
+    Start(ctl::ServiceArgs),
+    /// Stop and start one service.
+    Restart(ctl::ServiceArgs),
+    /// Stop every service in reverse start order, then the supervisor.
+    Down(ctl::ConfigArgs),
+    /// Clear a latched fault (only while the deadman is released).
+    Reset(ctl::ConfigArgs),
+    /// Run one built-in service (the supervisor starts services this way).
+    Service(service::ServiceCmd),
 }
 
 /// A bad invocation or bad input data (exit code 2, like clap's usage errors).
@@ -50,6 +71,15 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
+        // These report through their own documented exit codes.
+        Command::Up(args) => return up::run(args),
+        Command::Status(args) => return ctl::status(args),
+        Command::Stop(args) => return ctl::stop(args),
+        Command::Start(args) => return ctl::start(args),
+        Command::Restart(args) => return ctl::restart(args),
+        Command::Down(args) => return ctl::down(args),
+        Command::Reset(args) => return ctl::reset(args),
+        Command::Service(args) => return service::run(args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -2,7 +2,7 @@
 //! run until the duration ends, Ctrl-C or `reflex down`.
 
 use std::io::Read;
-use std::os::fd::{FromRawFd, OwnedFd};
+use std::os::fd::OwnedFd;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -208,15 +208,13 @@ fn detach(args: &UpArgs, cfg: &SystemConfig, run_id: &str) -> ExitCode {
             return ExitCode::from(exit::INTERNAL);
         }
     };
-    let mut fds = [0 as libc::c_int; 2];
-    // SAFETY: pipe2 writes two descriptors into `fds`.
-    if unsafe { libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC) } != 0 {
-        eprintln!("error: pipe: {}", std::io::Error::last_os_error());
-        return ExitCode::from(exit::INTERNAL);
-    }
-    // SAFETY: both descriptors were just created and are owned here.
-    let (read_end, write_end) =
-        unsafe { (OwnedFd::from_raw_fd(fds[0]), OwnedFd::from_raw_fd(fds[1])) };
+    let (read_end, write_end) = match reflex_supervisor::process::pipe() {
+        Ok(p) => p,
+        Err(e) => {
+            eprintln!("error: pipe: {e}");
+            return ExitCode::from(exit::INTERNAL);
+        }
+    };
     let exe = match std::env::current_exe() {
         Ok(p) => p,
         Err(e) => {
@@ -237,19 +235,7 @@ fn detach(args: &UpArgs, cfg: &SystemConfig, run_id: &str) -> ExitCode {
         .stdout(std::process::Stdio::null())
         // Not our stderr: a caller reading it to the end must not wait for the supervisor.
         .stderr(log);
-    // SAFETY: only async-signal-safe calls between fork and exec.
-    unsafe {
-        std::os::unix::process::CommandExt::pre_exec(&mut cmd, move || {
-            if libc::setsid() < 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            // Keep the write end across exec (it was created close-on-exec).
-            if libc::fcntl(write_raw, libc::F_SETFD, 0) != 0 {
-                return Err(std::io::Error::last_os_error());
-            }
-            Ok(())
-        });
-    }
+    reflex_supervisor::process::detach_keeping(&mut cmd, write_raw);
     let mut child = match cmd.spawn() {
         Ok(c) => c,
         Err(e) => {
@@ -284,24 +270,14 @@ fn detach(args: &UpArgs, cfg: &SystemConfig, run_id: &str) -> ExitCode {
 }
 
 fn take_ready_pipe() -> Option<OwnedFd> {
-    let fd: libc::c_int = std::env::var(READY_FD_ENV).ok()?.parse().ok()?;
+    let fd: std::os::fd::RawFd = std::env::var(READY_FD_ENV).ok()?.parse().ok()?;
     // SAFETY: called before the supervisor starts any thread, so no other thread
     // reads the environment concurrently.
     unsafe {
         std::env::remove_var(READY_FD_ENV);
         std::env::remove_var(RUN_ID_ENV);
     }
-    // Only adopt a descriptor that is open.
-    // SAFETY: F_GETFD has no memory effects.
-    if unsafe { libc::fcntl(fd, libc::F_GETFD) } < 0 {
-        return None;
-    }
-    // SAFETY: the detaching parent passed us this descriptor for our sole use.
-    let owned = unsafe { OwnedFd::from_raw_fd(fd) };
-    // Not inherited by the services.
-    // SAFETY: F_SETFD on a descriptor we own.
-    unsafe { libc::fcntl(fd, libc::F_SETFD, libc::FD_CLOEXEC) };
-    Some(owned)
+    reflex_supervisor::process::adopt_fd(fd)
 }
 
 /// `20261214T093015Z` for the current UTC time.

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use reflex_runtime::config::{ClockMode, Invocation, ServiceKind, SystemConfig};
-use reflex_runtime::node::SystemNode;
+use reflex_runtime::node::{SystemContext, SystemNode};
 
 use crate::control::{ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive};
 use crate::core::{Action, Event, HealthReport, Reply, RunOutcome, ShutdownCause, SupervisorCore};
@@ -82,8 +82,22 @@ pub fn launch_spec(opts: &RunOptions, i: usize) -> LaunchSpec {
     }
 }
 
-/// Run the system until the duration ends, a signal, or `reflex down`.
-pub fn run(mut opts: RunOptions) -> Result<RunOutcome, RunError> {
+/// Run the system until the duration ends, a signal, or `reflex down`. A run that
+/// ends leaves nothing of its prefix in shared memory.
+pub fn run(opts: RunOptions) -> Result<RunOutcome, RunError> {
+    let ctx = crate::ipc::context(&opts.config, opts.clock);
+    let result = run_system(opts, &ctx);
+    if !matches!(result, Err(RunError::AnotherSupervisor { .. })) {
+        // Every node of the run is gone now (a CLI still connected keeps them).
+        match reflex_runtime::node::remove_system_files(&ctx) {
+            Ok(n) => tracing::debug!(files = n, "removed the system's iceoryx2 files"),
+            Err(e) => tracing::info!(error = %e, "left the system's iceoryx2 files"),
+        }
+    }
+    result
+}
+
+fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, RunError> {
     let cfg = opts.config.clone();
     if let Some(pid) = supervisor_alive(&cfg).map_err(RunError::Setup)? {
         return Err(RunError::AnotherSupervisor {
@@ -93,9 +107,8 @@ pub fn run(mut opts: RunOptions) -> Result<RunOutcome, RunError> {
     }
     reflex_runtime::stop::install_signal_handlers()
         .map_err(|e| RunError::Setup(format!("cannot install signal handlers: {e}")))?;
-    let ctx = crate::ipc::context(&cfg, opts.clock);
     // Creating the node also removes the stale resources of dead nodes of this prefix.
-    let node = SystemNode::new(&ctx, SUPERVISOR_NODE.trim_start_matches("reflex-"))
+    let node = SystemNode::new(ctx, SUPERVISOR_NODE.trim_start_matches("reflex-"))
         .map_err(|e| RunError::Setup(e.to_string()))?;
     let control = control_service(node.iceoryx()).map_err(RunError::Setup)?;
     let server = control.server_builder().create().map_err(|e| {
