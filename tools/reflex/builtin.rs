@@ -10,6 +10,8 @@ use crate::exit;
 pub fn dispatch(builtin: &str, inv: &Invocation) -> ExitCode {
     match builtin {
         "logger" => logger(inv),
+        "jr3-reader" => service_result(reflex_jr3_reader::run(inv)),
+        "script" => service_result(reflex_script::run(inv)),
         other => {
             // BUILTIN_SERVICES and this match are kept in step; a name in one but not
             // the other is a build mistake, reported rather than panicking.
@@ -20,20 +22,25 @@ pub fn dispatch(builtin: &str, inv: &Invocation) -> ExitCode {
 }
 
 fn logger(inv: &Invocation) -> ExitCode {
-    let args = reflex_logger::LoggerArgs {
-        config: inv.config.clone(),
-        scenario: inv.scenario.clone(),
-        record: inv.record.clone(),
-        arms: None,
-        name: inv.name.clone(),
-    };
-    match reflex_logger::run(args) {
+    // run_invocation honours the supervisor's --clock override, so the
+    // logger's channels match the mode every other service was started in.
+    match reflex_logger::run_invocation(inv) {
         Ok(summary) => {
             tracing::info!(?summary, "recording finished");
             ExitCode::SUCCESS
         }
         Err(e) => {
             tracing::error!(error = %e, "logger failed");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn service_result(result: anyhow::Result<()>) -> ExitCode {
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            tracing::error!(error = %format!("{e:#}"), "service failed");
             ExitCode::FAILURE
         }
     }

@@ -25,7 +25,7 @@ use serde::Deserialize;
 /// Names of the services built into the `reflex` executable (`reflex service NAME`).
 /// A service entry without `exe` must name one of these; later issues add theirs here
 /// and in the dispatcher (tools/reflex/service.rs) together.
-pub const BUILTIN_SERVICES: &[&str] = &["logger"];
+pub const BUILTIN_SERVICES: &[&str] = &["logger", "jr3-reader", "script"];
 
 /// Heartbeats go out at this rate (DESIGN §3, `system/health/<service>`); a heartbeat
 /// bound must leave room for at least one period.
