@@ -266,6 +266,12 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
             String::from_utf8_lossy(&out.stderr)
         );
     } else {
+        // CI installs the readers and sets this, so the independent decode
+        // can never be skipped there unnoticed.
+        assert!(
+            std::env::var_os("REFLEX_REQUIRE_PYTHON_MCAP").is_none(),
+            "REFLEX_REQUIRE_PYTHON_MCAP is set but python3 cannot import mcap and mcap_ros2"
+        );
         println!(
             "notice: python3 with the PyPI packages mcap and mcap-ros2-support is not available; \
              skipping the independent decode (pip install mcap mcap-ros2-support)"
