@@ -278,7 +278,7 @@ impl Drop for Recorder {
 /// (no `:` so the name is valid everywhere).
 pub fn default_path(runs_dir: &Path, unix_ns: u128) -> PathBuf {
     let secs = (unix_ns / 1_000_000_000) as i64;
-    let (y, mo, d) = civil_from_days(secs.div_euclid(86_400));
+    let (y, mo, d) = reflex_runtime::logging::civil_from_days(secs.div_euclid(86_400));
     let s = secs.rem_euclid(86_400);
     runs_dir.join(format!(
         "{y:04}-{mo:02}-{d:02}T{:02}-{:02}-{:02}Z.mcap",
@@ -286,21 +286,6 @@ pub fn default_path(runs_dir: &Path, unix_ns: u128) -> PathBuf {
         (s / 60) % 60,
         s % 60
     ))
-}
-
-/// Days since 1970-01-01 → (year, month, day) in the proleptic Gregorian
-/// calendar (H. Hinnant's algorithm).
-fn civil_from_days(z: i64) -> (i64, u32, u32) {
-    let z = z + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let y = yoe + era * 400;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
-    (if m <= 2 { y + 1 } else { y }, m, d)
 }
 
 #[cfg(test)]
