@@ -437,27 +437,17 @@ fn err(origin: &str, key: impl Into<String>, message: impl Into<String>) -> Slav
     }
 }
 
-fn line_of(text: &str, byte: usize) -> usize {
-    text.as_bytes()[..byte.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-fn toml_message(text: &str, e: &toml::de::Error) -> String {
-    match e.span() {
-        Some(span) => format!("{} (line {})", e.message(), line_of(text, span.start)),
-        None => e.message().to_owned(),
-    }
-}
-
 fn deserialize<T: for<'de> Deserialize<'de>>(
     text: &str,
     origin: &str,
 ) -> Result<T, SlaveConfigError> {
-    let de = toml::Deserializer::parse(text)
-        .map_err(|e| err(origin, "(syntax)", toml_message(text, &e)))?;
+    let de = toml::Deserializer::parse(text).map_err(|e| {
+        err(
+            origin,
+            "(syntax)",
+            reflex_kinematics::arm::toml_message(text, &e),
+        )
+    })?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         let path = e.path().to_string();
         let key = if path == "." {
@@ -465,6 +455,10 @@ fn deserialize<T: for<'de> Deserialize<'de>>(
         } else {
             path
         };
-        err(origin, key, toml_message(text, e.inner()))
+        err(
+            origin,
+            key,
+            reflex_kinematics::arm::toml_message(text, e.inner()),
+        )
     })
 }

@@ -355,7 +355,9 @@ fn line_of(text: &str, byte: usize) -> usize {
         + 1
 }
 
-fn toml_message(text: &str, e: &toml::de::Error) -> String {
+/// A TOML parse error's message with the 1-based line it points at; shared by
+/// every config parser that reports `file: key: message`.
+pub fn toml_message(text: &str, e: &toml::de::Error) -> String {
     match e.span() {
         Some(span) => format!("{} (line {})", e.message(), line_of(text, span.start)),
         None => e.message().to_owned(),

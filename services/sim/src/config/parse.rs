@@ -108,28 +108,18 @@ struct RawPayload {
     com_m: [f64; 3],
 }
 
-fn line_of(text: &str, byte: usize) -> usize {
-    text.as_bytes()[..byte.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-fn toml_message(text: &str, e: &toml::de::Error) -> String {
-    match e.span() {
-        Some(span) => format!("{} (line {})", e.message(), line_of(text, span.start)),
-        None => e.message().to_owned(),
-    }
-}
-
 impl WorldConfig {
     /// Parses the `[world]` table of a scenario file (`origin` is its path,
     /// used in every error). A file without `[world]` gives the defaults: the
     /// Merlin at [`DEFAULT_INITIAL_Q_DEG`] in free space.
     pub fn from_scenario_str(text: &str, origin: &str) -> Result<Self, WorldError> {
-        let de = toml::Deserializer::parse(text)
-            .map_err(|e| world_err(origin, "(syntax)", toml_message(text, &e)))?;
+        let de = toml::Deserializer::parse(text).map_err(|e| {
+            world_err(
+                origin,
+                "(syntax)",
+                reflex_kinematics::arm::toml_message(text, &e),
+            )
+        })?;
         let raw: RawScenario = serde_path_to_error::deserialize(de).map_err(|e| {
             let path = e.path().to_string();
             let key = if path == "." {
@@ -137,7 +127,11 @@ impl WorldConfig {
             } else {
                 path
             };
-            world_err(origin, key, toml_message(text, e.inner()))
+            world_err(
+                origin,
+                key,
+                reflex_kinematics::arm::toml_message(text, e.inner()),
+            )
         })?;
         build(raw.world.unwrap_or_default(), origin)
     }
