@@ -1,42 +1,14 @@
 //! The fused FK + Jacobian equals the `k` crate's on the same chains, so the
 //! benchmark comparison with `k` measures the same computation.
 
-use k::nalgebra as kna;
 use nalgebra::SVector;
 use reflex_kinematics::{ArmSpec, Chain};
 
+mod peer_chain;
+use peer_chain::k_chain;
+
 const MERLIN: &str = include_str!("../../../config/arms/merlin.toml");
 const FREFLEX: &str = include_str!("../../../config/arms/freflex.toml");
-
-/// Same construction as in benches/kinematics.rs.
-fn k_chain<const N: usize>(chain: &Chain<N>) -> k::SerialChain<f64> {
-    let nodes: Vec<k::Node<f64>> = chain
-        .rows
-        .iter()
-        .enumerate()
-        .map(|(i, row)| {
-            let (sa, ca) = row.alpha_prev.sin_cos();
-            let rotation =
-                kna::UnitQuaternion::from_axis_angle(&kna::Vector3::x_axis(), row.alpha_prev)
-                    * kna::UnitQuaternion::from_axis_angle(
-                        &kna::Vector3::z_axis(),
-                        row.theta_offset,
-                    );
-            let translation = kna::Translation3::new(row.a_prev, -row.d * sa, row.d * ca);
-            k::NodeBuilder::new()
-                .name(&format!("joint{}", i + 1))
-                .joint_type(k::JointType::Rotational {
-                    axis: kna::Vector3::z_axis(),
-                })
-                .origin(kna::Isometry3::from_parts(translation, rotation))
-                .into_node()
-        })
-        .collect();
-    for pair in nodes.windows(2) {
-        pair[1].set_parent(&pair[0]);
-    }
-    k::SerialChain::from_end(nodes.last().unwrap())
-}
 
 fn compare<const N: usize>(chain: &Chain<N>) {
     let peer = k_chain(chain);
