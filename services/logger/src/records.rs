@@ -157,12 +157,14 @@ record!(SlaveState {
     xdot_force: rec,
     xdot_total: rec,
     condition_number,
+    damping,
     speed_scale,
     solver,
     status,
     crc_errors,
     framing_errors,
     sequence_errors,
+    host_tx_bytes,
 });
 record!(SystemState {
     header: rec,
@@ -193,6 +195,7 @@ record!(SimTruth {
     freflex_qd,
     mrf_pose: rec,
     in_contact,
+    servo_tx_bytes,
 });
 
 recordable!(

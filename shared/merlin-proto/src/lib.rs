@@ -8,6 +8,7 @@
 //! - [`encode`] / [`FrameWriter`] write a frame into a caller buffer;
 //! - [`Decoder`] takes byte chunks of any size, yields frames, resynchronises
 //!   after garbage and counts CRC, framing and sequence errors;
+//! - [`LinkConfig`] parses `config/merlin-link.toml` (port, baud, encoder scale);
 //! - [`EncoderScale`] converts radians ↔ encoder counts;
 //! - [`frame_wire_bytes`], [`frame_time`], [`max_frame_rate`] and
 //!   [`check_link_rate`] do the byte-time arithmetic.
@@ -16,6 +17,7 @@ mod cobs;
 mod crc;
 mod decode;
 mod frame;
+mod link_config;
 mod scale;
 mod status;
 mod timing;
@@ -27,6 +29,7 @@ pub use frame::{
     FrameWriter, HEADER_LEN, Heartbeat, JointState, JointTargets, MAX_BODY_LEN,
     MAX_FRAME_WIRE_BYTES, MAX_PAYLOAD_LEN, MAX_RAW_PAYLOAD_LEN, Message, encode, encode_raw,
 };
+pub use link_config::{DEFAULT_BAUD, LinkConfig, LinkConfigError, PortDevice};
 pub use scale::{
     ConversionError, DEFAULT_COUNTS_PER_REV, EncoderScale, MAX_COUNTS_PER_REV, ScaleError,
 };

@@ -50,10 +50,10 @@ impl_sample! {
     MasterTorque => MasterTorque, "reflex_msgs::MasterTorque@v1";
     TeleopCommand => TeleopCommand, "reflex_msgs::TeleopCommand@v1";
     Wrench => SlaveWrench, "reflex_msgs::Wrench@v1";
-    SlaveState => SlaveState, "reflex_msgs::SlaveState@v1";
+    SlaveState => SlaveState, "reflex_msgs::SlaveState@v2";
     SystemState => SystemState, "reflex_msgs::SystemState@v1";
     Health => Health, "reflex_msgs::Health@v1";
-    SimTruth => SimTruth, "reflex_msgs::SimTruth@v1";
+    SimTruth => SimTruth, "reflex_msgs::SimTruth@v2";
 }
 
 #[cfg(test)]

@@ -269,7 +269,7 @@ pub enum SolverPath {
 /// `slave/{slave}/state`: Merlin state and each control path's contribution.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("reflex_msgs::SlaveState@v1")]
+#[type_name("reflex_msgs::SlaveState@v2")]
 pub struct SlaveState {
     pub header: Header,
     /// Measured joint angles, rad.
@@ -292,6 +292,8 @@ pub struct SlaveState {
     pub xdot_total: Twist,
     /// Condition number of the Jacobian.
     pub condition_number: f64,
+    /// Damping λ of the resolved-rate solve (0 on the LU path).
+    pub damping: f64,
     /// Speed scale 0..1 applied near singularities.
     pub speed_scale: f64,
     /// `SolverPath as u32`.
@@ -302,6 +304,9 @@ pub struct SlaveState {
     pub crc_errors: u32,
     pub framing_errors: u32,
     pub sequence_errors: u32,
+    /// Bytes merlin-link has written to the serial port since it opened it
+    /// (lockstep: the sim reads exactly these before its next step).
+    pub host_tx_bytes: u64,
 }
 
 impl SlaveState {
@@ -392,7 +397,7 @@ impl Health {
 /// `sim/truth`: ground truth from the simulator (sim only).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("reflex_msgs::SimTruth@v1")]
+#[type_name("reflex_msgs::SimTruth@v2")]
 pub struct SimTruth {
     pub header: Header,
     /// True contact wrench on the tool, CRF axes, about the MRF origin.
@@ -411,4 +416,8 @@ pub struct SimTruth {
     pub mrf_pose: Pose,
     /// Tool touches a surface.
     pub in_contact: bool,
+    /// Bytes the simulated servo CPU has written to the Merlin serial port
+    /// since the sim started (lockstep: the host reads exactly these before
+    /// stepping this tick, so the serial link keeps the lockstep clock).
+    pub servo_tx_bytes: u64,
 }

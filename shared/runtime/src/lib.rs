@@ -5,6 +5,7 @@
 pub mod channel;
 pub mod clock;
 pub mod config;
+pub mod devices;
 pub mod harness;
 pub mod logging;
 pub mod node;
