@@ -37,18 +37,6 @@ pub fn backpressure_discards() -> u64 {
     BACKPRESSURE_DISCARDS.load(Ordering::Relaxed)
 }
 
-thread_local! {
-    static IN_LOAN: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
-}
-
-/// True while this thread is inside iceoryx2's `loan_uninit`. iceoryx2 0.10
-/// allocates one small `Rc` per loaned sample there (its
-/// `ChunkMutSharedState`), the only heap allocation of a steady-state cycle;
-/// counting-allocator tests use this to tell it apart from any of ours.
-pub fn inside_iceoryx2_loan() -> bool {
-    IN_LOAN.try_with(|c| c.get()).unwrap_or(false)
-}
-
 /// What the publisher fills into a sample's header besides `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Stamp {
@@ -281,13 +269,13 @@ impl<T: Sample> Publisher<T> {
         stamp: Stamp,
         fill: impl FnOnce(&mut T),
     ) -> Result<u64, ChannelError> {
-        IN_LOAN.with(|c| c.set(true));
-        let loaned = self.publisher.loan_uninit();
-        IN_LOAN.with(|c| c.set(false));
-        let sample = loaned.map_err(|source| ChannelError::Loan {
-            channel: self.channel.clone(),
-            source,
-        })?;
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|source| ChannelError::Loan {
+                channel: self.channel.clone(),
+                source,
+            })?;
         let mut sample = sample.write_payload(T::default());
         let payload = sample.payload_mut();
         fill(payload);

@@ -10,6 +10,7 @@ pub mod harness;
 pub mod logging;
 pub mod node;
 pub mod pinning;
+pub mod pooled;
 pub mod stop;
 
 pub use channel::{ChannelError, Publisher, Stamp, Subscriber};

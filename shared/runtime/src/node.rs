@@ -5,13 +5,15 @@
 //! tests running in parallel, never see each other's channels.
 
 use iceoryx2::config::Config;
-use iceoryx2::prelude::{FileName, NodeBuilder, NodeName, SemanticString, SignalHandlingMode, ipc};
+use iceoryx2::prelude::{FileName, NodeBuilder, NodeName, SemanticString, SignalHandlingMode};
 use reflex_msgs::Instances;
 
 use crate::config::SystemConfig;
 
-/// The iceoryx2 service type every reflex channel uses (inter-process).
-pub type Ipc = ipc::Service;
+/// The iceoryx2 service type every reflex channel uses (inter-process):
+/// `ipc::Service` with a recycling reference count, so a publish allocates
+/// nothing (see [`crate::pooled`]).
+pub type Ipc = crate::pooled::PooledIpc;
 /// An iceoryx2 node of a reflex process.
 pub type IoxNode = iceoryx2::node::Node<Ipc>;
 

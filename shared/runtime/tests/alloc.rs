@@ -1,13 +1,12 @@
-//! Steady-state cycles allocate nothing of ours (DESIGN §9): a counting
+//! Steady-state cycles allocate nothing (DESIGN §9): a counting
 //! global allocator counts heap allocations made by the measuring thread
 //! only, after a warm-up, over channel publish/receive and over whole harness
 //! cycles.
 //!
-//! iceoryx2 0.10 itself allocates one small `Rc` inside every
-//! `Publisher::loan_uninit` (its per-sample `ChunkMutSharedState`); the
-//! runtime flags that call ([`reflex_runtime::channel::inside_iceoryx2_loan`]),
-//! so the tests count those separately and require exactly one per published
-//! sample and zero anywhere else.
+//! That includes iceoryx2's own work: its `ipc` service wraps every loaned
+//! sample's bookkeeping in a fresh `Rc`; reflex's service type
+//! (`reflex_runtime::pooled::PooledIpc`) recycles those blocks, so a
+//! steady-state publish calls the allocator not at all.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -26,20 +25,15 @@ struct Counting;
 thread_local! {
     static COUNTING: Cell<bool> = const { Cell::new(false) };
     static ALLOCS: Cell<u64> = const { Cell::new(0) };
-    static LOAN_ALLOCS: Cell<u64> = const { Cell::new(0) };
-    static LOAN_BYTES_MAX: Cell<usize> = const { Cell::new(0) };
+    static BYTES_MAX: Cell<usize> = const { Cell::new(0) };
 }
 
 fn note(size: usize) {
     // `try_with`: the allocator may run during thread teardown.
     let _ = COUNTING.try_with(|c| {
         if c.get() {
-            if reflex_runtime::channel::inside_iceoryx2_loan() {
-                let _ = LOAN_ALLOCS.try_with(|a| a.set(a.get() + 1));
-                let _ = LOAN_BYTES_MAX.try_with(|m| m.set(m.get().max(size)));
-            } else {
-                let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
-            }
+            let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
+            let _ = BYTES_MAX.try_with(|m| m.set(m.get().max(size)));
         }
     });
 }
@@ -69,26 +63,23 @@ static GLOBAL: Counting = Counting;
 /// Allocations of one measured stretch.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 struct Counted {
-    /// Outside iceoryx2's loan: must be zero.
-    ours: u64,
-    /// Inside iceoryx2's `loan_uninit`.
-    iceoryx2_loan: u64,
-    loan_bytes_max: usize,
+    /// Heap allocations on the measuring thread: must be zero.
+    allocs: u64,
+    /// Largest one, bytes (to name the culprit when there is one).
+    bytes_max: usize,
 }
 
 fn start_counting() {
     ALLOCS.with(|a| a.set(0));
-    LOAN_ALLOCS.with(|a| a.set(0));
-    LOAN_BYTES_MAX.with(|a| a.set(0));
+    BYTES_MAX.with(|a| a.set(0));
     COUNTING.with(|c| c.set(true));
 }
 
 fn stop_counting() -> Counted {
     COUNTING.with(|c| c.set(false));
     Counted {
-        ours: ALLOCS.with(|a| a.get()),
-        iceoryx2_loan: LOAN_ALLOCS.with(|a| a.get()),
-        loan_bytes_max: LOAN_BYTES_MAX.with(|a| a.get()),
+        allocs: ALLOCS.with(|a| a.get()),
+        bytes_max: BYTES_MAX.with(|a| a.get()),
     }
 }
 
@@ -108,8 +99,7 @@ fn the_counter_sees_allocations() {
     let v: Vec<u64> = std::hint::black_box(vec![1, 2, 3]);
     let n = stop_counting();
     drop(v);
-    assert!(n.ours >= 1, "counting allocator is not counting");
-    assert_eq!(n.iceoryx2_loan, 0);
+    assert!(n.allocs >= 1, "counting allocator is not counting");
 }
 
 #[test]
@@ -147,12 +137,10 @@ fn publish_receive_cycles(ctx: &SystemContext) {
             cycle(tick);
         }
         let n = stop_counting();
-        assert_eq!(n.ours, 0, "{clock:?}: {n:?} in 2000 publish/receive cycles");
         assert_eq!(
-            n.iceoryx2_loan, 2000,
-            "{clock:?}: one iceoryx2 Rc per loan, {n:?}"
+            n.allocs, 0,
+            "{clock:?}: {n:?} in 2000 publish/receive cycles"
         );
-        assert!(n.loan_bytes_max <= 128, "{n:?}");
     }
 }
 
@@ -250,19 +238,14 @@ fn run_loopback_in(ctx: &SystemContext, steps: u64) -> Measured {
     }
 }
 
-/// Our allocations must be zero; iceoryx2's loan allocations are bounded by
-/// the samples published in the window: the service's own plus heartbeats.
-fn check_counted(s: &Measured, heartbeats_max: u64) {
+/// Nothing allocates in the measured window: the service's own samples,
+/// its heartbeats, the waits and the system-state reads.
+fn check_counted(s: &Measured) {
     let n = s.allocs.expect("measured");
-    assert_eq!(n.ours, 0, "allocations outside iceoryx2's loan: {n:?}");
-    assert!(
-        n.iceoryx2_loan >= s.published,
-        "{n:?} vs {} published",
-        s.published
-    );
-    assert!(
-        n.iceoryx2_loan <= s.published + heartbeats_max,
-        "{n:?} vs {} published",
+    assert!(s.published > 0, "nothing was published in the window");
+    assert_eq!(
+        n.allocs, 0,
+        "allocations over {} published samples: {n:?}",
         s.published
     );
 }
@@ -272,13 +255,12 @@ fn steady_state_harness_cycles_allocate_nothing_lockstep() {
     let s = run_loopback(Clock::Lockstep, 3000);
     // Every step after the first read back the previous tick.
     assert_eq!(s.received, 2999);
-    // Heartbeats are wall-clock paced (100 Hz); 3000 lockstep steps take well under 60 s.
-    check_counted(&s, 6000);
+    check_counted(&s);
 }
 
 #[test]
 fn steady_state_harness_cycles_allocate_nothing_realtime() {
     // 300 periods at 1 kHz: also covers the absolute timer and ~30 heartbeats.
     let s = run_loopback(Clock::Realtime, 300);
-    check_counted(&s, 6000);
+    check_counted(&s);
 }
