@@ -1,0 +1,15 @@
+//! reflex-merlin-link: the host end of the Merlin serial link
+//! (docs/merlin-link.md) with the slave Cartesian controller of paper
+//! Fig. 7 (DESIGN §5–§7).
+//!
+//! - [`HostLink`]: the protocol state machine (handshake, anchoring,
+//!   streaming, timeouts, fault latch and reset), pure;
+//! - [`LinkCore`]: `HostLink` + `SlaveController`, one call per link cycle,
+//!   pure and allocation-free.
+
+mod core;
+mod fault;
+pub mod host;
+
+pub use crate::core::{LinkCore, LinkOutputs};
+pub use host::{HostEvents, HostLink, LinkFault, LinkPhase, Measurement, TX_CAPACITY};
