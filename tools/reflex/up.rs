@@ -32,7 +32,7 @@ pub struct UpArgs {
     #[arg(long, default_value = "config/system.toml")]
     pub config: PathBuf,
     /// Scenario file (its `duration_s` and `clock` apply unless given here); passed to
-    /// every service.
+    /// every service. Default: the config's `[system] scenario`.
     #[arg(long)]
     pub scenario: Option<PathBuf>,
     /// Lockstep clock: the simulator is the clock (overrides config and scenario).
@@ -41,8 +41,10 @@ pub struct UpArgs {
     /// Realtime clock: devices set the beat (overrides config and scenario).
     #[arg(long)]
     pub realtime: bool,
-    /// Stop after this many seconds (default: the scenario's duration_s, else run
-    /// until Ctrl-C or `reflex down`).
+    /// Stop after this many seconds of wall time. Default: in realtime the
+    /// scenario's duration_s; in lockstep none, because there the sim (the
+    /// clock) ends the run after duration_s of simulated time. Without either,
+    /// run until Ctrl-C or `reflex down`.
     #[arg(long, value_name = "SECS")]
     pub duration: Option<f64>,
     /// Record to this MCAP file (default: <run_dir>/<UTC timestamp>.mcap).
@@ -66,6 +68,10 @@ pub fn run(args: UpArgs) -> ExitCode {
         Ok(c) => c,
         Err(e) => return exit::config_error(&e),
     };
+    let mut args = args;
+    if args.scenario.is_none() {
+        args.scenario = cfg.scenario.clone();
+    }
     let scenario = match &args.scenario {
         Some(p) => match ScenarioHeader::load(p) {
             Ok(h) => h,
@@ -73,19 +79,24 @@ pub fn run(args: UpArgs) -> ExitCode {
         },
         None => ScenarioHeader::default(),
     };
-    let duration = match args.duration.or(scenario.duration_s) {
-        Some(d) if !(d.is_finite() && d > 0.0) => {
-            eprintln!("error: --duration: expected a positive number of seconds, got {d}");
-            return ExitCode::from(exit::USAGE);
-        }
-        d => d.map(Duration::from_secs_f64),
-    };
     let clock = if args.lockstep {
         ClockMode::Lockstep
     } else if args.realtime {
         ClockMode::Realtime
     } else {
         scenario.clock.unwrap_or(cfg.clock)
+    };
+    // In lockstep the scenario's duration is simulated time, kept by the sim.
+    let scenario_wall_duration = match clock {
+        ClockMode::Realtime => scenario.duration_s,
+        ClockMode::Lockstep => None,
+    };
+    let duration = match args.duration.or(scenario_wall_duration) {
+        Some(d) if !(d.is_finite() && d > 0.0) => {
+            eprintln!("error: --duration: expected a positive number of seconds, got {d}");
+            return ExitCode::from(exit::USAGE);
+        }
+        d => d.map(Duration::from_secs_f64),
     };
     // A detached supervisor gets its run id from the parent, so both name the same log.
     let run_id = std::env::var(RUN_ID_ENV).unwrap_or_else(|_| utc_timestamp());

@@ -96,7 +96,7 @@ impl Default for ControlResponse {
 }
 
 pub type ControlService = iceoryx2::service::port_factory::request_response::PortFactory<
-    ipc::Service,
+    reflex_runtime::node::Ipc,
     ControlRequest,
     (),
     ControlResponse,
@@ -104,7 +104,7 @@ pub type ControlService = iceoryx2::service::port_factory::request_response::Por
 >;
 
 /// Open or create the control service with the settings both sides agree on.
-pub fn control_service(node: &Node<ipc::Service>) -> Result<ControlService, String> {
+pub fn control_service(node: &Node<reflex_runtime::node::Ipc>) -> Result<ControlService, String> {
     let name = ServiceName::new(CONTROL_SERVICE).map_err(|e| format!("{e:?}"))?;
     node.service_builder(&name)
         .request_response::<ControlRequest, ControlResponse>()
@@ -129,7 +129,7 @@ pub enum ClientError {
 /// Whether an alive `reflex-supervisor` node exists on this prefix; its pid if so.
 pub fn supervisor_alive(cfg: &SystemConfig) -> Result<Option<u32>, String> {
     let mut found = None;
-    Node::<ipc::Service>::list(cfg.iceoryx2(), |state| {
+    Node::<reflex_runtime::node::Ipc>::list(cfg.iceoryx2(), |state| {
         if let NodeState::Alive(view) = &state
             && let Some(d) = view.details()
             && d.name().as_str() == SUPERVISOR_NODE
@@ -159,7 +159,7 @@ pub fn request(
         .name(&node_name)
         .config(cfg.iceoryx2())
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<reflex_runtime::node::Ipc>()
         .map_err(|e| ClientError::Ipc(format!("cannot create node: {e:?}")))?;
     let service = control_service(&node).map_err(ClientError::Ipc)?;
     let client = service

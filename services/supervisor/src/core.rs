@@ -71,6 +71,9 @@ pub struct HealthReport {
     pub misses: u64,
     /// Set when the service reports a fault of its own (`Health::STATUS_FAULT`).
     pub fault: Option<String>,
+    /// The service completed its run (`Health::STATUS_FINISHED`, e.g. the
+    /// lockstep clock reached the scenario's end): its exit ends the run.
+    pub finished: bool,
 }
 
 /// Operator requests (`reflex status|stop|start|restart|down|reset`).
@@ -256,6 +259,8 @@ struct Slot {
     reported_fault: Option<String>,
     /// Conditions active at the last evaluation (a new one trips).
     conditions: Vec<Condition>,
+    /// Its last heartbeat said it completed its run.
+    finished: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -303,6 +308,7 @@ impl SupervisorCore {
                 last_cycle_advance: now,
                 last_fault: None,
                 reported_fault: None,
+                finished: false,
                 conditions: Vec::new(),
             })
             .collect();
@@ -447,6 +453,7 @@ impl SupervisorCore {
         slot.state = RunState::Spawning;
         slot.last_heartbeat = None;
         slot.reported_fault = None;
+        slot.finished = false;
         slot.conditions.clear();
         out.push(Action::Spawn(i));
     }
@@ -529,6 +536,12 @@ impl SupervisorCore {
                     self.slots[i].state = RunState::Stopped;
                 }
             }
+            RunState::Running { .. } if exit.is_success() && self.slots[i].finished => {
+                // The run's clock reached its end: stop the rest, no fault.
+                tracing::info!(service = %name, "finished the run; shutting down");
+                self.slots[i].state = RunState::Exited;
+                self.begin_shutdown();
+            }
             RunState::Starting { .. } | RunState::Running { .. } => {
                 self.trip(Some(i), format!("service {name} exited: {exit}"), out);
                 self.slots[i].state = state_after_crash(&self.slots[i], exit, now, self.phase);
@@ -564,6 +577,7 @@ impl SupervisorCore {
         slot.misses = report.misses;
         slot.last_heartbeat = Some(now);
         slot.reported_fault = report.fault;
+        slot.finished = report.finished;
     }
 
     fn on_command(&mut self, now: Instant, command: Command, out: &mut Vec<Action>) -> Reply {

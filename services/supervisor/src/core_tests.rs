@@ -43,6 +43,7 @@ fn hb(service: usize, pid: u32, cycles: u64) -> Event {
             cycles,
             misses: 0,
             fault: None,
+            finished: false,
         },
     }
 }
@@ -389,6 +390,7 @@ fn reported_fault_trips() {
             cycles: 5,
             misses: 2,
             fault: Some("input not finite".into()),
+            finished: false,
         },
     }]);
     assert_eq!(
@@ -615,4 +617,55 @@ fn spawn_failure_is_a_fault_naming_the_service() {
         Some("service src failed to start: No such file or directory")
     );
     assert_eq!(service_state(&b.core, 0), "failed");
+}
+
+#[test]
+fn a_finished_clock_ends_the_run_cleanly_but_a_plain_exit_trips() {
+    let specs = || {
+        vec![
+            spec("logger", &[], RestartMode::Never, None),
+            spec("sim", &[0], RestartMode::Never, None),
+        ]
+    };
+    // The sim's last heartbeat says it finished, then it exits 0.
+    let mut b = Bench::new(specs(), vec![0, 1]);
+    b.bring_up();
+    let (pl, ps) = (b.pid(0), b.pid(1));
+    let mut last = hb(1, ps, 9000);
+    if let Event::Heartbeat { report, .. } = &mut last {
+        report.finished = true;
+    }
+    b.step(vec![last]);
+    let actions = b.step(vec![Event::Exited {
+        pid: ps,
+        exit: ExitKind::Code(0),
+    }]);
+    assert!(
+        actions.contains(&Action::Terminate {
+            service: 0,
+            pid: pl
+        }),
+        "the rest is stopped: {actions:?}"
+    );
+    let actions = b.step(vec![Event::Exited {
+        pid: pl,
+        exit: ExitKind::Signal(libc::SIGTERM),
+    }]);
+    assert_eq!(actions.last(), Some(&Action::Exit(RunOutcome::Clean)));
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+
+    // Without the flag, exiting 0 mid-run is a fault naming the service.
+    let mut b = Bench::new(specs(), vec![0, 1]);
+    b.bring_up();
+    let ps = b.pid(1);
+    b.step(vec![Event::Exited {
+        pid: ps,
+        exit: ExitKind::Code(0),
+    }]);
+    assert_eq!(b.core.system().mode(), SystemMode::Fault);
+    assert!(
+        b.core.system().fault().is_some_and(|f| f.contains("sim")),
+        "{:?}",
+        b.core.system().fault()
+    );
 }

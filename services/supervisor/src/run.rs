@@ -272,7 +272,7 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, R
 }
 
 type ActiveRequest = iceoryx2::active_request::ActiveRequest<
-    ipc::Service,
+    reflex_runtime::node::Ipc,
     crate::control::ControlRequest,
     (),
     ControlResponse,
@@ -301,7 +301,7 @@ fn scan_nodes(
     events: &mut Vec<Event>,
 ) {
     let mut dead = Vec::new();
-    let listed = Node::<ipc::Service>::list(cfg.iceoryx2(), |state| {
+    let listed = Node::<reflex_runtime::node::Ipc>::list(cfg.iceoryx2(), |state| {
         if let NodeState::Dead(view) = state {
             dead.push(view);
         }
@@ -341,5 +341,6 @@ pub(crate) fn report_of(h: &reflex_msgs::Health) -> HealthReport {
         cycles: h.cycles,
         misses: h.deadline_misses,
         fault,
+        finished: h.status & reflex_msgs::Health::STATUS_FINISHED != 0,
     }
 }

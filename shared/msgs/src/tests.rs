@@ -62,7 +62,7 @@ fn layouts_are_pinned() {
     assert_eq!(size_of::<Wrench>(), 32 + 3 * 48 + 8);
     assert_eq!(
         size_of::<SlaveState>(),
-        32 + 4 * 48 + 56 + 4 * 48 + 16 + 20 + 4
+        32 + 4 * 48 + 56 + 4 * 48 + 24 + 20 + 4 + 8
     );
     assert_eq!(
         offset_of!(SlaveState, condition_number),
@@ -70,7 +70,7 @@ fn layouts_are_pinned() {
     );
     assert_eq!(offset_of!(Health, cycles), 40);
     assert_eq!(offset_of!(SystemState, transition), 40);
-    assert_eq!(size_of::<SimTruth>(), 32 + 96 + 96 + 112 + 56 + 8);
+    assert_eq!(size_of::<SimTruth>(), 32 + 96 + 96 + 112 + 56 + 8 + 8);
     assert_eq!(size_of::<FixedText<160>>(), 164);
 }
 

@@ -392,6 +392,9 @@ impl Health {
     pub const STATUS_STOPPING: u32 = 1 << 1;
     /// The service sees the system in fault.
     pub const STATUS_SYSTEM_FAULT: u32 = 1 << 2;
+    /// With `STATUS_STOPPING`: the service completed its run (a lockstep
+    /// clock reached the scenario's end), so its exit ends the run cleanly.
+    pub const STATUS_FINISHED: u32 = 1 << 3;
 }
 
 /// `sim/truth`: ground truth from the simulator (sim only).

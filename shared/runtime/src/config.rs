@@ -25,7 +25,7 @@ use serde::Deserialize;
 /// Names of the services built into the `reflex` executable (`reflex service NAME`).
 /// A service entry without `exe` must name one of these; later issues add theirs here
 /// and in the dispatcher (tools/reflex/service.rs) together.
-pub const BUILTIN_SERVICES: &[&str] = &["logger", "jr3-reader", "script"];
+pub const BUILTIN_SERVICES: &[&str] = &["logger", "sim", "jr3-reader", "script", "merlin-link"];
 
 /// Heartbeats go out at this rate (DESIGN §3, `system/health/<service>`); a heartbeat
 /// bound must leave room for at least one period.
@@ -247,6 +247,9 @@ pub struct SystemConfig {
     /// Where runs go: `<run_dir>/<run>/<service>.log`, default recordings
     /// `<run_dir>/<UTC timestamp>.mcap` (relative to the working directory).
     pub run_dir: PathBuf,
+    /// The scenario `reflex up` runs when given none (resolved against the
+    /// system.toml's directory), if the config names one.
+    pub scenario: Option<PathBuf>,
     pub instances: Instances,
     pub supervisor: SupervisorSettings,
     pub safety: SafetySettings,
@@ -330,6 +333,8 @@ struct RawSystem {
     /// Relative to the system.toml's directory.
     iceoryx2_config: Option<PathBuf>,
     run_dir: Option<PathBuf>,
+    /// Relative to the system.toml's directory.
+    scenario: Option<PathBuf>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -670,6 +675,7 @@ fn validate(path: &Path, raw: RawSystemFile) -> Result<SystemConfig, ConfigError
         clock: sys.clock,
         rate_hz,
         run_dir: sys.run_dir.unwrap_or_else(|| PathBuf::from("runs")),
+        scenario: sys.scenario.map(|p| resolve(base, &p)),
         instances: raw.instances,
         supervisor,
         safety,

@@ -27,7 +27,8 @@
 //!   [`StepContext::system`] gives its latest value.
 //! - A stop request (SIGINT/SIGTERM, [`crate::stop::request`], or `max_ticks`
 //!   reached) ends the loop within one wait slice (≤ 10 ms); then
-//!   [`Service::shutdown`] runs. An `Err` from `step` ends the run with that error.
+//!   [`Service::shutdown`] runs. Reaching `max_steps` flags the last
+//!   heartbeat `Health::STATUS_FINISHED`: the supervisor then ends the run. An `Err` from `step` ends the run with that error.
 //! - After warm-up, a cycle (wait, receive, step, publish, heartbeat) does no
 //!   heap allocation (tested with a counting allocator).
 
@@ -255,6 +256,8 @@ pub struct Runner {
     stats: CycleStats,
     last_fault: ReasonText,
     faulted: bool,
+    /// The run ended at `max_steps` (reported in the last heartbeat).
+    finished: bool,
     next_heartbeat_ns: u64,
     heartbeat_period_ns: u64,
     period_ns: u64,
@@ -298,6 +301,7 @@ impl Runner {
             stats: CycleStats::default(),
             last_fault: ReasonText::new(),
             faulted: false,
+            finished: false,
             next_heartbeat_ns: 0,
             heartbeat_period_ns: (1e9 / HEARTBEAT_HZ) as u64,
             period_ns,
@@ -342,7 +346,10 @@ impl Runner {
         }
         let shutdown = service.shutdown();
         // The last heartbeat says "stopping" so the supervisor can tell a clean
-        // stop from a hang; failing to send it changes nothing at this point.
+        // stop from a hang, and "finished" when the run reached its end (a
+        // lockstep clock's last tick), which ends the whole run cleanly;
+        // failing to send it changes nothing at this point.
+        self.finished = result.is_ok() && shutdown.is_ok() && self.reached_max_steps();
         let _ = self.heartbeat(service.lost_samples(), true);
         tracing::info!(
             service = %self.options.service,
@@ -357,12 +364,14 @@ impl Runner {
         Ok(self.stats)
     }
 
+    fn reached_max_steps(&self) -> bool {
+        self.options
+            .max_steps
+            .is_some_and(|m| self.stats.cycles >= m)
+    }
+
     fn done(&self) -> bool {
-        stop::requested()
-            || self
-                .options
-                .max_steps
-                .is_some_and(|m| self.stats.cycles >= m)
+        stop::requested() || self.reached_max_steps()
     }
 
     fn heartbeat(&mut self, lost: u64, stopping: bool) -> Result<(), ChannelError> {
@@ -387,6 +396,9 @@ impl Runner {
         }
         if stopping {
             status |= Health::STATUS_STOPPING;
+            if self.finished {
+                status |= Health::STATUS_FINISHED;
+            }
         }
         if self
             .system
