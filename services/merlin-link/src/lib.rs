@@ -5,11 +5,19 @@
 //! - [`HostLink`]: the protocol state machine (handshake, anchoring,
 //!   streaming, timeouts, fault latch and reset), pure;
 //! - [`LinkCore`]: `HostLink` + `SlaveController`, one call per link cycle,
-//!   pure and allocation-free.
+//!   pure and allocation-free;
+//! - [`setup`]: arguments, files and the link-rate check;
+//! - [`port`]: the `MerlinPort` device trait and its serial implementation;
+//! - [`service`]: the process shell ([`run`], builtin `merlin-link`).
 
 mod core;
 mod fault;
 pub mod host;
+pub mod port;
+pub mod service;
+pub mod setup;
 
 pub use crate::core::{LinkCore, LinkOutputs};
 pub use host::{HostEvents, HostLink, LinkFault, LinkPhase, Measurement, TX_CAPACITY};
+pub use port::{MerlinPort, SerialMerlinPort};
+pub use service::{MerlinLinkService, run};

@@ -1,0 +1,131 @@
+//! Start-up: the service's arguments, its files (`merlin-link.toml`,
+//! `control.toml` with the scenario's `[control.slave]` overrides, the arm
+//! file) and the link-rate check. Pure apart from reading the files; every
+//! error names the file and the key.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, anyhow};
+use nalgebra::Vector6;
+use reflex_control::{SlaveConfig, SlaveController, SlaveOverrides};
+use reflex_kinematics::ArmSpec;
+use reflex_merlin_proto::{LinkBudget, LinkConfig, check_link_rate};
+
+/// The service's own arguments (after the supervisor's):
+/// `[--link FILE] [--control FILE] [--arm FILE]`.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct LinkArgs {
+    /// Default: `merlin-link.toml` beside the system config.
+    pub link: Option<PathBuf>,
+    /// Default: `control.toml` beside the system config.
+    pub control: Option<PathBuf>,
+    /// Default: `arms/<slave>.toml` beside the system config.
+    pub arm: Option<PathBuf>,
+}
+
+impl LinkArgs {
+    pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
+        let mut out = Self::default();
+        let mut it = rest.iter();
+        while let Some(a) = it.next() {
+            let (flag, inline) = match a.split_once('=') {
+                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
+                _ => (a.as_str(), None),
+            };
+            let mut value = || -> anyhow::Result<PathBuf> {
+                inline
+                    .clone()
+                    .or_else(|| it.next().cloned())
+                    .map(PathBuf::from)
+                    .ok_or_else(|| anyhow!("{flag}: expected a file after it"))
+            };
+            match flag {
+                "--link" => out.link = Some(value()?),
+                "--control" => out.control = Some(value()?),
+                "--arm" => out.arm = Some(value()?),
+                other => return Err(anyhow!("merlin-link: unknown argument `{other}`")),
+            }
+        }
+        Ok(out)
+    }
+
+    /// The files, defaults resolved beside `system_config`.
+    pub fn files(&self, system_config: &Path, slave: &str) -> LinkFiles {
+        let dir = system_config.parent().unwrap_or_else(|| Path::new("."));
+        LinkFiles {
+            link: self
+                .link
+                .clone()
+                .unwrap_or_else(|| dir.join("merlin-link.toml")),
+            control: self
+                .control
+                .clone()
+                .unwrap_or_else(|| dir.join("control.toml")),
+            arm: self
+                .arm
+                .clone()
+                .unwrap_or_else(|| dir.join("arms").join(format!("{slave}.toml"))),
+        }
+    }
+}
+
+/// The files the service reads.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LinkFiles {
+    pub link: PathBuf,
+    pub control: PathBuf,
+    pub arm: PathBuf,
+}
+
+/// Everything the service needs from its files.
+#[derive(Debug)]
+pub struct LinkSetup {
+    pub link: LinkConfig,
+    pub budget: LinkBudget,
+    pub controller: SlaveController,
+    /// Link period, ns.
+    pub period_ns: u64,
+}
+
+/// Refuses a link rate the baud rate cannot carry; the message is the
+/// library's arithmetic, prefixed with where both numbers come from.
+pub fn check_rate(baud: u32, rate_hz: f64, link_origin: &str) -> anyhow::Result<LinkBudget> {
+    check_link_rate(baud, rate_hz).map_err(|e| {
+        anyhow!("merlin-link rate_hz = {rate_hz} with {link_origin}: port.baud = {baud}: {e}")
+    })
+}
+
+fn read(path: &Path, what: &str) -> anyhow::Result<String> {
+    std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read the {what}", path.display()))
+}
+
+/// Loads and checks every file; `scenario` supplies `[control.slave]`
+/// overrides; `rate_hz` is the service's rate in the system config.
+pub fn load(files: &LinkFiles, scenario: Option<&Path>, rate_hz: f64) -> anyhow::Result<LinkSetup> {
+    let link_origin = files.link.display().to_string();
+    let link = LinkConfig::from_toml_str(&read(&files.link, "Merlin link config")?, &link_origin)?;
+    let budget = check_rate(link.baud, rate_hz, &link_origin)?;
+
+    let control_origin = files.control.display().to_string();
+    let mut config =
+        SlaveConfig::from_toml_str(&read(&files.control, "control config")?, &control_origin)?;
+    if let Some(path) = scenario {
+        let origin = path.display().to_string();
+        let overrides = SlaveOverrides::from_scenario_str(&read(path, "scenario")?, &origin)?;
+        config = config.with_overrides(&overrides)?;
+    }
+
+    let arm_origin = files.arm.display().to_string();
+    let arm = ArmSpec::from_toml_str(&read(&files.arm, "arm file")?, &arm_origin)?;
+    let period_s = 1.0 / rate_hz;
+    // The commanded angles are re-anchored to the measured ones before the
+    // first target goes out; zeros only fill the state until then.
+    let controller = SlaveController::new(config, &arm, period_s, Vector6::zeros())?;
+    Ok(LinkSetup {
+        link,
+        budget,
+        controller,
+        period_ns: (period_s * 1e9).round() as u64,
+    })
+}
