@@ -1,0 +1,240 @@
+//! The merlin-link service under the real harness in lockstep, over a real
+//! pseudo-terminal, against a sim stub in this process that follows the
+//! link contract: before step k it waits for the state of the last link
+//! tick ≤ k − 1 and reads exactly that state's `host_tx_bytes`; it steps
+//! the `SlaveWorld`, writes the servo's bytes, then publishes `sim/truth`
+//! (with `servo_tx_bytes`), the command and the wrench of tick k.
+
+mod support;
+
+use std::io::{Read, Write};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use nalgebra::Vector6;
+use reflex_control::SlaveController;
+use reflex_merlin_link::{LinkCore, MerlinLinkService, MerlinPort, SerialMerlinPort};
+use reflex_merlin_proto::EncoderScale;
+use reflex_msgs::{Health, SimTruth, SlaveState, TeleopCommand, Twist, Wrench};
+use reflex_runtime::harness::{HarnessOptions, Runner};
+use reflex_runtime::node::remove_system_files;
+use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_sim::SlaveOutputs;
+use serialport::{SerialPort, TTYPort};
+use support::*;
+
+const TICKS: u64 = 1200;
+/// The command starts moving at this tick (deadman pressed from tick 0).
+const MOVE_AT: u64 = 300;
+const VZ: f64 = -0.01;
+
+fn unique_prefix(tag: &str) -> String {
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t-ml{}-{tag}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+fn open_serial(path: &std::path::Path, baud: u32) -> std::io::Result<Box<dyn MerlinPort>> {
+    Ok(Box::new(SerialMerlinPort::open(path, baud)?))
+}
+
+struct Run {
+    states: Vec<SlaveState>,
+    final_q: [f64; 6],
+    z_at_move: f64,
+    z_end: f64,
+    host_bytes_read: u64,
+}
+
+fn run_once() -> Run {
+    let ctx = SystemContext::new(unique_prefix("ls"), Clock::Lockstep);
+    let (mut master, slave) = TTYPort::pair().expect("pty pair");
+    let path = PathBuf::from(slave.name().expect("pty name"));
+    drop(slave);
+    master
+        .set_timeout(Duration::from_millis(1))
+        .expect("master timeout");
+
+    let result = {
+        let thread_ctx = ctx.clone();
+        let thread_path = path.clone();
+        let service = std::thread::spawn(move || {
+            let mut options = HarnessOptions::new("merlin-link", thread_ctx, 250.0);
+            options.max_steps = Some(TICKS);
+            options.handle_signals = false;
+            let mut runner = Runner::new(options).expect("runner");
+            let world = world("");
+            let controller = SlaveController::new(
+                control_config(),
+                &merlin(),
+                0.004,
+                Vector6::from(world.arm().q),
+            )
+            .expect("controller");
+            let core = LinkCore::new(controller, EncoderScale::DEFAULT, LINK_PERIOD_NS);
+            let port = open_serial(&thread_path, BAUD).expect("opens the pty");
+            let mut s = MerlinLinkService::new(
+                runner.node(),
+                core,
+                Some(port),
+                thread_path,
+                BAUD,
+                open_serial,
+                250.0,
+            )
+            .expect("service");
+            runner.run(&mut s).expect("runs")
+        });
+
+        let node = SystemNode::new(&ctx, "sim-stub").expect("node");
+        let mut truth = Publisher::<SimTruth>::new(&node).expect("truth");
+        let mut command = Publisher::<TeleopCommand>::new(&node).expect("command");
+        let mut wrench = Publisher::<Wrench>::new(&node).expect("wrench");
+        let mut state = Subscriber::<SlaveState>::new(&node).expect("state");
+        let mut health =
+            Subscriber::<Health>::on(&node, "system/health/merlin-link").expect("health");
+        let deadline = Instant::now() + Duration::from_secs(30);
+        while health.latest().expect("health").is_none() {
+            assert!(Instant::now() < deadline, "no heartbeat from merlin-link");
+            health.wait(Duration::from_millis(10)).expect("wait");
+        }
+        truth.update_connections();
+        command.update_connections();
+        wrench.update_connections();
+
+        let mut world = world("");
+        let mut out = SlaveOutputs::default();
+        let mut states: Vec<SlaveState> = Vec::new();
+        let mut read_total = 0u64;
+        let mut servo_total = 0u64;
+        let mut buf = [0u8; 1024];
+        let mut z_at_move = 0.0;
+        for k in 0..TICKS {
+            let mut host_bytes = Vec::new();
+            if k >= 1 {
+                let m = (k - 1) / LINK_EVERY * LINK_EVERY;
+                let deadline = Instant::now() + Duration::from_secs(30);
+                while states.last().is_none_or(|s| s.header.tick < m) {
+                    health.latest().expect("health");
+                    while let Some(s) = state.try_recv().expect("state") {
+                        states.push(s);
+                    }
+                    assert!(Instant::now() < deadline, "no state of tick {m}");
+                    state.wait(Duration::from_millis(2)).expect("wait");
+                }
+                let want = states.last().map_or(0, |s| s.host_tx_bytes);
+                let deadline = Instant::now() + Duration::from_secs(5);
+                while read_total < want {
+                    let n = master.bytes_to_read().expect("bytes_to_read") as usize;
+                    if n > 0 {
+                        let n = master.read(&mut buf[..n.min(1024)]).expect("read");
+                        host_bytes.extend_from_slice(&buf[..n]);
+                        read_total += n as u64;
+                    } else {
+                        assert!(Instant::now() < deadline, "host bytes missing at {k}");
+                        std::thread::sleep(Duration::from_micros(100));
+                    }
+                }
+            }
+            if let Some(s) = states.last() {
+                assert_eq!(read_total, s.host_tx_bytes, "exact byte count at tick {k}");
+            }
+            world.step(&host_bytes, &mut out);
+            master.write_all(out.tx_bytes()).expect("write");
+            servo_total += out.tx_bytes().len() as u64;
+            if k == MOVE_AT {
+                z_at_move = out.truth.mrf_position_crf[2];
+            }
+            let stamp = Stamp {
+                tick: k,
+                stamp_ns: k * TICK_NS,
+                source_stamp_ns: k * TICK_NS,
+            };
+            truth
+                .publish(stamp, |t| {
+                    t.merlin_q = out.truth.q;
+                    t.servo_tx_bytes = servo_total;
+                })
+                .expect("truth");
+            let vz = if k >= MOVE_AT { VZ } else { 0.0 };
+            command
+                .publish(stamp, |c| {
+                    c.mode = 0;
+                    c.twist = Twist::from_array([0.0, 0.0, vz, 0.0, 0.0, 0.0]);
+                    c.deadman = true;
+                    c.valid = true;
+                })
+                .expect("command");
+            wrench.publish(stamp, |_| {}).expect("wrench");
+        }
+        let stats = service.join().expect("service thread");
+        assert_eq!(stats.cycles, TICKS);
+        while let Some(s) = state.try_recv().expect("state") {
+            states.push(s);
+        }
+        Run {
+            states,
+            final_q: out.truth.q,
+            z_at_move,
+            z_end: out.truth.mrf_position_crf[2],
+            host_bytes_read: read_total,
+        }
+    };
+    remove_system_files(&ctx).expect("cleanup");
+    result
+}
+
+#[test]
+fn lockstep_service_streams_over_the_pty_and_is_deterministic() {
+    let a = run_once();
+    assert_eq!(
+        a.states.len() as u64,
+        TICKS / LINK_EVERY,
+        "a state per link tick"
+    );
+    for (i, s) in a.states.iter().enumerate() {
+        assert_eq!(s.header.tick, i as u64 * LINK_EVERY, "state {i}");
+    }
+    let streaming_from = a
+        .states
+        .iter()
+        .position(|s| s.status & SlaveState::STATUS_LINK_DOWN == 0)
+        .expect("the link comes up");
+    assert!(
+        streaming_from <= 10,
+        "streaming from state {streaming_from}"
+    );
+    for s in &a.states[streaming_from..] {
+        assert_eq!(
+            s.status & SlaveState::STATUS_LINK_DOWN,
+            0,
+            "tick {}",
+            s.header.tick
+        );
+        assert_eq!(s.crc_errors + s.framing_errors + s.sequence_errors, 0);
+    }
+    // Every byte the host wrote, up to the last state the sim used, read.
+    let last = a.states.last().expect("states");
+    assert!(last.host_tx_bytes >= a.host_bytes_read);
+    assert!(a.host_bytes_read > 33 * 250, "{} bytes", a.host_bytes_read);
+    // The command moves the arm: 10 mm/s down for 0.9 s, less the ramp.
+    let dz = a.z_end - a.z_at_move;
+    let expected = VZ * (TICKS - MOVE_AT) as f64 * 1e-3;
+    assert!(
+        (dz - expected).abs() < 0.25 * expected.abs(),
+        "moved {dz} m, expected about {expected} m"
+    );
+
+    // Lockstep is bit-identical run to run.
+    let b = run_once();
+    assert_eq!(a.final_q, b.final_q);
+    assert_eq!(a.states.len(), b.states.len());
+    for (x, y) in a.states.iter().zip(&b.states) {
+        assert_eq!(x.q, y.q, "tick {}", x.header.tick);
+        assert_eq!(x.q_cmd, y.q_cmd, "tick {}", x.header.tick);
+    }
+}
