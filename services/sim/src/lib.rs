@@ -4,8 +4,9 @@
 //! Everything here is pure: [`SlaveWorld::step`] advances one servo period
 //! from the host's bytes to the servo's bytes, the raw JR3 counts and the
 //! truth, with no I/O, no clock and no heap allocation, deterministic given
-//! the scenario's seed. The process shell (iceoryx2 publishing, the
-//! pseudo-terminal, pacing in realtime mode) wraps it.
+//! the scenario's seed. The process shell ([`service`]: iceoryx2
+//! publishing, the pseudo-terminal, the lockstep clock across the serial
+//! link, pacing in realtime mode) wraps it; `reflex service sim` is [`run`].
 //!
 //! Modules:
 //! - [`config`]: the scenario's `[world]` table;
@@ -14,25 +15,34 @@
 //! - [`line`]: byte-time pacing of one direction of the serial line;
 //! - [`contact`]: planes and boxes against the tool tip (MRF origin);
 //! - [`jr3_model`]: contact wrench → load in S → raw counts;
-//! - [`world`]: all of it, one tick at a time.
+//! - [`world`]: all of it, one tick at a time;
+//! - [`inject`]: the scenario's serial fault script, applied at its ticks;
+//! - [`pty`]: the pseudo-terminal the servo end is served on;
+//! - [`service`]: the process shell under the harness.
 
 pub mod config;
 pub mod contact;
+pub mod inject;
 pub mod joints;
 pub mod jr3_model;
 pub mod line;
+pub mod pty;
 pub mod rng;
+pub mod service;
 pub mod servo_cpu;
 pub mod world;
 
 pub use config::{
-    JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig, PlanePlacement, ServoConfig,
-    SurfaceConfig, SurfaceShape, WorldConfig, WorldError,
+    FaultConfig, FaultKind, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
+    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig, WorldError,
 };
 pub use contact::{BoxFace, ContactSample, ContactWorld, Surface};
+pub use inject::FaultPlan;
 pub use joints::{ArmDynamics, JointServos};
 pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Sample};
 pub use line::{LINE_QUEUE_BYTES, SerialLine};
+pub use pty::{PtyError, SimPty};
 pub use rng::NoiseRng;
+pub use service::{SimArgs, SimService, SimSetup, run};
 pub use servo_cpu::{ServoCpu, ServoCpuConfig, ServoCpuStats, ServoMode};
 pub use world::{MAX_TX_BYTES_PER_TICK, SlaveOutputs, SlaveTruth, SlaveWorld};

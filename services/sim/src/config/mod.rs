@@ -35,6 +35,10 @@
 //! [world.jr3.payload]
 //! mass_kg = 0.0
 //! com_m = [0.0, 0.0, 0.0]                   # in S
+//! [[world.faults]]                          # serial fault script (see `faults`)
+//! at_s = 3.0
+//! kind = "garbage"                          # drop_tx, drop_rx, close_port, estop, estop_release
+//! bytes = 64
 //! ```
 
 use reflex_merlin_proto::{DEFAULT_SERVO_PERIOD_US, EncoderScale};
@@ -258,9 +262,14 @@ pub struct WorldConfig {
     pub merlin: MerlinConfig,
     pub surfaces: Vec<SurfaceConfig>,
     pub jr3: Jr3SimConfig,
+    /// The serial fault script, in file order (`[[world.faults]]`).
+    pub faults: Vec<FaultConfig>,
 }
 
 /// Default regularisation speed of the friction law, m/s.
 pub const DEFAULT_FRICTION_VELOCITY_M_S: f64 = 0.001;
 
+mod faults;
 mod parse;
+
+pub use faults::{FaultConfig, FaultKind, MAX_DROP_BYTES};

@@ -5,6 +5,7 @@ use serde::Deserialize;
 
 use reflex_merlin_proto::{DEFAULT_COUNTS_PER_REV, DEFAULT_SERVO_PERIOD_US, EncoderScale};
 
+use super::faults::{RawFault, fault};
 use super::{
     DEFAULT_FRICTION_VELOCITY_M_S, DEFAULT_INITIAL_Q_DEG, DEFAULT_SERVO_BANDWIDTH_RAD_S, JOINTS,
     JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig, PlanePlacement, ServoConfig,
@@ -28,6 +29,8 @@ struct RawWorld {
     surfaces: Vec<RawSurface>,
     #[serde(default)]
     jr3: RawJr3,
+    #[serde(default)]
+    faults: Vec<RawFault>,
 }
 
 #[derive(Deserialize, Default)]
@@ -332,11 +335,17 @@ fn build(raw: RawWorld, origin: &str) -> Result<WorldConfig, WorldError> {
         },
     };
 
+    let mut faults = Vec::with_capacity(raw.faults.len());
+    for (i, r) in raw.faults.iter().enumerate() {
+        faults.push(fault(origin, i, r)?);
+    }
+
     Ok(WorldConfig {
         seed: raw.seed,
         merlin,
         surfaces,
         jr3,
+        faults,
     })
 }
 

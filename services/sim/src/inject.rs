@@ -1,0 +1,91 @@
+//! Applies the scenario's `[[world.faults]]` to the world at their ticks,
+//! through the servo CPU's injection hooks. Pure (no I/O): the shell calls
+//! [`FaultPlan::apply_due`] before every step, and closes the port when the
+//! step reports `close_port`.
+
+use crate::config::{FaultConfig, FaultKind};
+use crate::line::LINE_QUEUE_BYTES;
+use crate::rng::NoiseRng;
+use crate::world::SlaveWorld;
+
+/// Mixed into the world seed so the garbage stream differs from the JR3 noise.
+const GARBAGE_STREAM: u64 = 0x6761_7262_6167_6521;
+
+/// The fault script, ordered by tick.
+#[derive(Clone, Debug)]
+pub struct FaultPlan {
+    /// (tick, fault), sorted by tick, file order kept within a tick.
+    faults: Vec<(u64, FaultKind)>,
+    next: usize,
+    rng: NoiseRng,
+}
+
+impl FaultPlan {
+    /// The plan of `faults` for a world whose servo period is `period_ns`;
+    /// garbage bytes come from a stream fixed by `seed`.
+    pub fn new(faults: &[FaultConfig], period_ns: u64, seed: u64) -> Self {
+        let mut list: Vec<(u64, FaultKind)> =
+            faults.iter().map(|f| (f.tick(period_ns), f.kind)).collect();
+        list.sort_by_key(|&(tick, _)| tick); // stable: file order within a tick
+        Self {
+            faults: list,
+            next: 0,
+            rng: NoiseRng::new(seed ^ GARBAGE_STREAM),
+        }
+    }
+
+    /// The faults and their ticks, in order of application.
+    pub fn schedule(&self) -> &[(u64, FaultKind)] {
+        &self.faults
+    }
+
+    /// Faults not yet applied.
+    pub fn pending(&self) -> usize {
+        self.faults.len() - self.next
+    }
+
+    /// Applies every fault due by the world's next tick (`tick_count()`),
+    /// calling `applied(tick, kind)` for each; returns how many. Faults
+    /// whose tick has passed already (a realtime skip) are applied late
+    /// rather than lost. No allocation.
+    pub fn apply_due(
+        &mut self,
+        world: &mut SlaveWorld,
+        mut applied: impl FnMut(u64, FaultKind),
+    ) -> usize {
+        let now = world.tick_count();
+        let mut n = 0;
+        while let Some(&(tick, kind)) = self.faults.get(self.next) {
+            if tick > now {
+                break;
+            }
+            self.next += 1;
+            n += 1;
+            let cpu = world.servo_cpu_mut();
+            match kind {
+                FaultKind::Garbage { bytes } => {
+                    let mut buf = [0u8; LINE_QUEUE_BYTES];
+                    let bytes = bytes.min(LINE_QUEUE_BYTES);
+                    for b in &mut buf[..bytes] {
+                        *b = garbage_byte(&mut self.rng);
+                    }
+                    cpu.inject_tx_garbage(&buf[..bytes]);
+                }
+                FaultKind::DropTx { bytes } => cpu.drop_tx_bytes(bytes),
+                FaultKind::DropRx { bytes } => cpu.drop_rx_bytes(bytes),
+                FaultKind::ClosePort => cpu.request_port_close(),
+                FaultKind::Estop => cpu.set_estop(true),
+                FaultKind::EstopRelease => cpu.set_estop(false),
+            }
+            applied(tick, kind);
+        }
+        n
+    }
+}
+
+/// One garbage byte: zero one time in eight (a false frame delimiter far
+/// more often than uniform bytes would give), else uniform.
+fn garbage_byte(rng: &mut NoiseRng) -> u8 {
+    let r = rng.next_u64();
+    if r & 7 == 0 { 0 } else { (r >> 32) as u8 }
+}

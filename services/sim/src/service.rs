@@ -1,0 +1,631 @@
+//! The process shell: [`SlaveWorld`] under the harness as a periodic source
+//! (in lockstep, the system's clock), serving the servo end of the Merlin
+//! link on a pseudo-terminal and publishing `hw/jr3/raw` and `sim/truth`.
+//!
+//! - **lockstep** (link contract, `/work/briefs/link-contract.md`): step k ≥ 1
+//!   waits until the newest `slave/<slave>/state` has tick ≥ m (the last link
+//!   tick ≤ k − 1), reads from the pty until it has read, in total, that
+//!   state's `host_tx_bytes` (0.5 s guard), steps, writes every servo byte,
+//!   then publishes tick k with `servo_tx_bytes` = the running total.
+//!   Without a `merlin-link` service nothing is waited for.
+//! - **realtime**: the harness wakes at the system rate; each wake steps the
+//!   world until its tick passes the harness's (at most
+//!   [`MAX_CATCH_UP_STEPS`]; further behind, ticks are skipped and counted),
+//!   reading whatever host bytes are there and never waiting.
+
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, anyhow};
+use reflex_jr3::Jr3Config;
+use reflex_kinematics::ArmSpec;
+use reflex_merlin_proto::{LinkConfig, PortDevice};
+use reflex_msgs::{Jr3Raw, Pose, SimTruth, SlaveState, Wrench6};
+use reflex_runtime::clock::monotonic_ns;
+use reflex_runtime::config::{Invocation, SystemConfig};
+use reflex_runtime::devices::sim_device_path;
+use reflex_runtime::harness::{
+    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
+};
+use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
+
+use crate::config::{FaultConfig, WorldConfig};
+use crate::inject::FaultPlan;
+use crate::pty::SimPty;
+use crate::world::{SlaveOutputs, SlaveWorld};
+
+/// The link service whose state paces the sim in lockstep.
+pub const LINK_SERVICE: &str = "merlin-link";
+/// Realtime: most world steps per wake before ticks are skipped.
+pub const MAX_CATCH_UP_STEPS: u64 = 50;
+/// Lockstep: longest wait for the host's bytes (only a restarted peer needs it).
+pub const BYTE_GUARD: Duration = Duration::from_millis(500);
+/// Lockstep: one blocking read waits at most this long before re-checking.
+const READ_SLICE: Duration = Duration::from_millis(2);
+/// Host bytes taken per step at most (a 250 Hz link cycle is ~40 bytes).
+pub const RX_BUFFER_BYTES: usize = 4096;
+/// Repeated warnings of one kind are logged at most this often.
+const WARN_INTERVAL_NS: u64 = 5_000_000_000;
+
+/// The sim's own arguments (after the supervisor's):
+/// `[--link FILE] [--arm FILE] [--jr3 FILE]`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SimArgs {
+    /// Default: `merlin-link.toml` beside the system config.
+    pub link: Option<PathBuf>,
+    /// Default: `arms/<slave>.toml` beside the system config.
+    pub arm: Option<PathBuf>,
+    /// Default: `jr3.toml` beside the system config.
+    pub jr3: Option<PathBuf>,
+}
+
+impl SimArgs {
+    pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
+        let mut out = Self::default();
+        let mut it = rest.iter();
+        while let Some(a) = it.next() {
+            let (flag, inline) = match a.split_once('=') {
+                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
+                _ => (a.as_str(), None),
+            };
+            let mut value = || {
+                inline
+                    .clone()
+                    .or_else(|| it.next().cloned())
+                    .map(PathBuf::from)
+                    .ok_or_else(|| anyhow!("{flag}: expected a file after it"))
+            };
+            match flag {
+                "--link" => out.link = Some(value()?),
+                "--arm" => out.arm = Some(value()?),
+                "--jr3" => out.jr3 = Some(value()?),
+                other => return Err(anyhow!("reflex-sim: unknown argument `{other}`")),
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// Logs at most once per [`WARN_INTERVAL_NS`].
+#[derive(Debug, Default)]
+struct Throttle {
+    next_ns: u64,
+}
+
+impl Throttle {
+    fn ready(&mut self) -> bool {
+        let now = monotonic_ns();
+        if now < self.next_ns {
+            return false;
+        }
+        self.next_ns = now + WARN_INTERVAL_NS;
+        true
+    }
+}
+
+/// Everything the shell runs, built by [`run`] from files or by a test.
+#[derive(Debug)]
+pub struct SimSetup {
+    pub world: SlaveWorld,
+    /// `[[world.faults]]`.
+    pub faults: Vec<FaultConfig>,
+    /// Seed of the garbage stream (the world's `seed`).
+    pub seed: u64,
+    pub pty: SimPty,
+    /// Lockstep: base ticks per link tick when a link service paces the sim
+    /// (`round(system rate / merlin-link rate)`); `None`: nothing to wait for.
+    pub ticks_per_link: Option<u64>,
+    /// The scenario file (for errors), or a description of the default world.
+    pub origin: String,
+}
+
+/// Byte accounting of the host side (lockstep).
+#[derive(Debug, Default, Clone, Copy)]
+struct Peer {
+    /// Newest state consumed: (seq, tick, host_tx_bytes).
+    newest: Option<(u64, u64, u64)>,
+    /// Host bytes read since the current peer opened the port.
+    read: u64,
+    restarts: u64,
+}
+
+/// The sim service.
+pub struct SimService {
+    world: SlaveWorld,
+    out: SlaveOutputs,
+    faults: FaultPlan,
+    pty: SimPty,
+    jr3: Publisher<Jr3Raw>,
+    truth: Publisher<SimTruth>,
+    /// Lockstep with a link service: its state and the ticks per link tick.
+    link: Option<(Subscriber<SlaveState>, u64)>,
+    clock: Clock,
+    rx: [u8; RX_BUFFER_BYTES],
+    peer: Peer,
+    /// Bytes written to the pty since start (`SimTruth::servo_tx_bytes`).
+    servo_tx: u64,
+    /// Servo bytes the pty would not take (nobody draining it, or closed).
+    tx_lost: u64,
+    /// Next tick to publish.
+    next_tick: u64,
+    /// Realtime: ticks not simulated because the sim fell too far behind.
+    skipped_ticks: u64,
+    origin: String,
+    warn_guard: Throttle,
+    warn_tx: Throttle,
+    warn_io: Throttle,
+    warn_skip: Throttle,
+}
+
+impl SimService {
+    /// Ports on `node`. Refuses a world whose servo period differs from the
+    /// system tick (the sim steps the world once per tick).
+    pub fn new(node: &SystemNode, setup: SimSetup) -> Result<Self, ServiceError> {
+        let world_ns = setup.world.tick_period_ns();
+        let tick_ns = node.context().tick_period_ns();
+        if world_ns != tick_ns {
+            return Err(ServiceError::Failed(format!(
+                "{}: world.merlin.servo.period_us: the servo period is {} µs but the system \
+                 ticks every {} µs (rate_hz = {}); the sim steps the world once per tick, so \
+                 they must be equal",
+                setup.origin,
+                world_ns as f64 / 1e3,
+                tick_ns as f64 / 1e3,
+                node.context().tick_rate_hz
+            )));
+        }
+        let link = match (node.clock(), setup.ticks_per_link) {
+            (Clock::Lockstep, Some(n)) => Some((Subscriber::new(node)?, n.max(1))),
+            _ => None,
+        };
+        Ok(Self {
+            faults: FaultPlan::new(&setup.faults, world_ns, setup.seed),
+            world: setup.world,
+            out: SlaveOutputs::default(),
+            pty: setup.pty,
+            jr3: Publisher::new(node)?,
+            truth: Publisher::new(node)?,
+            link,
+            clock: node.clock(),
+            rx: [0; RX_BUFFER_BYTES],
+            peer: Peer::default(),
+            servo_tx: 0,
+            tx_lost: 0,
+            next_tick: 0,
+            skipped_ticks: 0,
+            origin: setup.origin,
+            warn_guard: Throttle::default(),
+            warn_tx: Throttle::default(),
+            warn_io: Throttle::default(),
+            warn_skip: Throttle::default(),
+        })
+    }
+
+    /// The world (for tests and diagnostics).
+    pub fn world(&self) -> &SlaveWorld {
+        &self.world
+    }
+
+    /// Bytes written to the pty so far.
+    pub fn servo_tx_bytes(&self) -> u64 {
+        self.servo_tx
+    }
+
+    /// Host bytes read from the current peer so far.
+    pub fn host_rx_bytes(&self) -> u64 {
+        self.peer.read
+    }
+
+    /// Servo bytes the pty did not take.
+    pub fn tx_lost_bytes(&self) -> u64 {
+        self.tx_lost
+    }
+
+    /// The pty is still open (a `close_port` fault closes it).
+    pub fn port_open(&self) -> bool {
+        self.pty.is_open()
+    }
+
+    /// Consumes every available link state; a `seq` that does not grow or a
+    /// byte count that shrinks means the peer restarted: its count rebases.
+    fn consume_states(&mut self) -> Result<(), ServiceError> {
+        let Some((states, _)) = &mut self.link else {
+            return Ok(());
+        };
+        let peer = &mut self.peer;
+        states.drain(|s| {
+            let (seq, tick, tx) = (s.header.seq, s.header.tick, s.host_tx_bytes);
+            if let Some((last_seq, _, last_tx)) = peer.newest
+                && (seq <= last_seq || tx < last_tx)
+            {
+                peer.read = 0;
+                peer.restarts += 1;
+                tracing::warn!(
+                    seq,
+                    tick,
+                    host_tx_bytes = tx,
+                    "merlin-link restarted: host byte count rebased to 0"
+                );
+            }
+            peer.newest = Some((seq, tick, tx));
+        })?;
+        Ok(())
+    }
+
+    /// Lockstep: reads until `peer.read` reaches the newest state's count
+    /// (or the buffer is full, or the guard expires); returns bytes read.
+    fn read_counted(&mut self) -> usize {
+        let target = self.peer.newest.map_or(0, |(_, _, tx)| tx);
+        let start = Instant::now();
+        let mut got = 0;
+        while self.peer.read < target && got < self.rx.len() && self.pty.is_open() {
+            let need = (target - self.peer.read).min((self.rx.len() - got) as u64) as usize;
+            match self
+                .pty
+                .read_within(&mut self.rx[got..got + need], READ_SLICE)
+            {
+                Ok(n) => {
+                    got += n;
+                    self.peer.read += n as u64;
+                }
+                Err(e) => {
+                    if self.warn_io.ready() {
+                        tracing::warn!(error = %e, "reading the pty failed");
+                    }
+                    break;
+                }
+            }
+            if self.peer.read < target && start.elapsed() > BYTE_GUARD {
+                if self.warn_guard.ready() {
+                    tracing::warn!(
+                        read = self.peer.read,
+                        expected = target,
+                        "host bytes did not arrive within 0.5 s; going on without them"
+                    );
+                }
+                // Accept the loss rather than wait again on every tick.
+                self.peer.read = target;
+            }
+        }
+        got
+    }
+
+    /// Reads what the host has sent, without waiting.
+    fn read_now(&mut self) -> usize {
+        if !self.pty.is_open() {
+            return 0;
+        }
+        match self.pty.read_available(&mut self.rx) {
+            Ok(n) => {
+                self.peer.read += n as u64;
+                n
+            }
+            Err(e) => {
+                if self.warn_io.ready() {
+                    tracing::warn!(error = %e, "reading the pty failed");
+                }
+                0
+            }
+        }
+    }
+
+    /// One world tick: faults due, host bytes in, step, servo bytes out,
+    /// close the port if asked, publish with `stamp`.
+    fn tick(&mut self, stamp: Stamp) -> Result<(), ServiceError> {
+        self.faults.apply_due(&mut self.world, |tick, kind| {
+            tracing::warn!(tick, fault = kind.name(), ?kind, "serial fault injected");
+        });
+        let n = match (self.clock, &self.link) {
+            (Clock::Lockstep, Some(_)) => self.read_counted(),
+            _ => self.read_now(),
+        };
+        self.world.step(&self.rx[..n], &mut self.out);
+
+        let tx = self.out.tx_bytes();
+        if !tx.is_empty() {
+            let written = if self.pty.is_open() {
+                let wait = match self.clock {
+                    Clock::Lockstep => BYTE_GUARD,
+                    Clock::Realtime => Duration::ZERO,
+                };
+                match self.pty.write_within(tx, wait) {
+                    Ok(w) => w,
+                    Err(e) => {
+                        if self.warn_io.ready() {
+                            tracing::warn!(error = %e, "writing the pty failed");
+                        }
+                        0
+                    }
+                }
+            } else {
+                0
+            };
+            self.servo_tx += written as u64;
+            let lost = (tx.len() - written) as u64;
+            if lost > 0 {
+                self.tx_lost += lost;
+                if self.pty.is_open() && self.warn_tx.ready() {
+                    tracing::warn!(
+                        lost_total = self.tx_lost,
+                        "the pty did not take every servo byte (nobody reading it?)"
+                    );
+                }
+            }
+        }
+        if self.out.close_port && self.pty.is_open() {
+            self.pty.close();
+            tracing::warn!(
+                tick = stamp.tick,
+                link = %self.pty.link_path().display(),
+                "serial fault: the sim closed the pty (the arm holds by its command timeout)"
+            );
+        }
+
+        let out = &self.out;
+        self.jr3.publish(stamp, |r| {
+            r.counts = out.jr3.counts;
+            r.status = out.jr3.status;
+        })?;
+        let t = &out.truth;
+        let servo_tx = self.servo_tx;
+        self.truth.publish(stamp, |s| {
+            let w = t.contact_wrench_crf;
+            s.contact_wrench_crf = Wrench6 {
+                force: [w[0], w[1], w[2]],
+                torque: [w[3], w[4], w[5]],
+            };
+            s.merlin_q = t.q;
+            s.merlin_qd = t.qd;
+            s.mrf_pose = Pose {
+                position: t.mrf_position_crf,
+                orientation: t.mrf_orientation_crf,
+            };
+            s.in_contact = t.in_contact;
+            s.servo_tx_bytes = servo_tx;
+        })?;
+        self.next_tick = stamp.tick + 1;
+        Ok(())
+    }
+}
+
+impl Service for SimService {
+    fn init(&mut self, _node: &SystemNode) -> Result<(), ServiceError> {
+        tracing::info!(
+            pty = %self.pty.slave_path().display(),
+            link = %self.pty.link_path().display(),
+            baud = self.pty.baud(),
+            surfaces = self.world.contact().surfaces().len(),
+            faults = self.faults.pending(),
+            lockstep_link_ticks = self.link.as_ref().map(|(_, n)| *n),
+            world = %self.origin,
+            "sim serving the Merlin servo link"
+        );
+        Ok(())
+    }
+
+    fn trigger(&mut self) -> Trigger<'_> {
+        Trigger::Periodic
+    }
+
+    fn inputs_ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
+        let Some((_, n)) = &self.link else {
+            return Ok(true);
+        };
+        if tick == 0 {
+            return Ok(true);
+        }
+        let m = (tick - 1) / n * n;
+        self.consume_states()?;
+        Ok(self.peer.newest.is_some_and(|(_, t, _)| t >= m))
+    }
+
+    fn idle(&mut self) -> Result<(), ServiceError> {
+        self.jr3.update_connections();
+        self.truth.update_connections();
+        self.consume_states()
+    }
+
+    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
+        match self.clock {
+            Clock::Lockstep => {
+                self.consume_states()?;
+                self.tick(cx.stamp())
+            }
+            Clock::Realtime => {
+                let target = cx.tick();
+                if target < self.next_tick {
+                    return Ok(());
+                }
+                let behind = target + 1 - self.next_tick;
+                if behind > MAX_CATCH_UP_STEPS {
+                    let skip = behind - MAX_CATCH_UP_STEPS;
+                    self.skipped_ticks += skip;
+                    self.next_tick += skip;
+                    if self.warn_skip.ready() {
+                        tracing::warn!(
+                            skipped_total = self.skipped_ticks,
+                            "the sim fell behind wall time: world ticks skipped"
+                        );
+                    }
+                }
+                let now = cx.stamp();
+                while self.next_tick <= target {
+                    self.tick(Stamp {
+                        tick: self.next_tick,
+                        ..now
+                    })?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Link states lost, plus world ticks skipped in realtime.
+    fn lost_samples(&self) -> u64 {
+        self.link.as_ref().map_or(0, |(s, _)| s.lost_samples()) + self.skipped_ticks
+    }
+
+    fn shutdown(&mut self) -> Result<(), ServiceError> {
+        self.pty.close();
+        tracing::info!(
+            ticks = self.world.tick_count(),
+            servo_tx_bytes = self.servo_tx,
+            host_rx_bytes = self.peer.read,
+            tx_lost_bytes = self.tx_lost,
+            peer_restarts = self.peer.restarts,
+            "sim stopped; pty link removed"
+        );
+        Ok(())
+    }
+}
+
+fn beside_config(config: &SystemConfig, rel: &str) -> PathBuf {
+    config
+        .path
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(rel)
+}
+
+fn read(path: &Path, what: &str) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).with_context(|| format!("{}: cannot read {what}", path.display()))
+}
+
+/// The scenario's `[world]` (the default world without a scenario) and the
+/// origin its errors name.
+pub fn load_world_config(scenario: Option<&Path>) -> anyhow::Result<(WorldConfig, String)> {
+    match scenario {
+        None => Ok((
+            WorldConfig::default(),
+            "(default world: no scenario)".into(),
+        )),
+        Some(p) => {
+            let origin = p.display().to_string();
+            let text = read(p, "the scenario")?;
+            Ok((WorldConfig::from_scenario_str(&text, &origin)?, origin))
+        }
+    }
+}
+
+/// Builds the world from the scenario, the arm file, the JR3 calibration
+/// and the link config's baud; returns it with the parsed configs.
+pub fn build_world(
+    scenario: Option<&Path>,
+    arm_path: &Path,
+    jr3_path: &Path,
+    link_path: &Path,
+) -> anyhow::Result<(SlaveWorld, WorldConfig, LinkConfig, String)> {
+    let link = LinkConfig::from_toml_str(
+        &read(link_path, "the link config")?,
+        &link_path.display().to_string(),
+    )?;
+    let arm_origin = arm_path.display().to_string();
+    let arm = ArmSpec::from_toml_str(&read(arm_path, "the arm file")?, &arm_origin)?;
+    let jr3_origin = jr3_path.display().to_string();
+    let jr3 = Jr3Config::from_toml_str(&read(jr3_path, "the JR3 config")?, &jr3_origin)?;
+    let (cfg, origin) = load_world_config(scenario)?;
+    let world = SlaveWorld::new(&cfg, &arm, jr3.calibration, link.baud, &origin)?;
+    if cfg.merlin.servo.scale != link.scale {
+        tracing::warn!(
+            world = %origin,
+            link = %link_path.display(),
+            "world.merlin.servo.counts_per_rev differs from encoder.counts_per_rev of the link \
+             config: the handshake will refuse the scale"
+        );
+    }
+    Ok((world, cfg, link, origin))
+}
+
+/// `reflex service sim`. Logging is the caller's (the `reflex` dispatcher
+/// sets it up).
+pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+    let args = SimArgs::parse(&inv.rest)?;
+    let (config, clock) = inv.load()?;
+    let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
+    if (options.rate_hz - config.rate_hz).abs() > 1e-9 * config.rate_hz {
+        return Err(anyhow!(
+            "{}: service `{}`: rate_hz = {} but the sim must run at the system rate_hz = {} \
+             (it is the clock)",
+            config.path.display(),
+            inv.name,
+            options.rate_hz,
+            config.rate_hz
+        ));
+    }
+    let link_path = args
+        .link
+        .unwrap_or_else(|| beside_config(&config, "merlin-link.toml"));
+    let arm_path = args.arm.unwrap_or_else(|| {
+        beside_config(&config, &format!("arms/{}.toml", config.instances.slave))
+    });
+    let jr3_path = args
+        .jr3
+        .unwrap_or_else(|| beside_config(&config, "jr3.toml"));
+    let (world, cfg, link, origin) =
+        build_world(inv.scenario.as_deref(), &arm_path, &jr3_path, &link_path)?;
+    if let PortDevice::Path(p) = &link.device {
+        tracing::warn!(
+            link = %link_path.display(),
+            device = %p,
+            "the link config names a real port; the sim serves its pty all the same"
+        );
+    }
+    let ticks_per_link = config
+        .service(LINK_SERVICE)
+        .map(|s| ((config.rate_hz / s.rate_hz).round() as u64).max(1));
+    let mut runner = Runner::new(options)?;
+    let device = sim_device_path(&config.prefix, &config.instances.slave);
+    let pty = SimPty::open(&device, link.baud)?;
+    let setup = SimSetup {
+        world,
+        faults: cfg.faults.clone(),
+        seed: cfg.seed,
+        pty,
+        ticks_per_link,
+        origin,
+    };
+    let mut service = SimService::new(runner.node(), setup)?;
+    runner
+        .run(&mut service)
+        .with_context(|| format!("service `{}`", inv.name))?;
+    Ok(())
+}
+
+/// Kinds the shell handles (for docs and tests).
+pub const FAULT_KINDS: &[&str] = &[
+    "garbage",
+    "drop_tx",
+    "drop_rx",
+    "close_port",
+    "estop",
+    "estop_release",
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::FaultKind;
+
+    #[test]
+    fn fault_kind_names_match_the_list() {
+        let kinds = [
+            FaultKind::Garbage { bytes: 1 },
+            FaultKind::DropTx { bytes: 1 },
+            FaultKind::DropRx { bytes: 1 },
+            FaultKind::ClosePort,
+            FaultKind::Estop,
+            FaultKind::EstopRelease,
+        ];
+        let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+        assert_eq!(names, FAULT_KINDS);
+    }
+
+    #[test]
+    fn args_parse_and_refuse_unknown() {
+        let a = SimArgs::parse(&["--link".into(), "l.toml".into(), "--jr3=j.toml".into()]).unwrap();
+        assert_eq!(a.link, Some(PathBuf::from("l.toml")));
+        assert_eq!(a.jr3, Some(PathBuf::from("j.toml")));
+        assert!(SimArgs::parse(&["--bogus".into()]).is_err());
+        assert!(SimArgs::parse(&["--arm".into()]).is_err());
+    }
+}
