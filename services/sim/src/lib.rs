@@ -18,13 +18,15 @@
 //! - [`world`]: all of it, one tick at a time;
 //! - [`inject`]: the scenario's serial fault script, applied at its ticks;
 //! - [`pty`]: the pseudo-terminal the servo end is served on;
-//! - [`service`]: the process shell under the harness.
+//! - [`service`]: the process shell under the harness;
+//! - [`launch`]: `reflex service sim` (arguments, files, start-up).
 
 pub mod config;
 pub mod contact;
 pub mod inject;
 pub mod joints;
 pub mod jr3_model;
+pub mod launch;
 pub mod line;
 pub mod pty;
 pub mod rng;
@@ -40,9 +42,10 @@ pub use contact::{BoxFace, ContactSample, ContactWorld, Surface};
 pub use inject::FaultPlan;
 pub use joints::{ArmDynamics, JointServos};
 pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Sample};
+pub use launch::{SimArgs, build_world, load_world_config, run};
 pub use line::{LINE_QUEUE_BYTES, SerialLine};
 pub use pty::{PtyError, SimPty};
 pub use rng::NoiseRng;
-pub use service::{SimArgs, SimService, SimSetup, run};
+pub use service::{SimService, SimSetup};
 pub use servo_cpu::{ServoCpu, ServoCpuConfig, ServoCpuStats, ServoMode};
 pub use world::{MAX_TX_BYTES_PER_TICK, SlaveOutputs, SlaveTruth, SlaveWorld};

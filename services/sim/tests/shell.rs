@@ -300,12 +300,14 @@ fn close_port_removes_the_link_and_the_hosts_read_fails() {
     let scenario = format!("{FREE}[[world.faults]]\nat_s = 0.3\nkind = \"close_port\"\n");
     let (truths, host, summary) = run_link("close", &scenario, 700, |t, _, link| {
         let exists = std::fs::symlink_metadata(link).is_ok();
-        assert_eq!(
-            exists,
-            t.header.tick < 300,
-            "link at tick {}",
-            t.header.tick
-        );
+        let k = t.header.tick;
+        // The sim runs at most one link period ahead of the host's states,
+        // so the link still exists well before tick 300, and is gone from it on.
+        if k >= 300 {
+            assert!(!exists, "link still there at tick {k}");
+        } else if k + 2 * N < 300 {
+            assert!(exists, "link gone at tick {k}");
+        }
     });
     assert_eq!(summary.cycles, 700);
     assert!(!summary.port_open);

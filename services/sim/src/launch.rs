@@ -1,0 +1,231 @@
+//! `reflex service sim`: the sim's own arguments, the files it loads
+//! (scenario, arm, JR3 calibration, link config) and the start-up of
+//! [`SimService`] under the harness.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, anyhow};
+use reflex_jr3::Jr3Config;
+use reflex_kinematics::ArmSpec;
+use reflex_merlin_proto::{LinkConfig, PortDevice};
+use reflex_runtime::Clock;
+use reflex_runtime::config::{Invocation, ScenarioHeader, SystemConfig};
+use reflex_runtime::devices::sim_device_path;
+use reflex_runtime::harness::{HarnessOptions, Runner};
+
+use crate::config::WorldConfig;
+use crate::pty::SimPty;
+use crate::service::{LINK_SERVICE, SimService, SimSetup};
+use crate::world::SlaveWorld;
+
+/// The sim's own arguments (after the supervisor's):
+/// `[--link FILE] [--arm FILE] [--jr3 FILE]`.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SimArgs {
+    /// Default: `merlin-link.toml` beside the system config.
+    pub link: Option<PathBuf>,
+    /// Default: `arms/<slave>.toml` beside the system config.
+    pub arm: Option<PathBuf>,
+    /// Default: `jr3.toml` beside the system config.
+    pub jr3: Option<PathBuf>,
+}
+
+impl SimArgs {
+    pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
+        let mut out = Self::default();
+        let mut it = rest.iter();
+        while let Some(a) = it.next() {
+            let (flag, inline) = match a.split_once('=') {
+                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
+                _ => (a.as_str(), None),
+            };
+            let mut value = || {
+                inline
+                    .clone()
+                    .or_else(|| it.next().cloned())
+                    .map(PathBuf::from)
+                    .ok_or_else(|| anyhow!("{flag}: expected a file after it"))
+            };
+            match flag {
+                "--link" => out.link = Some(value()?),
+                "--arm" => out.arm = Some(value()?),
+                "--jr3" => out.jr3 = Some(value()?),
+                other => return Err(anyhow!("reflex-sim: unknown argument `{other}`")),
+            }
+        }
+        Ok(out)
+    }
+}
+
+fn beside_config(config: &SystemConfig, rel: &str) -> PathBuf {
+    config
+        .path
+        .parent()
+        .unwrap_or_else(|| Path::new("."))
+        .join(rel)
+}
+
+fn read(path: &Path, what: &str) -> anyhow::Result<String> {
+    std::fs::read_to_string(path).with_context(|| format!("{}: cannot read {what}", path.display()))
+}
+
+/// The scenario's `[world]` (the default world without a scenario) and the
+/// origin its errors name.
+pub fn load_world_config(scenario: Option<&Path>) -> anyhow::Result<(WorldConfig, String)> {
+    match scenario {
+        None => Ok((
+            WorldConfig::default(),
+            "(default world: no scenario)".into(),
+        )),
+        Some(p) => {
+            let origin = p.display().to_string();
+            let text = read(p, "the scenario")?;
+            Ok((WorldConfig::from_scenario_str(&text, &origin)?, origin))
+        }
+    }
+}
+
+/// Builds the world from the scenario, the arm file, the JR3 calibration
+/// and the link config's baud; returns it with the parsed configs.
+pub fn build_world(
+    scenario: Option<&Path>,
+    arm_path: &Path,
+    jr3_path: &Path,
+    link_path: &Path,
+) -> anyhow::Result<(SlaveWorld, WorldConfig, LinkConfig, String)> {
+    let link = LinkConfig::from_toml_str(
+        &read(link_path, "the link config")?,
+        &link_path.display().to_string(),
+    )?;
+    let arm_origin = arm_path.display().to_string();
+    let arm = ArmSpec::from_toml_str(&read(arm_path, "the arm file")?, &arm_origin)?;
+    let jr3_origin = jr3_path.display().to_string();
+    let jr3 = Jr3Config::from_toml_str(&read(jr3_path, "the JR3 config")?, &jr3_origin)?;
+    let (cfg, origin) = load_world_config(scenario)?;
+    let world = SlaveWorld::new(&cfg, &arm, jr3.calibration, link.baud, &origin)?;
+    if cfg.merlin.servo.scale != link.scale {
+        tracing::warn!(
+            world = %origin,
+            link = %link_path.display(),
+            "world.merlin.servo.counts_per_rev differs from encoder.counts_per_rev of the link \
+             config: the handshake will refuse the scale"
+        );
+    }
+    Ok((world, cfg, link, origin))
+}
+
+/// Ticks of a lockstep run of `duration_s` simulated seconds at `rate_hz`
+/// (ticks 0 … n − 1; the last one ends at `duration_s`).
+pub fn lockstep_steps(duration_s: f64, rate_hz: f64) -> u64 {
+    (duration_s * rate_hz).round().max(1.0) as u64
+}
+
+/// `reflex service sim`. Logging is the caller's (the `reflex` dispatcher
+/// sets it up).
+pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+    let args = SimArgs::parse(&inv.rest)?;
+    let (config, clock) = inv.load()?;
+    let mut options = HarnessOptions::from_config(&config, clock, &inv.name)?;
+    if (options.rate_hz - config.rate_hz).abs() > 1e-9 * config.rate_hz {
+        return Err(anyhow!(
+            "{}: service `{}`: rate_hz = {} but the sim must run at the system rate_hz = {} \
+             (it is the clock)",
+            config.path.display(),
+            inv.name,
+            options.rate_hz,
+            config.rate_hz
+        ));
+    }
+    // In lockstep the sim is the clock: the scenario's duration_s is
+    // simulated time, and the run ends when the sim has stepped it (its last
+    // heartbeat then says FINISHED and the supervisor ends the run).
+    if clock == Clock::Lockstep
+        && let Some(path) = &inv.scenario
+        && let Some(d) = ScenarioHeader::load(path)?.duration_s
+    {
+        options.max_steps = Some(lockstep_steps(d, config.rate_hz));
+    }
+    let link_path = args
+        .link
+        .unwrap_or_else(|| beside_config(&config, "merlin-link.toml"));
+    let arm_path = args.arm.unwrap_or_else(|| {
+        beside_config(&config, &format!("arms/{}.toml", config.instances.slave))
+    });
+    let jr3_path = args
+        .jr3
+        .unwrap_or_else(|| beside_config(&config, "jr3.toml"));
+    let (world, cfg, link, origin) =
+        build_world(inv.scenario.as_deref(), &arm_path, &jr3_path, &link_path)?;
+    if let PortDevice::Path(p) = &link.device {
+        tracing::warn!(
+            link = %link_path.display(),
+            device = %p,
+            "the link config names a real port; the sim serves its pty all the same"
+        );
+    }
+    let ticks_per_link = config
+        .service(LINK_SERVICE)
+        .map(|s| ((config.rate_hz / s.rate_hz).round() as u64).max(1));
+    let mut runner = Runner::new(options)?;
+    let device = sim_device_path(&config.prefix, &config.instances.slave);
+    let pty = SimPty::open(&device, link.baud)?;
+    let setup = SimSetup {
+        world,
+        faults: cfg.faults.clone(),
+        seed: cfg.seed,
+        pty,
+        ticks_per_link,
+        origin,
+    };
+    let mut service = SimService::new(runner.node(), setup)?;
+    runner
+        .run(&mut service)
+        .with_context(|| format!("service `{}`", inv.name))?;
+    Ok(())
+}
+
+/// Kinds the shell handles (for docs and tests).
+pub const FAULT_KINDS: &[&str] = &[
+    "garbage",
+    "drop_tx",
+    "drop_rx",
+    "close_port",
+    "estop",
+    "estop_release",
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::FaultKind;
+
+    #[test]
+    fn fault_kind_names_match_the_list() {
+        let kinds = [
+            FaultKind::Garbage { bytes: 1 },
+            FaultKind::DropTx { bytes: 1 },
+            FaultKind::DropRx { bytes: 1 },
+            FaultKind::ClosePort,
+            FaultKind::Estop,
+            FaultKind::EstopRelease,
+        ];
+        let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
+        assert_eq!(names, FAULT_KINDS);
+    }
+
+    #[test]
+    fn lockstep_duration_is_whole_ticks() {
+        assert_eq!(lockstep_steps(10.0, 1000.0), 10_000);
+        assert_eq!(lockstep_steps(0.0004, 1000.0), 1);
+        assert_eq!(lockstep_steps(0.0126, 1000.0), 13);
+    }
+
+    #[test]
+    fn args_parse_and_refuse_unknown() {
+        let a = SimArgs::parse(&["--link".into(), "l.toml".into(), "--jr3=j.toml".into()]).unwrap();
+        assert_eq!(a.link, Some(PathBuf::from("l.toml")));
+        assert_eq!(a.jr3, Some(PathBuf::from("j.toml")));
+        assert!(SimArgs::parse(&["--bogus".into()]).is_err());
+        assert!(SimArgs::parse(&["--arm".into()]).is_err());
+    }
+}
