@@ -5,7 +5,7 @@
 
 mod rig;
 
-use reflex_merlin_link::LinkPhase;
+use reflex_merlin_link::{LinkFault, LinkPhase};
 use reflex_merlin_proto::{FaultCode, HOST_STATE_TIMEOUT_MS};
 use reflex_msgs::SlaveState;
 use rig::*;
@@ -194,6 +194,19 @@ fn host_bytes_stopping_makes_the_servo_hold_and_the_link_fault_in_time() {
         fault_ms <= f64::from(HOST_STATE_TIMEOUT_MS) + LINK_EVERY as f64,
         "link fault only after {fault_ms} ms"
     );
+    // Named by the servo's own Fault frame (code 6), before the host's
+    // state timeout would have fired.
+    assert!(
+        matches!(
+            fault.fault,
+            Some(LinkFault::Servo {
+                code: FaultCode::COMMAND_TIMEOUT,
+                ..
+            })
+        ),
+        "{:?}",
+        fault.fault
+    );
     assert!(timeout_latched, "servo did not latch COMMAND_TIMEOUT");
     // The servo holds from its 20 ms command timeout on; the arm is still
     // within a few tens of ms more (the PID's own settling).
@@ -211,4 +224,51 @@ fn host_bytes_stopping_makes_the_servo_hold_and_the_link_fault_in_time() {
     let last = *states(&samples).last().expect("states").1;
     assert!(rig.link.host().fault().is_some());
     assert!(last.status & SlaveState::STATUS_HOLDING != 0);
+}
+
+#[test]
+fn servo_side_port_closed_makes_the_servo_hold_and_the_link_fault_by_its_state_timeout() {
+    let mut rig = Rig::new(&moving_scenario());
+    let mut samples = rig.run_until(2.0);
+    let cut = rig.tick();
+    // The sim closes its end: bytes are lost both ways from now on (the
+    // rig keeps passing the host's bytes; the servo discards them).
+    rig.world.servo_cpu_mut().request_port_close();
+    samples.extend(rig.run_until(3.0));
+    assert_all_finite(&samples);
+    let fault = samples
+        .iter()
+        .find(|s| s.fault.is_some())
+        .expect("the link faulted");
+    let fault_ms = (fault.k - cut) as f64;
+    let cpu = rig.world.servo_cpu();
+    let cut_t = cut as f64 * 1e-3;
+    let still = samples
+        .iter()
+        .filter(|s| s.t() > cut_t)
+        .rev()
+        .find(|s| s.velocity().norm() >= 1e-3)
+        .map_or(cut_t, Sample::t);
+    eprintln!(
+        "servo port closed at {cut_t:.3} s: link fault after {fault_ms} ms ({}); servo \
+         COMMAND_TIMEOUT latched: {}, mode {:?}; speed < 1 mm/s from +{:.1} ms",
+        fault.fault.map(|f| f.to_string()).unwrap_or_default(),
+        cpu.fault_latched(FaultCode::COMMAND_TIMEOUT),
+        cpu.mode(),
+        (still - cut_t) * 1e3
+    );
+    // Nothing reaches the host, not even the servo's Fault frame: the
+    // host's own bound fires.
+    assert!(
+        matches!(fault.fault, Some(LinkFault::StateTimeout { .. })),
+        "{:?}",
+        fault.fault
+    );
+    assert!(
+        fault_ms <= f64::from(HOST_STATE_TIMEOUT_MS) + LINK_EVERY as f64,
+        "link fault only after {fault_ms} ms"
+    );
+    assert!(cpu.fault_latched(FaultCode::COMMAND_TIMEOUT));
+    assert!(still - cut_t <= 0.07, "still moving");
+    assert!(rig.link.host().fault().is_some());
 }
