@@ -67,6 +67,36 @@ fn set_nonblocking(fd: i32) -> io::Result<()> {
     Ok(())
 }
 
+/// poll(2) for `events` on `fd` for up to `timeout`: true when ready. A
+/// hang-up or error on the line is an error. Allocation-free.
+fn poll(fd: i32, events: libc::c_short, timeout: Duration) -> io::Result<bool> {
+    let mut p = libc::pollfd {
+        fd,
+        events,
+        revents: 0,
+    };
+    // Round up: a sub-millisecond wait must not become a busy zero-timeout poll.
+    let ms = timeout.as_micros().div_ceil(1000);
+    let ms = libc::c_int::try_from(ms).unwrap_or(libc::c_int::MAX);
+    // SAFETY: one valid pollfd on a descriptor owned by a live TTYPort.
+    let n = unsafe { libc::poll(&mut p, 1, ms) };
+    if n < 0 {
+        let e = io::Error::last_os_error();
+        return if e.kind() == io::ErrorKind::Interrupted {
+            Ok(false)
+        } else {
+            Err(e)
+        };
+    }
+    if p.revents & events != 0 {
+        return Ok(true);
+    }
+    if p.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+        return Err(io::ErrorKind::BrokenPipe.into());
+    }
+    Ok(false)
+}
+
 impl SimPty {
     /// Creates the pair, configures the line (raw 8N1 at `baud`, no flow
     /// control) and points `link` at the slave, replacing a stale link
@@ -173,15 +203,18 @@ impl SimPty {
             return Ok(0);
         }
         let m = self.master()?;
-        m.set_timeout(timeout).map_err(io::Error::from)?;
+        // Our own poll first: serialport's read builds an `io::Error` (a heap
+        // allocation) for every timeout, and a lockstep wait times out often.
+        if !poll(m.as_raw_fd(), libc::POLLIN, timeout)? {
+            return Ok(0);
+        }
+        m.set_timeout(Duration::ZERO).map_err(io::Error::from)?;
         match m.read(buf) {
             Ok(n) => Ok(n),
             Err(e)
                 if matches!(
                     e.kind(),
-                    io::ErrorKind::TimedOut
-                        | io::ErrorKind::WouldBlock
-                        | io::ErrorKind::Interrupted
+                    io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
                 ) =>
             {
                 Ok(0)
@@ -196,25 +229,25 @@ impl SimPty {
     pub fn write_within(&mut self, bytes: &[u8], timeout: Duration) -> io::Result<usize> {
         let start = Instant::now();
         let m = self.master()?;
+        m.set_timeout(Duration::ZERO).map_err(io::Error::from)?;
         let mut done = 0;
         while done < bytes.len() {
             let left = timeout.saturating_sub(start.elapsed());
-            m.set_timeout(left).map_err(io::Error::from)?;
+            if !poll(m.as_raw_fd(), libc::POLLOUT, left)? {
+                break; // no room within the timeout
+            }
             match m.write(&bytes[done..]) {
                 Ok(0) => break,
                 Ok(n) => done += n,
-                Err(e) if e.kind() == io::ErrorKind::Interrupted => {}
                 Err(e)
                     if matches!(
                         e.kind(),
-                        io::ErrorKind::TimedOut | io::ErrorKind::WouldBlock
+                        io::ErrorKind::WouldBlock | io::ErrorKind::Interrupted
                     ) =>
                 {
                     if left.is_zero() {
                         break;
                     }
-                    // Poll said writable but the write found no room: wait a slice.
-                    std::thread::sleep(Duration::from_micros(100));
                 }
                 Err(e) => return Err(e),
             }

@@ -8,6 +8,8 @@
 
 mod common;
 
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
@@ -17,10 +19,97 @@ use common::Host;
 use reflex_merlin_proto::{EncoderScale, FaultCode, TargetFlags};
 use reflex_msgs::{SimTruth, SlaveState};
 use reflex_runtime::devices::sim_device_path;
-use reflex_runtime::harness::{HarnessOptions, Runner};
+use reflex_runtime::harness::{
+    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
+};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_sim::{SimPty, SimService, SimSetup};
+
+struct Counting;
+
+thread_local! {
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn note() {
+    // `try_with`: the allocator may run during thread teardown.
+    let _ = COUNTING.try_with(|c| {
+        if c.get() {
+            let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
+        }
+    });
+}
+
+// SAFETY: forwards to the system allocator; only adds thread-local counting.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        note();
+        unsafe { System.alloc_zeroed(layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        note();
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// The sim service with its own code (step, inputs_ready, idle) counted
+/// for heap allocations from step `count_from` on.
+struct Counted {
+    inner: SimService,
+    steps: u64,
+    count_from: u64,
+}
+
+impl Counted {
+    fn on(&self) -> bool {
+        self.steps >= self.count_from
+    }
+}
+
+fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
+    COUNTING.with(|c| c.set(on));
+    let r = f();
+    COUNTING.with(|c| c.set(false));
+    r
+}
+
+impl Service for Counted {
+    fn init(&mut self, node: &SystemNode) -> Result<(), ServiceError> {
+        self.inner.init(node)
+    }
+    fn trigger(&mut self) -> Trigger<'_> {
+        self.inner.trigger()
+    }
+    fn inputs_ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
+        counted(self.on(), || self.inner.inputs_ready(tick))
+    }
+    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
+        let r = counted(self.on(), || self.inner.step(cx));
+        self.steps += 1;
+        r
+    }
+    fn idle(&mut self) -> Result<(), ServiceError> {
+        counted(self.on(), || self.inner.idle())
+    }
+    fn lost_samples(&self) -> u64 {
+        self.inner.lost_samples()
+    }
+    fn shutdown(&mut self) -> Result<(), ServiceError> {
+        self.inner.shutdown()
+    }
+}
 
 /// Base ticks per link tick (1 kHz system, 250 Hz link).
 const N: u64 = 4;
@@ -47,6 +136,8 @@ struct SimSummary {
     host_rx: u64,
     port_open: bool,
     timeout_fault: bool,
+    /// Heap allocations by the sim's own code after warm-up.
+    allocs: u64,
 }
 
 /// The test's merlin-link.
@@ -178,9 +269,16 @@ fn run_link(
             options.max_steps = Some(ticks);
             options.handle_signals = false;
             let mut runner = Runner::new(options).unwrap();
-            let mut service = SimService::new(runner.node(), setup).unwrap();
-            let stats = runner.run(&mut service).unwrap();
+            let mut counted = Counted {
+                inner: SimService::new(runner.node(), setup).unwrap(),
+                steps: 0,
+                count_from: WARM_UP,
+            };
+            let stats = runner.run(&mut counted).unwrap();
+            let allocs = ALLOCS.with(|a| a.get());
+            let service = counted.inner;
             SimSummary {
+                allocs,
                 cycles: stats.cycles,
                 servo_tx: service.servo_tx_bytes(),
                 host_rx: service.host_rx_bytes(),
@@ -232,9 +330,15 @@ fn run_link(
 
 const FREE: &str = "[world.merlin]\ninitial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]\n";
 const TICKS: u64 = 1500;
+/// Steps before allocations are counted (handshake, first frames, first warnings).
+const WARM_UP: u64 = 200;
 
 #[test]
 fn streamed_targets_move_the_arm_there_and_two_runs_are_bit_identical() {
+    // The counter counts (on this thread, only while on).
+    let before = ALLOCS.with(|a| a.get());
+    let v = counted(true, || Vec::<u8>::with_capacity(8));
+    assert_eq!(ALLOCS.with(|a| a.get()), before + 1, "{}", v.capacity());
     let mut link_ticks_checked = 0;
     let (a, host, summary) = run_link("move", FREE, TICKS, |t, host, _| {
         if t.header.tick % N == 0 {
@@ -264,6 +368,10 @@ fn streamed_targets_move_the_arm_there_and_two_runs_are_bit_identical() {
     assert_eq!(summary.servo_tx, a.last().unwrap().servo_tx_bytes);
     assert!(!summary.port_open, "shutdown closes the pty");
     assert!(!summary.timeout_fault);
+    assert_eq!(
+        summary.allocs, 0,
+        "steady-state sim cycles allocate nothing"
+    );
 
     // Physics: the arm is at the goal, at rest.
     let last = a.last().unwrap();
