@@ -68,6 +68,9 @@ pub struct MerlinLinkService {
     /// Bytes read / written since the port was opened.
     rx_total: u64,
     tx_total: u64,
+    /// Lockstep, after a reopen: take the sim's count as ours on the next
+    /// read (the sim counts since it started, the port since it opened).
+    rebase_rx: bool,
     clock: Clock,
     truth: Option<Subscriber<SimTruth>>,
     command: Subscriber<TeleopCommand>,
@@ -105,6 +108,7 @@ impl MerlinLinkService {
             rx: [0; RX_BYTES],
             rx_total: 0,
             tx_total: 0,
+            rebase_rx: false,
             clock,
             truth: match clock {
                 Clock::Lockstep => Some(Subscriber::new(node)?),
@@ -141,6 +145,7 @@ impl MerlinLinkService {
                 self.port = Some(p);
                 self.rx_total = 0;
                 self.tx_total = 0;
+                self.rebase_rx = true;
                 self.core.host_mut().port_reopened();
             }
             Err(e) => tracing::debug!(error = %e, "Merlin serial port not reopened yet"),
@@ -168,8 +173,9 @@ impl MerlinLinkService {
             let Some(target) = target else {
                 return len;
             };
-            if target < self.rx_total {
-                // The sim restarted (its count began again): take its count.
+            if target < self.rx_total || std::mem::take(&mut self.rebase_rx) {
+                // The sim restarted (its count began again), or the port was
+                // reopened: take its count as ours from here on.
                 self.rx_total = target;
             }
             if self.rx_total >= target || len == self.rx.len() {

@@ -42,22 +42,37 @@ fn open_serial(path: &std::path::Path, baud: u32) -> std::io::Result<Box<dyn Mer
     Ok(Box::new(SerialMerlinPort::open(path, baud)?))
 }
 
+/// Reopening is refused in these tests: a freed /dev/pts number may be
+/// another test's pty by then.
+fn no_reopen(path: &std::path::Path, _baud: u32) -> std::io::Result<Box<dyn MerlinPort>> {
+    Err(std::io::Error::other(format!(
+        "{}: not reopened in tests",
+        path.display()
+    )))
+}
+
 struct Run {
     states: Vec<SlaveState>,
     final_q: [f64; 6],
     z_at_move: f64,
     z_end: f64,
     host_bytes_read: u64,
+    /// The service's last heartbeat.
+    health: Health,
 }
 
-fn run_once() -> Run {
+/// One lockstep run; with `hang_up_at`, the sim stub closes its end of the
+/// pty at that tick and steps on without the host.
+fn run_once(hang_up_at: Option<u64>) -> Run {
     let ctx = SystemContext::new(unique_prefix("ls"), Clock::Lockstep);
-    let (mut master, slave) = TTYPort::pair().expect("pty pair");
+    let (master, slave) = TTYPort::pair().expect("pty pair");
+    let mut master = Some(master);
     let path = PathBuf::from(slave.name().expect("pty name"));
     drop(slave);
-    master
-        .set_timeout(Duration::from_millis(1))
-        .expect("master timeout");
+    if let Some(m) = master.as_mut() {
+        m.set_timeout(Duration::from_millis(1))
+            .expect("master timeout");
+    }
 
     let result = {
         let thread_ctx = ctx.clone();
@@ -83,7 +98,7 @@ fn run_once() -> Run {
                 Some(port),
                 thread_path,
                 BAUD,
-                open_serial,
+                no_reopen,
                 250.0,
             )
             .expect("service");
@@ -115,6 +130,9 @@ fn run_once() -> Run {
         let mut z_at_move = 0.0;
         for k in 0..TICKS {
             let mut host_bytes = Vec::new();
+            if Some(k) == hang_up_at {
+                master = None;
+            }
             if k >= 1 {
                 let m = (k - 1) / LINK_EVERY * LINK_EVERY;
                 let deadline = Instant::now() + Duration::from_secs(30);
@@ -126,6 +144,8 @@ fn run_once() -> Run {
                     assert!(Instant::now() < deadline, "no state of tick {m}");
                     state.wait(Duration::from_millis(2)).expect("wait");
                 }
+            }
+            if let Some(master) = master.as_mut() {
                 let want = states.last().map_or(0, |s| s.host_tx_bytes);
                 let deadline = Instant::now() + Duration::from_secs(5);
                 while read_total < want {
@@ -140,11 +160,13 @@ fn run_once() -> Run {
                     }
                 }
             }
-            if let Some(s) = states.last() {
+            if let (Some(s), Some(_)) = (states.last(), &master) {
                 assert_eq!(read_total, s.host_tx_bytes, "exact byte count at tick {k}");
             }
             world.step(&host_bytes, &mut out);
-            master.write_all(out.tx_bytes()).expect("write");
+            if let Some(master) = master.as_mut() {
+                master.write_all(out.tx_bytes()).expect("write");
+            }
             servo_total += out.tx_bytes().len() as u64;
             if k == MOVE_AT {
                 z_at_move = out.truth.mrf_position_crf[2];
@@ -172,6 +194,7 @@ fn run_once() -> Run {
             wrench.publish(stamp, |_| {}).expect("wrench");
         }
         let stats = service.join().expect("service thread");
+        health.latest().expect("health");
         assert_eq!(stats.cycles, TICKS);
         while let Some(s) = state.try_recv().expect("state") {
             states.push(s);
@@ -182,6 +205,7 @@ fn run_once() -> Run {
             z_at_move,
             z_end: out.truth.mrf_position_crf[2],
             host_bytes_read: read_total,
+            health: *health.last().expect("a heartbeat"),
         }
     };
     remove_system_files(&ctx).expect("cleanup");
@@ -190,7 +214,7 @@ fn run_once() -> Run {
 
 #[test]
 fn lockstep_service_streams_over_the_pty_and_is_deterministic() {
-    let a = run_once();
+    let a = run_once(None);
     assert_eq!(
         a.states.len() as u64,
         TICKS / LINK_EVERY,
@@ -230,11 +254,39 @@ fn lockstep_service_streams_over_the_pty_and_is_deterministic() {
     );
 
     // Lockstep is bit-identical run to run.
-    let b = run_once();
+    let b = run_once(None);
     assert_eq!(a.final_q, b.final_q);
     assert_eq!(a.states.len(), b.states.len());
     for (x, y) in a.states.iter().zip(&b.states) {
         assert_eq!(x.q, y.q, "tick {}", x.header.tick);
         assert_eq!(x.q_cmd, y.q_cmd, "tick {}", x.header.tick);
     }
+}
+
+#[test]
+fn a_hang_up_latches_a_port_fault_at_once() {
+    const HANG_UP: u64 = 400;
+    let run = run_once(Some(HANG_UP));
+    let faulted = run
+        .states
+        .iter()
+        .find(|s| s.status & SlaveState::STATUS_FAULT != 0)
+        .expect("a fault");
+    assert!(faulted.header.tick >= HANG_UP);
+    assert!(
+        faulted.header.tick <= HANG_UP + 2 * LINK_EVERY,
+        "fault at tick {}, hang-up at {HANG_UP}",
+        faulted.header.tick
+    );
+    assert_ne!(faulted.status & SlaveState::STATUS_LINK_DOWN, 0);
+    let last = run.states.last().expect("states");
+    assert_ne!(last.status & SlaveState::STATUS_LINK_DOWN, 0, "stays down");
+    assert_ne!(
+        run.health.status & Health::STATUS_FAULT,
+        0,
+        "{:?}",
+        run.health
+    );
+    let reason = run.health.last_fault.as_str();
+    assert!(reason.contains("serial port failed"), "{reason}");
 }
