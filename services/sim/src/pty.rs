@@ -256,13 +256,18 @@ impl SimPty {
     }
 
     /// Closes both ends and removes the symlink (if it still points at this
-    /// pty: a newer sim may own the path by now). The peer's reads fail
+    /// pty: a newer sim may own the path by now), and its directory if empty. The peer's reads fail
     /// from then on. Idempotent.
     pub fn close(&mut self) {
         self.master = None;
         self.slave = None;
         if std::fs::read_link(&self.link).is_ok_and(|target| target == self.slave_path) {
             let _ = std::fs::remove_file(&self.link);
+            // The system's device directory goes too once empty (it fails,
+            // harmlessly, while another device's link is in it).
+            if let Some(dir) = self.link.parent() {
+                let _ = std::fs::remove_dir(dir);
+            }
         }
     }
 }

@@ -35,6 +35,7 @@ fn unique_prefix(tag: &str) -> String {
 fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
     let ctx = SystemContext::new(unique_prefix("rt"), Clock::Realtime);
     let link = sim_device_path(&ctx.prefix, "merlin");
+    let _cleanup = Cleanup(ctx.clone(), link.clone());
     {
         let node = SystemNode::new(&ctx, "probe").unwrap();
         let mut truth = Subscriber::<SimTruth>::new(&node).unwrap();
@@ -128,6 +129,17 @@ fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
             assert!((last.merlin_q[j] - q0[j]).abs() < 1e-4, "joint {}", j + 1);
         }
     }
-    remove_system_files(&ctx).unwrap();
-    let _ = std::fs::remove_dir(link.parent().unwrap());
+}
+
+/// Removes the test system's iceoryx2 files and device directory, also
+/// when an assertion fails.
+struct Cleanup(SystemContext, std::path::PathBuf);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = remove_system_files(&self.0);
+        if let Some(dir) = self.1.parent() {
+            let _ = std::fs::remove_dir(dir);
+        }
+    }
 }

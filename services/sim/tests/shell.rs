@@ -247,7 +247,8 @@ fn run_link(
 ) -> (Vec<SimTruth>, LinkHost, SimSummary) {
     let ctx = SystemContext::new(unique_prefix(tag), Clock::Lockstep);
     let link: PathBuf = sim_device_path(&ctx.prefix, "merlin");
-    let result = {
+    let _cleanup = Cleanup(ctx.clone(), link.clone());
+    {
         // The host's ports exist before the sim's first tick.
         let node = SystemNode::new(&ctx, "merlin-link").unwrap();
         let mut truth = Subscriber::<SimTruth>::new(&node).unwrap();
@@ -322,10 +323,20 @@ fn run_link(
         }
         let summary = sim.join().expect("the sim thread does not panic");
         (truths, host, summary)
-    };
-    remove_system_files(&ctx).unwrap();
-    let _ = std::fs::remove_dir(link.parent().unwrap());
-    result
+    }
+}
+
+/// Removes the test system's iceoryx2 files and device directory, also
+/// when an assertion fails.
+struct Cleanup(SystemContext, PathBuf);
+
+impl Drop for Cleanup {
+    fn drop(&mut self) {
+        let _ = remove_system_files(&self.0);
+        if let Some(dir) = self.1.parent() {
+            let _ = std::fs::remove_dir(dir);
+        }
+    }
 }
 
 const FREE: &str = "[world.merlin]\ninitial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]\n";
