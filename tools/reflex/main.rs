@@ -12,6 +12,7 @@ mod ctl;
 mod exit;
 mod kin;
 mod service;
+mod tare;
 mod up;
 
 #[derive(Parser, Debug)]
@@ -43,6 +44,8 @@ enum Command {
     Down(ctl::ConfigArgs),
     /// Clear a latched fault (only while the deadman is released).
     Reset(ctl::ConfigArgs),
+    /// Tare the JR3 now (arm unloaded) and wait until the reader completed it.
+    Tare(tare::TareArgs),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -79,6 +82,7 @@ fn main() -> ExitCode {
         Command::Restart(args) => return ctl::restart(args),
         Command::Down(args) => return ctl::down(args),
         Command::Reset(args) => return ctl::reset(args),
+        Command::Tare(args) => return tare::run(args),
         Command::Service(args) => return service::run(args),
     };
     match result {

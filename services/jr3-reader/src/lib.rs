@@ -4,7 +4,8 @@
 //! - [`sensor`]: the [`ForceSensor`] device trait and the sim backend
 //!   ([`SimJr3`], on `hw/jr3/raw`);
 //! - [`reader`]: the pure per-sample step ([`Jr3Reader::step`]): tare on
-//!   command or at configured ticks, sample age → stale, fault verdict;
+//!   command (`slave/<slave>/jr3_command`, [`Jr3Reader::command`]) or at
+//!   configured ticks, sample age → stale, fault verdict;
 //! - [`pose`]: where ᶜT_M comes from (slave state, else FK of sim truth,
 //!   else the initial pose);
 //! - [`service`]: the harness shell and the entry point [`run`].
@@ -15,6 +16,8 @@ pub mod sensor;
 pub mod service;
 
 pub use pose::{PoseOrigin, PoseSource};
-pub use reader::{Jr3Reader, ReaderFault, ReaderOutput};
+pub use reader::{
+    CommandOutcome, Jr3Reader, ReaderFault, ReaderOutput, UNLOADED_FRACTION_OF_FULL_SCALE,
+};
 pub use sensor::{ForceSensor, RawSample, SensorError, SimJr3};
 pub use service::{Jr3ReaderService, ReaderArgs, build_reader, run};

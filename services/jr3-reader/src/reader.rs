@@ -5,15 +5,16 @@
 //! The signal chain itself is `reflex_jr3::Jr3Pipeline` (decoupling + full
 //! scale → payload gravity at this pose → tare → unit-DC-gain low-pass → S →
 //! MRF → CRF, saturation/stale bits). This layer adds what a service needs
-//! around it: the age of a sample from its stamp, tares on command (now or
-//! at configured ticks), and a fault verdict with a fixed reason text. A
+//! around it: the age of a sample from its stamp, tares on command (a
+//! `Jr3Command` through [`Jr3Reader::command`], or at configured ticks), and
+//! a fault verdict with a fixed reason text. A
 //! sample the pipeline refuses (counts beyond the rail, non-finite pose)
 //! yields zero wrenches flagged `SENSOR_ERROR`, so nothing bad propagates and
 //! a lockstep consumer still gets its tick.
 
 use nalgebra::{Isometry3, Vector6};
 use reflex_jr3::{Jr3Error, Jr3Pipeline, Jr3Sample, status};
-use reflex_msgs::Wrench6;
+use reflex_msgs::{Jr3Command, Wrench6};
 
 use crate::sensor::RawSample;
 
@@ -71,6 +72,22 @@ fn w6(v: &Vector6<f64>) -> Wrench6 {
     Wrench6::from_array([v[0], v[1], v[2], v[3], v[4], v[5]])
 }
 
+/// A commanded tare is flagged "loaded" when the last published wrench (in
+/// S) exceeds this fraction of full scale on some axis: the bias would then
+/// hold the load, so the reader warns (and still tares, as commanded).
+pub const UNLOADED_FRACTION_OF_FULL_SCALE: f64 = 0.02;
+
+/// What the reader did with one `Jr3Command`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum CommandOutcome {
+    /// A tare starts with the next sample. `loaded`: the last wrench was
+    /// beyond [`UNLOADED_FRACTION_OF_FULL_SCALE`] on axis `axis` (0–5 =
+    /// Fx..Mz, in S) with value `value` (N or N·m).
+    Tare { loaded: Option<(usize, f64)> },
+    /// Not a command this reader knows: ignored.
+    Refused(u32),
+}
+
 /// The reader's state: the pipeline and the tare schedule.
 #[derive(Debug, Clone)]
 pub struct Jr3Reader {
@@ -79,6 +96,10 @@ pub struct Jr3Reader {
     tare_ticks: Vec<u64>,
     next_tare: usize,
     tare_requested: bool,
+    /// Last published wrench in S (judges whether a commanded tare is loaded).
+    last_s: [f64; 6],
+    commanded_tares: u64,
+    refused_commands: u64,
 }
 
 impl Jr3Reader {
@@ -92,12 +113,43 @@ impl Jr3Reader {
             tare_ticks,
             next_tare: 0,
             tare_requested: false,
+            last_s: [0.0; 6],
+            commanded_tares: 0,
+            refused_commands: 0,
         }
     }
 
     /// Tare on command: starts with the next sample.
     pub fn request_tare(&mut self) {
         self.tare_requested = true;
+    }
+
+    /// Handles one `Jr3Command::command` value: `TARE` requests a tare
+    /// exactly as a `--tare-at-tick` tick does (it starts with the next
+    /// sample); anything else is refused. Allocation-free.
+    pub fn command(&mut self, command: u32) -> CommandOutcome {
+        if command != Jr3Command::TARE {
+            self.refused_commands += 1;
+            return CommandOutcome::Refused(command);
+        }
+        self.request_tare();
+        self.commanded_tares += 1;
+        let full_scale = self.pipeline.calibration().full_scale();
+        let loaded = (0..6).find_map(|i| {
+            let v = self.last_s[i];
+            (v.abs() > UNLOADED_FRACTION_OF_FULL_SCALE * full_scale[i]).then_some((i, v))
+        });
+        CommandOutcome::Tare { loaded }
+    }
+
+    /// Tares requested by command so far.
+    pub fn commanded_tares(&self) -> u64 {
+        self.commanded_tares
+    }
+
+    /// Commands refused so far (unknown values).
+    pub fn refused_commands(&self) -> u64 {
+        self.refused_commands
     }
 
     pub fn pipeline(&self) -> &Jr3Pipeline {
@@ -138,6 +190,7 @@ impl Jr3Reader {
                 } else {
                     None
                 };
+                self.last_s = [out.s[0], out.s[1], out.s[2], out.s[3], out.s[4], out.s[5]];
                 ReaderOutput {
                     tick: raw.tick,
                     s: w6(&out.s),

@@ -1,7 +1,9 @@
 //! The process shell: [`Jr3Reader`] under the harness. Triggered by the
 //! sensor (the sim's `hw/jr3/raw`), reads `slave/<slave>/state` and
-//! `sim/truth` as latest values for ᶜT_M, publishes `slave/<slave>/wrench`
-//! with `tick` and `source_stamp_ns` of the raw sample, and reports a fault
+//! `sim/truth` as latest values for ᶜT_M, obeys `slave/<slave>/jr3_command`
+//! (`reflex tare`: a tare starts at the tick the command is seen), publishes
+//! `slave/<slave>/wrench` with `tick` and `source_stamp_ns` of the raw
+//! sample, and reports a fault
 //! to the harness (heartbeat `last_fault`) when a sample is stale,
 //! saturated, flagged by the board or refused.
 
@@ -10,7 +12,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow};
 use reflex_jr3::{Jr3Config, Jr3Frames, Jr3Pipeline};
 use reflex_kinematics::ArmSpec;
-use reflex_msgs::{SimTruth, SlaveState, Wrench};
+use reflex_msgs::{Jr3Command, SimTruth, SlaveState, Wrench};
 use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::harness::{
@@ -19,7 +21,7 @@ use reflex_runtime::harness::{
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
 
 use crate::pose::{DEFAULT_INITIAL_Q_DEG, PoseOrigin, PoseSource};
-use crate::reader::{Jr3Reader, ReaderFault};
+use crate::reader::{CommandOutcome, Jr3Reader, ReaderFault};
 use crate::sensor::{ForceSensor, SensorError, SimJr3};
 
 /// A state or truth this much older than the raw sample is not used for ᶜT_M, s.
@@ -142,6 +144,7 @@ pub struct Jr3ReaderService<S: ForceSensor> {
     pose: PoseSource,
     state: Subscriber<SlaveState>,
     truth: Subscriber<SimTruth>,
+    commands: Subscriber<Jr3Command>,
     out: Publisher<Wrench>,
     last_fault: Option<ReaderFault>,
     last_origin: Option<PoseOrigin>,
@@ -161,6 +164,7 @@ impl<S: ForceSensor> Jr3ReaderService<S> {
             pose,
             state: Subscriber::new(node)?,
             truth: Subscriber::new(node)?,
+            commands: Subscriber::new(node)?,
             out: Publisher::new(node)?,
             last_fault: None,
             last_origin: None,
@@ -171,6 +175,44 @@ impl<S: ForceSensor> Jr3ReaderService<S> {
     pub fn reader_mut(&mut self) -> &mut Jr3Reader {
         &mut self.reader
     }
+
+    pub fn reader(&self) -> &Jr3Reader {
+        &self.reader
+    }
+}
+
+/// Applies every pending `Jr3Command` before the sample of `tick`, so a
+/// tare starts at this tick (as `--tare-at-tick` does).
+fn obey_commands(
+    commands: &mut Subscriber<Jr3Command>,
+    reader: &mut Jr3Reader,
+    tick: u64,
+) -> Result<(), ServiceError> {
+    commands.drain(|c| match reader.command(c.command) {
+        CommandOutcome::Tare { loaded: None } => {
+            tracing::info!(tick, "tare on command");
+        }
+        CommandOutcome::Tare {
+            loaded: Some((axis, value)),
+        } => {
+            tracing::warn!(
+                tick,
+                axis = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"][axis],
+                value,
+                "tare on command while the sensor reads a load (the arm should be \
+                 unloaded): the new bias will hold it; taring anyway"
+            );
+        }
+        CommandOutcome::Refused(value) => {
+            tracing::warn!(
+                tick,
+                command = value,
+                "JR3 command {value} refused: unknown (expected {} = TARE)",
+                Jr3Command::TARE
+            );
+        }
+    })?;
+    Ok(())
 }
 
 impl<S: ForceSensor> Service for Jr3ReaderService<S> {
@@ -198,6 +240,7 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
                 Err(SensorError::Channel(e)) => return Err(e.into()),
             }
         };
+        obey_commands(&mut self.commands, &mut self.reader, raw.tick)?;
         let state = self.state.latest()?.copied();
         let truth = self.truth.latest()?.copied();
         let (crf_from_mrf, origin) = self.pose.select(raw.tick, state.as_ref(), truth.as_ref());

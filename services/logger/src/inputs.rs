@@ -7,8 +7,8 @@ use crate::records::{Rec, Recordable};
 use crate::tf::TfTree;
 use crate::views::{MasterViews, SlaveViews};
 use reflex_msgs::{
-    FreflexIo, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample, SimTruth,
-    SlaveState, SystemState, TeleopCommand, Wrench,
+    FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample,
+    SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
 };
 use reflex_runtime::channel::{ChannelError, Subscriber};
 use serde::Serialize;
@@ -77,6 +77,7 @@ pub trait Derive: Sample + Recordable {
 impl Derive for FreflexIo {}
 impl Derive for MotorCommand {}
 impl Derive for Jr3Raw {}
+impl Derive for Jr3Command {}
 
 impl Derive for SlaveState {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {

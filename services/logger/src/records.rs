@@ -9,8 +9,8 @@
 
 use crate::msgdef::{self, MsgDefError};
 use reflex_msgs::{
-    FixedText, FreflexIo, Header, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, Pose,
-    SimTruth, SlaveState, SystemState, TeleopCommand, Twist, Wrench, Wrench6,
+    FixedText, FreflexIo, Header, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque,
+    MotorCommand, Pose, SimTruth, SlaveState, SystemState, TeleopCommand, Twist, Wrench, Wrench6,
 };
 use serde::ser::{Serialize, SerializeStruct, Serializer};
 
@@ -197,6 +197,10 @@ record!(SimTruth {
     in_contact,
     servo_tx_bytes,
 });
+record!(Jr3Command {
+    header: rec,
+    command
+});
 
 recordable!(
     Header,
@@ -214,6 +218,7 @@ recordable!(
     SystemState,
     Health,
     SimTruth,
+    Jr3Command,
 );
 
 #[cfg(test)]
@@ -239,6 +244,17 @@ mod tests {
         check::<SystemState>();
         check::<Health>();
         check::<SimTruth>();
+        check::<Jr3Command>();
+    }
+
+    #[test]
+    fn jr3_command_schema_text() {
+        let text = schema_text::<Jr3Command>().unwrap();
+        let expected = format!(
+            "reflex_msgs/Header header\nuint32 command\n{SEPARATOR}\nMSG: reflex_msgs/Header\n\
+             uint64 seq\nuint64 tick\nuint64 stamp_ns\nuint64 source_stamp_ns\n"
+        );
+        assert_eq!(text, expected);
     }
 
     #[test]

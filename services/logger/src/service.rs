@@ -12,8 +12,8 @@ use crate::views::{MasterViews, SlaveViews};
 use reflex_kinematics::arm::ArmSpec;
 use reflex_msgs::registry::ChannelSpec;
 use reflex_msgs::{
-    ChannelKind, FreflexIo, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, NameText,
-    ReasonText, SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
+    ChannelKind, FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand,
+    NameText, ReasonText, SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
 };
 use reflex_runtime::channel::{ChannelError, Publisher, Stamp, Subscriber};
 use reflex_runtime::clock::monotonic_ns;
@@ -189,6 +189,7 @@ impl Logger {
                 ChannelKind::SlaveState => add_input::<SlaveState>(&node, r, i, None, 0)?,
                 ChannelKind::SystemState => add_input::<SystemState>(&node, r, i, None, 0)?,
                 ChannelKind::SimTruth => add_input::<SimTruth>(&node, r, i, None, 0)?,
+                ChannelKind::Jr3Command => add_input::<Jr3Command>(&node, r, i, None, 0)?,
                 ChannelKind::Health => {
                     for (index, service) in plan.services.iter().enumerate() {
                         add_input::<Health>(&node, r, i, Some(service), index)?;

@@ -8,8 +8,8 @@ use reflex_logger::events::SystemEvent;
 use reflex_logger::ros2::{JointState, PoseStamped, TfMessage, TwistStamped};
 use reflex_logger::{Logger, RecordingPlan};
 use reflex_msgs::{
-    FreflexIo, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample, SimTruth,
-    SlaveState, SystemMode, SystemState, TeleopCommand, Wrench,
+    FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample,
+    SimTruth, SlaveState, SystemMode, SystemState, TeleopCommand, Wrench,
 };
 use reflex_runtime::channel::{Publisher, Stamp};
 use reflex_runtime::node::{Clock, SystemContext, SystemNode};
@@ -112,6 +112,8 @@ fn publisher_threads_are_recorded_completely() {
         publish_n::<Jr3Raw>(node, N, |k, s| s.counts[0] = k as i32);
         publish_n::<MasterTorque>(node, N, |_, s| s.tau[1] = 0.5);
         publish_n::<SimTruth>(node, N, |_, _| {});
+        // Sporadic, fewer than the channel's small buffer holds.
+        publish_n::<Jr3Command>(node, 3, |_, c| c.command = Jr3Command::TARE);
     }));
     threads.push(spawn("fixa", |node| {
         publish_n::<Health>(node, 100, |k, h| {
@@ -146,6 +148,7 @@ fn publisher_threads_are_recorded_completely() {
     let bytes = std::fs::read(&path).unwrap();
     std::fs::remove_dir_all(&dir).unwrap();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut schemas: BTreeMap<String, String> = BTreeMap::new();
     let mut last_seq: BTreeMap<String, u64> = BTreeMap::new();
     let mut events = Vec::new();
     let mut twists = Vec::new();
@@ -156,6 +159,7 @@ fn publisher_threads_are_recorded_completely() {
         let topic = m.channel.topic.clone();
         *counts.entry(topic.clone()).or_default() += 1;
         let schema = m.channel.schema.as_ref().unwrap().name.clone();
+        schemas.insert(topic.clone(), schema.clone());
         if schema.starts_with("reflex_msgs/msg/") && schema != "reflex_msgs/msg/SystemEvent" {
             // Header.seq first: samples in order, none missing.
             let seq = u64::from_le_bytes(m.data[4..12].try_into().unwrap());
@@ -201,6 +205,11 @@ fn publisher_threads_are_recorded_completely() {
     }
     assert_eq!(counts.get("/system/health/fixa"), Some(&100));
     assert_eq!(counts.get("/system/state"), Some(&30));
+    assert_eq!(counts.get("/slave/merlin/jr3_command"), Some(&3));
+    assert_eq!(
+        schemas.get("/slave/merlin/jr3_command").map(String::as_str),
+        Some("reflex_msgs/msg/Jr3Command")
+    );
     assert!(counts.get("/system/health/logger").is_some_and(|&n| n > 0));
     // /tf at most every 10 ms of sample time per arm stream, with both arms
     // once both were seen (the threads run unsynchronised, so the exact

@@ -50,6 +50,7 @@ impl_sample! {
     MasterTorque => MasterTorque, "reflex_msgs::MasterTorque@v1";
     TeleopCommand => TeleopCommand, "reflex_msgs::TeleopCommand@v1";
     Wrench => SlaveWrench, "reflex_msgs::Wrench@v1";
+    Jr3Command => Jr3Command, "reflex_msgs::Jr3Command@v1";
     SlaveState => SlaveState, "reflex_msgs::SlaveState@v2";
     SystemState => SystemState, "reflex_msgs::SystemState@v1";
     Health => Health, "reflex_msgs::Health@v1";

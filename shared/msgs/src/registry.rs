@@ -6,8 +6,8 @@ use core::fmt;
 
 use crate::Sample;
 use crate::types::{
-    FreflexIo, Health, Jr3Raw, MasterState, MasterTorque, MotorCommand, SimTruth, SlaveState,
-    SystemState, TeleopCommand, Wrench,
+    FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand, SimTruth,
+    SlaveState, SystemState, TeleopCommand, Wrench,
 };
 
 /// Default master instance name.
@@ -31,6 +31,7 @@ pub enum ChannelKind {
     SystemState,
     Health,
     SimTruth,
+    Jr3Command,
 }
 
 /// Delivery settings of a channel (iceoryx2 publish-subscribe QoS).
@@ -202,6 +203,18 @@ const STATUS: Qos = Qos {
     max_nodes: 24,
 };
 
+/// Sporadic command channels: no history (a late joiner must never re-run
+/// an old command) and a small buffer (commands are rare; the receiver
+/// drains them every cycle).
+const COMMAND: Qos = Qos {
+    history: 0,
+    subscriber_buffer: 4,
+    safe_overflow: true,
+    max_publishers: 4,
+    max_subscribers: 8,
+    max_nodes: 16,
+};
+
 macro_rules! spec {
     ($kind:ident, $ty:ident, $template:literal, $rate:expr, $qos:expr) => {
         ChannelSpec {
@@ -217,8 +230,9 @@ macro_rules! spec {
     };
 }
 
-/// The registry, one entry per [`ChannelKind`], in DESIGN §3 order.
-pub const ALL: [ChannelSpec; 11] = [
+/// The registry, one entry per [`ChannelKind`], in DESIGN §3 order (channels
+/// added later at the end).
+pub const ALL: [ChannelSpec; 12] = [
     spec!(FreflexIo, FreflexIo, "hw/{master}/io", 1000.0, FAST),
     spec!(
         MotorCommand,
@@ -254,11 +268,19 @@ pub const ALL: [ChannelSpec; 11] = [
     spec!(SystemState, SystemState, "system/state", 100.0, STATUS),
     spec!(Health, Health, "system/health/{service}", 100.0, STATUS),
     spec!(SimTruth, SimTruth, "sim/truth", 1000.0, FAST),
+    // Sporadic: the rate is nominal (at most a few per second).
+    spec!(
+        Jr3Command,
+        Jr3Command,
+        "slave/{slave}/jr3_command",
+        1.0,
+        COMMAND
+    ),
 ];
 
 impl ChannelKind {
     /// All kinds, in registry order.
-    pub const ALL: [ChannelKind; 11] = [
+    pub const ALL: [ChannelKind; 12] = [
         ChannelKind::FreflexIo,
         ChannelKind::MotorCommand,
         ChannelKind::Jr3Raw,
@@ -270,6 +292,7 @@ impl ChannelKind {
         ChannelKind::SystemState,
         ChannelKind::Health,
         ChannelKind::SimTruth,
+        ChannelKind::Jr3Command,
     ];
 
     /// The registry entry of this kind.

@@ -44,6 +44,7 @@ fn every_sample_type_is_consistent_with_the_registry() {
     check::<SystemState>();
     check::<Health>();
     check::<SimTruth>();
+    check::<Jr3Command>();
 }
 
 #[test]
@@ -71,6 +72,7 @@ fn layouts_are_pinned() {
     assert_eq!(offset_of!(Health, cycles), 40);
     assert_eq!(offset_of!(SystemState, transition), 40);
     assert_eq!(size_of::<SimTruth>(), 32 + 96 + 96 + 112 + 56 + 8 + 8);
+    assert_eq!(size_of::<Jr3Command>(), 32 + 8);
     assert_eq!(size_of::<FixedText<160>>(), 164);
 }
 
@@ -127,6 +129,10 @@ fn names_resolve_with_default_and_custom_instances() {
     assert_eq!(name(ChannelKind::Jr3Raw, &d, None), "hw/jr3/raw");
     assert_eq!(name(ChannelKind::SystemState, &d, None), "system/state");
     assert_eq!(
+        name(ChannelKind::Jr3Command, &d, None),
+        "slave/merlin/jr3_command"
+    );
+    assert_eq!(
         name(ChannelKind::Health, &d, Some("jr3-reader")),
         "system/health/jr3-reader"
     );
@@ -179,4 +185,25 @@ fn lookup_inverts_name() {
     }
     assert!(lookup("slave/merlin/nothing").is_err());
     assert!(lookup("slave/merlin/wrench/extra").is_err());
+}
+
+#[test]
+fn jr3_command_channel_keeps_no_history() {
+    let spec = ChannelKind::Jr3Command.spec();
+    assert_eq!(spec.type_name, "reflex_msgs::Jr3Command@v1");
+    assert_eq!(spec.schema_name, "reflex_msgs/msg/Jr3Command");
+    assert_eq!(spec.template, "slave/{slave}/jr3_command");
+    // A late-joining reader must never re-run an old command.
+    assert_eq!(spec.qos.history, 0);
+    assert!((1..=8).contains(&spec.qos.subscriber_buffer));
+    assert_eq!(Jr3Command::TARE, 1);
+    // The wrench status bits a `reflex tare` waits on are distinct.
+    let bits = [
+        Wrench::STATUS_SATURATED,
+        Wrench::STATUS_STALE,
+        Wrench::STATUS_TARED,
+        Wrench::STATUS_TARING,
+        Wrench::STATUS_SENSOR_ERROR,
+    ];
+    assert_eq!(bits.iter().fold(0, |a, b| a | b).count_ones(), 5);
 }

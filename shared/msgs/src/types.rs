@@ -253,7 +253,31 @@ pub struct Wrench {
 impl Wrench {
     pub const STATUS_SATURATED: u32 = 1 << 0;
     pub const STATUS_STALE: u32 = 1 << 1;
+    /// A tare has completed since start-up: a bias is removed.
     pub const STATUS_TARED: u32 = 1 << 2;
+    /// A tare is being collected (the arm must stay unloaded). It clears on
+    /// the sample that completes the tare, so "TARING seen, then a sample
+    /// with TARING clear and TARED set" is the signal of a fresh tare.
+    pub const STATUS_TARING: u32 = 1 << 3;
+    /// The board reported an error, or the reader refused the sample.
+    pub const STATUS_SENSOR_ERROR: u32 = 1 << 4;
+}
+
+/// `slave/{slave}/jr3_command`: a request to the JR3 reader (`reflex tare`).
+/// Sporadic; the channel keeps no history, so a late-joining reader never
+/// re-runs an old command.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
+#[type_name("reflex_msgs::Jr3Command@v1")]
+pub struct Jr3Command {
+    pub header: Header,
+    /// `Jr3Command::TARE`; any other value is refused by the reader.
+    pub command: u32,
+}
+
+impl Jr3Command {
+    /// Start a tare at the tick the reader receives this (arm unloaded).
+    pub const TARE: u32 = 1;
 }
 
 /// Which resolved-rate solver produced the joint rates.
