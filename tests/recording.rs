@@ -11,7 +11,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use support::{GENEROUS, TempSystem, fixture, service};
+use support::{GENEROUS, TempSystem, fixture};
 
 /// Lockstep ticks of the run: 10 s of simulated time at 1 kHz.
 const TICKS: u64 = 10_000;
@@ -135,26 +135,11 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
     let record = sys.dir.join("run.mcap");
     let mut up = Up::start(&sys, &record);
 
-    // The source ends after TICKS steps; then the transformer has nothing
-    // more to do and the run is stopped.
-    sys.wait_status("the source to finish its ticks", |s| {
-        let src = service(s, "source");
-        src["cycles"].as_u64().is_some_and(|c| c >= TICKS)
-            || matches!(src["state"].as_str(), Some("exited" | "failed"))
-    });
-    // Let the logger drain the last tick's samples before stopping it.
-    std::thread::sleep(Duration::from_millis(500));
-    let down = sys.reflex(&["down"]);
-    assert!(
-        down.status.success(),
-        "reflex down: {}",
-        String::from_utf8_lossy(&down.stderr)
-    );
-    assert!(
-        up.wait_exit(GENEROUS).is_some(),
-        "reflex up did not end: {}",
-        up.log_text()
-    );
+    // The source is the lockstep clock: after TICKS steps it reports that it
+    // finished the run and exits, and the supervisor ends the run cleanly
+    // (the transformer and the logger drain what was already sent to them).
+    let code = up.wait_exit(GENEROUS);
+    assert_eq!(code, Some(0), "reflex up: {}", up.log_text());
 
     let bytes = std::fs::read(&record)
         .unwrap_or_else(|e| panic!("{}: {e}\n{}", record.display(), up.log_text()));

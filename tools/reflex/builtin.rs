@@ -10,8 +10,10 @@ use crate::exit;
 pub fn dispatch(builtin: &str, inv: &Invocation) -> ExitCode {
     match builtin {
         "logger" => logger(inv),
+        "sim" => service_result(reflex_sim::run(inv)),
         "jr3-reader" => service_result(reflex_jr3_reader::run(inv)),
         "script" => service_result(reflex_script::run(inv)),
+        "merlin-link" => service_result(reflex_merlin_link::run(inv)),
         other => {
             // BUILTIN_SERVICES and this match are kept in step; a name in one but not
             // the other is a build mistake, reported rather than panicking.

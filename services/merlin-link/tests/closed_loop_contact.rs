@@ -15,9 +15,9 @@ use nalgebra::Matrix3;
 use reflex_msgs::SlaveState;
 use rig::*;
 
-/// Servo bandwidth chosen for the NTRFC time-constant test, rad/s (default
-/// 60). See [`ntrfc_steady_force_and_time_constant_at_three_wall_stiffnesses`].
-const STIFF_SERVO_BANDWIDTH: f64 = 250.0;
+/// The sim's default servo bandwidth, rad/s (wall-contact.toml stiffens its
+/// servo to 250 rad/s; see [`ntrfc_steady_force_and_time_constant_at_three_wall_stiffnesses`]).
+const DEFAULT_SERVO_BANDWIDTH: f64 = 60.0;
 
 /// The servo's Cartesian stiffness along CRF z at the current pose, N/m:
 /// the PD gains only (the integral acts far slower than the contact loop).
@@ -160,8 +160,9 @@ fn assert_force(r: &ContactRun) {
     );
 }
 
-/// With the servo stiffened to 250 rad/s (k_s ≈ 1.3e5 N/m at the MRF, 17×
-/// the shipped servo's, and above the stiffest wall) the wall dominates the
+/// wall-contact.toml as shipped: its servo stiffened to 250 rad/s (k_s ≈
+/// 1.3e5 N/m at the MRF, 17× the default servo's, and above the stiffest
+/// wall), so the wall dominates the
 /// series stiffness, and the contact force follows the first-order NTRFC
 /// model: its exponential approach to K_R v / K_F has τ = 1/(K_F k_e)
 /// within 30 % for all three walls. τ is measured as the time between the
@@ -175,8 +176,8 @@ fn ntrfc_steady_force_and_time_constant_at_three_wall_stiffnesses() {
     let k_f = Scenario::shipped("wall-contact");
     let k_f = Rig::new(&k_f).config.k_force[2];
     for k_e in [5e3, 2e4, 1e5] {
-        let r = wall_run(k_e, Some(STIFF_SERVO_BANDWIDTH));
-        let (tau, _) = report("stiff servo:", &r, k_f);
+        let r = wall_run(k_e, None);
+        let (tau, _) = report("shipped (stiff) servo:", &r, k_f);
         assert_force(&r);
         assert!(
             (r.tail_tau - tau).abs() <= 0.3 * tau,
@@ -195,19 +196,22 @@ fn ntrfc_steady_force_and_time_constant_at_three_wall_stiffnesses() {
     }
 }
 
-/// The shipped servo (60 rad/s): its PD stiffness seen at the MRF along z
-/// is only k_s ≈ 7.4e3 N/m, softer than every wall, so the contact
+/// The sim's default servo (60 rad/s): its PD stiffness seen at the MRF
+/// along z is only k_s ≈ 7.4e3 N/m, softer than every wall, so the contact
 /// dynamics are the servo's rather than the wall's (printed: t63 and τ
 /// against both models). The NTRFC's steady force does not depend on
 /// either, and holds within 5 % for all three walls; the overshoot stays
-/// within 20 % for 5e3 and 2e4 N/m (1e5: see the ignored test below).
+/// within 20 % for 5e3 and 2e4 N/m. (Against 1e5 N/m this compliant servo
+/// overshoots ≈ 24 %: it stores the approach's momentum and the loop's dead
+/// time lets it through; ≥ 100 rad/s brings it under 20 %, which is why
+/// wall-contact.toml ships 250 rad/s.)
 #[test]
-fn ntrfc_with_the_shipped_servo_settles_on_the_same_force_whatever_the_wall() {
+fn ntrfc_with_the_default_servo_settles_on_the_same_force_whatever_the_wall() {
     let k_f = Scenario::shipped("wall-contact");
     let k_f = Rig::new(&k_f).config.k_force[2];
     for k_e in [5e3, 2e4, 1e5] {
-        let r = wall_run(k_e, None);
-        report("shipped servo:", &r, k_f);
+        let r = wall_run(k_e, Some(DEFAULT_SERVO_BANDWIDTH));
+        report("default servo:", &r, k_f);
         assert!(
             (r.steady - r.expected).abs() <= 0.05 * r.expected,
             "k_e {}: steady {} N vs {} N",
@@ -219,21 +223,6 @@ fn ntrfc_with_the_shipped_servo_settles_on_the_same_force_whatever_the_wall() {
             assert_force(&r);
         }
     }
-}
-
-/// Known failure, kept to measure it: with the shipped 60 rad/s servo the
-/// stiff wall (1e5 N/m) overshoots by ≈ 24 % (the compliant servo stores
-/// the approach's momentum and the loop's dead time lets it through).
-/// Passes with `[world.merlin.servo] bandwidth_rad_s` ≥ 100 (17.5 % there,
-/// 10 % at 250).
-#[test]
-#[ignore = "fails with the shipped servo: overshoot ≈ 24 % at k_e = 1e5 N/m"]
-fn ntrfc_shipped_servo_stiff_wall_overshoot_within_20_percent() {
-    let k_f = Scenario::shipped("wall-contact");
-    let k_f = Rig::new(&k_f).config.k_force[2];
-    let r = wall_run(1e5, None);
-    report("shipped servo:", &r, k_f);
-    assert_force(&r);
 }
 
 #[test]

@@ -132,57 +132,19 @@ fn free_motion_mrf_velocity_tracks_the_commanded_rate_within_2_percent() {
     assert_eq!(check_rate_tracking(&rig, &samples), 5);
 }
 
-/// The shipped free-motion.toml as users run it. Its +x segment (60 mm in
-/// 3 s) stretches the elbow towards θ3 = 0: after ≈ 1.6 s the controller's
-/// singular slow-down (damped path, speed scale < 1) takes over, by design,
-/// and the y and rotation segments run slowed down near the singularity.
-/// Checked: a finite, un-held run, the slow-down reported, and the final
-/// pose segment bringing the MRF back to the start pose.
+/// The shipped free-motion.toml as users run it: −x, −y and a rotation at
+/// full speed (far from every singularity: no slow-down, no damped solve, no
+/// hold), then the pose segment back to the start pose.
 #[test]
-fn free_motion_shipped_scenario_slows_at_the_elbow_singularity_and_returns_to_the_start() {
+fn free_motion_shipped_scenario_moves_at_full_speed_and_returns_to_the_start() {
     let scenario = Scenario::shipped("free-motion");
     let mut rig = Rig::new(&scenario);
     let samples = rig.run_scenario(&scenario);
     assert_all_finite(&samples);
-    let (t_slow, q_slow, cond) = states(&samples)
-        .find(|(s, st)| s.t() > 1.0 && (st.speed_scale < 1.0 || st.solver == 1))
-        .map(|(s, st)| (s.t(), s.truth.q, st.condition_number))
-        .expect("the +x segment reaches the elbow singularity");
-    let min_scale = states(&samples)
-        .filter(|(s, _)| s.t() > 1.0 && s.t() < 9.0)
-        .map(|(_, st)| st.speed_scale)
-        .fold(1.0, f64::min);
-    let q3_min = samples
-        .iter()
-        .map(|s| s.truth.q[2])
-        .fold(f64::INFINITY, f64::min);
-    let x_travel = samples
-        .iter()
-        .find(|s| s.t() >= 4.0)
-        .expect("4 s")
-        .position()
-        .x
-        - samples[0].position().x;
-    let start = samples[0].pose();
-    let end_of_pose = samples
-        .iter()
-        .find(|s| s.t() >= 13.0)
-        .expect("end of the pose segment");
-    let e = reflex_kinematics::pose_difference(&start, &end_of_pose.pose());
-    let (ep, er) = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
-    eprintln!(
-        "singular slow-down from {t_slow:.3} s (θ3 {:.2}°, condition {cond:.1}); smallest speed \
-         scale {min_scale:.3}; smallest θ3 {:.3}°; x travel in the 3 s +x segment {:.1} mm \
-         (commanded 60 mm); back at the start pose at 13 s within {:.3} mm, {:.4}°",
-        q_slow[2].to_degrees(),
-        q3_min.to_degrees(),
-        x_travel * 1e3,
-        ep * 1e3,
-        er.to_degrees()
-    );
-    assert!(t_slow > 2.5, "slowed down already at {t_slow} s");
-    assert!(min_scale < 1.0);
+    // Away from singularities the whole way: no slow-down, no damping, no hold.
     for (s, st) in states(&samples).filter(|(s, _)| s.t() > 1.0 && s.t() < 13.0) {
+        assert_eq!(st.speed_scale, 1.0, "slowed at tick {}", s.k);
+        assert_eq!(st.solver, 0, "damped solve at tick {}", s.k);
         assert_eq!(
             st.status & SlaveState::STATUS_HOLDING,
             0,
@@ -190,6 +152,25 @@ fn free_motion_shipped_scenario_slows_at_the_elbow_singularity_and_returns_to_th
             s.k
         );
     }
+    // The 3 s −x segment at 20 mm/s covers 60 mm (the servo lags a little at
+    // its start and catches up by its end).
+    let at = |t: f64| samples.iter().find(|s| s.t() >= t).expect("sample");
+    let x_travel = at(4.0).position().x - at(1.0).position().x;
+    let start = samples[0].pose();
+    let e = reflex_kinematics::pose_difference(&start, &at(13.0).pose());
+    let (ep, er) = (e.fixed_rows::<3>(0).norm(), e.fixed_rows::<3>(3).norm());
+    eprintln!(
+        "x travel in the 3 s −x segment {:.2} mm (commanded −60 mm); back at the start pose at \
+         13 s within {:.3} mm, {:.4}°",
+        x_travel * 1e3,
+        ep * 1e3,
+        er.to_degrees()
+    );
+    assert!(
+        (x_travel + 0.060).abs() < 0.02 * 0.060,
+        "x travel {:.2} mm",
+        x_travel * 1e3
+    );
     assert!(ep < 1e-3, "pose segment ended {} mm off", ep * 1e3);
     assert!(
         er < 0.5_f64.to_radians(),

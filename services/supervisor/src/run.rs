@@ -97,8 +97,25 @@ pub fn run(opts: RunOptions) -> Result<RunOutcome, RunError> {
     result
 }
 
+/// Watchdog bounds as they apply in `clock`. In lockstep, time is the
+/// simulation's: a step waits for every input of its tick and a publisher
+/// for its slowest reader (up to `LOCKSTEP_BLOCK_LIMIT`), so one starved
+/// process stalls every service's steps for a while without anyone being at
+/// fault. There the trigger watchdog is off, and a heartbeat may be late by
+/// that block limit on top of its bound; dead, exited and hung processes are
+/// still caught.
+pub fn effective_watchdogs(mut cfg: SystemConfig, clock: ClockMode) -> SystemConfig {
+    if clock == ClockMode::Lockstep {
+        for s in &mut cfg.services {
+            s.watchdog.trigger_timeout = None;
+            s.watchdog.heartbeat_timeout += reflex_runtime::channel::LOCKSTEP_BLOCK_LIMIT;
+        }
+    }
+    cfg
+}
+
 fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, RunError> {
-    let cfg = opts.config.clone();
+    let cfg = effective_watchdogs(opts.config.clone(), opts.clock);
     if let Some(pid) = supervisor_alive(&cfg).map_err(RunError::Setup)? {
         return Err(RunError::AnotherSupervisor {
             prefix: cfg.prefix.clone(),
@@ -150,17 +167,21 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, R
 
     let outcome = loop {
         let now = Instant::now();
-        let mut reaped = false;
-        for (pid, exit) in children.reap() {
-            reaped = true;
+        // Reap first, read heartbeats second, and hand the core the
+        // heartbeats first: a child's last heartbeat (e.g. "finished the
+        // run") was published before it exited, so it is read in this same
+        // round and seen before the exit.
+        let exits = children.reap();
+        for (k, report) in channels.heartbeats() {
+            events.push(Event::Heartbeat { service: k, report });
+        }
+        let reaped = !exits.is_empty();
+        for (pid, exit) in exits {
             events.push(Event::Exited { pid, exit });
         }
         if reaped || now >= next_scan {
             next_scan = now + scan_period;
             scan_nodes(&cfg, &node_to_service, &mut events);
-        }
-        for (k, report) in channels.heartbeats() {
-            events.push(Event::Heartbeat { service: k, report });
         }
         if let Some(t) = channels.teleop() {
             events.push(Event::Teleop(t));
@@ -342,5 +363,26 @@ pub(crate) fn report_of(h: &reflex_msgs::Health) -> HealthReport {
         misses: h.deadline_misses,
         fault,
         finished: h.status & reflex_msgs::Health::STATUS_FINISHED != 0,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lockstep_turns_the_trigger_watchdog_off_and_widens_heartbeats() {
+        let text = "[system]\nprefix = \"w\"\nclock = \"realtime\"\nrate_hz = 1000.0\n\n\
+                    [[services]]\nname = \"script\"\n\
+                    watchdog = { heartbeat_timeout_s = 1.0, trigger_timeout_s = 0.5 }\n";
+        let cfg = SystemConfig::from_toml_str(std::path::Path::new("s.toml"), text).unwrap();
+        let rt = effective_watchdogs(cfg.clone(), ClockMode::Realtime);
+        assert_eq!(rt.services[0].watchdog, cfg.services[0].watchdog);
+        let ls = effective_watchdogs(cfg, ClockMode::Lockstep);
+        assert_eq!(ls.services[0].watchdog.trigger_timeout, None);
+        assert_eq!(
+            ls.services[0].watchdog.heartbeat_timeout,
+            Duration::from_secs(1) + reflex_runtime::channel::LOCKSTEP_BLOCK_LIMIT
+        );
     }
 }

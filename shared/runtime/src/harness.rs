@@ -26,7 +26,9 @@
 //! - `system/state` is drained while waiting and read before every step;
 //!   [`StepContext::system`] gives its latest value.
 //! - A stop request (SIGINT/SIGTERM, [`crate::stop::request`], or `max_ticks`
-//!   reached) ends the loop within one wait slice (≤ 10 ms); then
+//!   reached) ends the loop within one wait slice (≤ 10 ms; a lockstep
+//!   triggered service first steps the trigger samples already delivered
+//!   whose inputs are ready); then
 //!   [`Service::shutdown`] runs. Reaching `max_steps` flags the last
 //!   heartbeat `Health::STATUS_FINISHED`: the supervisor then ends the run. An `Err` from `step` ends the run with that error.
 //! - After warm-up, a cycle (wait, receive, step, publish, heartbeat) does no
@@ -599,6 +601,30 @@ impl Runner {
                 }
             }
             self.housekeeping(service)?;
+        }
+        self.drain_lockstep(service)
+    }
+
+    /// After a stop in lockstep: step every trigger sample already delivered
+    /// whose inputs are ready, without waiting for more, so the last ticks
+    /// of a finished run reach the recording.
+    fn drain_lockstep<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
+        while !self.reached_max_steps() {
+            let header = {
+                let Trigger::Input(trigger) = service.trigger() else {
+                    unreachable!("trigger kind does not change")
+                };
+                trigger.next_header()?
+            };
+            let Some(h) = header else { break };
+            if !service.inputs_ready(h.tick)? {
+                break;
+            }
+            let stamp = self.lockstep_stamp(h.tick, Some(h.source_stamp_ns));
+            self.do_step(service, stamp)?;
+            if let Trigger::Input(trigger) = service.trigger() {
+                trigger.consume_through(h.tick)?;
+            }
         }
         Ok(())
     }

@@ -1,0 +1,282 @@
+//! The slave site end to end, as a user runs it: `reflex up` with the shipped
+//! system config and scenarios starts the logger, the simulated world, the
+//! JR3 reader, the scripted operator and the Merlin link as separate
+//! processes over iceoryx2, the arm reached through the sim's pseudo-terminal.
+//! Lockstep runs; the assertions are on the physics read back from the MCAP
+//! recording (DESIGN §4, §8), never on wall-clock time.
+
+mod support;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use reflex_logger::ros2::{PoseStamped, WrenchStamped};
+use support::TempSystem;
+
+const REPO: &str = env!("CARGO_MANIFEST_DIR");
+/// Lockstep runs of several simulated seconds on a loaded 2-core machine.
+const RUN_LIMIT: Duration = Duration::from_secs(300);
+
+fn repo(path: &str) -> PathBuf {
+    Path::new(REPO).join(path)
+}
+
+/// A system with the shipped `config/system.toml` services (everything from
+/// `[instances]` on) and copies of the files they read beside it.
+fn shipped_system(tag: &str, edit: impl FnOnce(String) -> String) -> TempSystem {
+    let shipped = std::fs::read_to_string(repo("config/system.toml")).expect("config/system.toml");
+    let services = shipped
+        .find("[instances]")
+        .map(|i| shipped[i..].to_owned())
+        .expect("config/system.toml has [instances]");
+    // Room for the debug build on a busy CI machine.
+    let services = services.replace("startup_timeout_s = 20.0", "startup_timeout_s = 120.0");
+    let sys = TempSystem::new(tag, "lockstep", &edit(services));
+    for file in ["control.toml", "jr3.toml", "merlin-link.toml"] {
+        std::fs::copy(repo("config").join(file), sys.dir.join(file)).expect("copy config");
+    }
+    std::fs::create_dir_all(sys.dir.join("arms")).expect("arms dir");
+    for entry in std::fs::read_dir(repo("config/arms")).expect("config/arms") {
+        let entry = entry.expect("arm file");
+        std::fs::copy(entry.path(), sys.dir.join("arms").join(entry.file_name()))
+            .expect("copy arm");
+    }
+    sys
+}
+
+/// `reflex up` to its end; its exit code and stderr.
+struct Run {
+    code: Option<i32>,
+    log: String,
+}
+
+/// One slave-site system at a time: each is five processes that poll in
+/// lockstep, and a 2-core machine shared by several would only crawl.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
+    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let log_path = sys.dir.join("up.stderr");
+    let stderr = std::fs::File::create(&log_path).expect("create log");
+    let mut child: Child = Command::new(support::reflex_exe())
+        .arg("up")
+        .arg("--config")
+        .arg(&sys.config)
+        .arg("--scenario")
+        .arg(scenario)
+        .arg("--record")
+        .arg(record)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .expect("spawn reflex up");
+    let deadline = Instant::now() + RUN_LIMIT;
+    let code = loop {
+        if let Ok(Some(status)) = child.try_wait() {
+            break status.code();
+        }
+        if Instant::now() > deadline {
+            // SAFETY: kill(2) on our own unreaped child.
+            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    Run {
+        code,
+        log: std::fs::read_to_string(&log_path).unwrap_or_default(),
+    }
+}
+
+/// Every message of the recording, by topic: (publish time s, CDR body).
+fn read_topics(record: &Path) -> BTreeMap<String, Vec<(f64, Vec<u8>)>> {
+    let bytes = std::fs::read(record).unwrap_or_else(|e| panic!("{}: {e}", record.display()));
+    let mut topics: BTreeMap<String, Vec<(f64, Vec<u8>)>> = BTreeMap::new();
+    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let m = m.expect("readable message");
+        topics
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
+    }
+    topics
+}
+
+fn wrenches(topics: &BTreeMap<String, Vec<(f64, Vec<u8>)>>, topic: &str) -> Vec<(f64, [f64; 6])> {
+    topics
+        .get(topic)
+        .unwrap_or_else(|| panic!("no {topic} in the recording"))
+        .iter()
+        .map(|(t, data)| {
+            let w: WrenchStamped = reflex_logger::cdr::decode(data).expect("WrenchStamped");
+            let (f, n) = (w.wrench.force, w.wrench.torque);
+            (*t, [f.x, f.y, f.z, n.x, n.y, n.z])
+        })
+        .collect()
+}
+
+fn positions(topics: &BTreeMap<String, Vec<(f64, Vec<u8>)>>, topic: &str) -> Vec<(f64, [f64; 3])> {
+    topics
+        .get(topic)
+        .unwrap_or_else(|| panic!("no {topic} in the recording"))
+        .iter()
+        .map(|(t, data)| {
+            let p: PoseStamped = reflex_logger::cdr::decode(data).expect("PoseStamped");
+            let x = p.pose.position;
+            (*t, [x.x, x.y, x.z])
+        })
+        .collect()
+}
+
+/// Mean of component `axis` over samples with `from <= t < to`.
+fn mean_between(samples: &[(f64, [f64; 6])], axis: usize, from: f64, to: f64) -> f64 {
+    let window: Vec<f64> = samples
+        .iter()
+        .filter(|(t, _)| *t >= from && *t < to)
+        .map(|(_, w)| w[axis])
+        .collect();
+    assert!(!window.is_empty(), "no samples in [{from}, {to})");
+    window.iter().sum::<f64>() / window.len() as f64
+}
+
+/// The sample nearest to time `t`.
+fn at(samples: &[(f64, [f64; 3])], t: f64) -> (f64, [f64; 3]) {
+    *samples
+        .iter()
+        .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+        .expect("samples")
+}
+
+/// wall-contact.toml: 1 s at rest, then 10 mm/s down onto a 2e4 N/m plane
+/// 20 mm below; NTRFC with K_R = 1, K_F = 0.0005 (m/s)/N.
+#[test]
+fn wall_contact_session_tracks_free_motion_then_holds_the_ntrfc_force() {
+    let sys = shipped_system("wall", |s| s);
+    let record = sys.dir.join("wall.mcap");
+    let run = run_up(&sys, &repo("config/scenarios/wall-contact.toml"), &record);
+    assert_eq!(run.code, Some(0), "reflex up: {}", run.log);
+    let topics = read_topics(&record);
+
+    // Every tick of the 9 s scenario is recorded: the sim's 1 kHz channels
+    // and the link's 250 Hz state.
+    let truth = topics.get("/sim/truth").map_or(0, Vec::len);
+    let state = topics.get("/slave/merlin/state").map_or(0, Vec::len);
+    assert_eq!(truth, 9000, "sim/truth samples");
+    assert!(
+        (2249..=2251).contains(&state),
+        "slave state samples: {state}"
+    );
+
+    // Free motion (1.5–2.5 s, before contact at ≈ 3 s): the measured MRF
+    // moves down at the commanded 10 mm/s within 2 %.
+    let pose = positions(&topics, "/slave/merlin/mrf_pose");
+    let (t0, p0) = at(&pose, 1.5);
+    let (t1, p1) = at(&pose, 2.5);
+    let vz = (p1[2] - p0[2]) / (t1 - t0);
+    assert!(
+        (vz + 0.01).abs() <= 0.02 * 0.01,
+        "free-motion z rate {vz:.6} m/s, commanded -0.010"
+    );
+    for (axis, (a, b)) in p0.iter().zip(&p1).enumerate().take(2) {
+        assert!((b - a).abs() < 2e-4, "axis {axis} drifted {:.6} m", b - a);
+    }
+
+    // Steady contact (8–9 s): |F| = K_R v / K_F = 20 N within 5 %, both the
+    // true contact force and the JR3 reader's measurement (tared, payload
+    // gravity compensated, in CRF, the wrench the slave exerts).
+    let contact = wrenches(&topics, "/sim/contact_wrench_crf");
+    let fz_true = mean_between(&contact, 2, 8.0, 9.0);
+    assert!(
+        (fz_true - 20.0).abs() <= 1.0,
+        "true contact Fz {fz_true:.3} N"
+    );
+    let measured = wrenches(&topics, "/slave/merlin/wrench_crf");
+    let fz_meas = mean_between(&measured, 2, 8.0, 9.0);
+    assert!((fz_meas + 20.0).abs() <= 1.0, "measured Fz {fz_meas:.3} N");
+    // No overshoot beyond 20 % on the way in.
+    let peak = contact.iter().map(|(_, w)| w[2]).fold(0.0, f64::max);
+    assert!(peak <= 24.0, "peak contact force {peak:.2} N");
+    // First order from contact onset: 63 % of the final force after
+    // τ = 1 / (K_F k_e) = 0.1 s, within 30 %.
+    let onset = contact
+        .iter()
+        .find(|(_, w)| w[2] > 0.0)
+        .map(|(t, _)| *t)
+        .expect("the tool reached the wall");
+    let t63 = contact
+        .iter()
+        .find(|(t, w)| *t > onset && w[2] >= 0.632 * 20.0)
+        .map(|(t, _)| t - onset)
+        .expect("the force rose");
+    assert!(
+        (t63 - 0.1).abs() <= 0.03,
+        "63 % rise after {t63:.3} s, τ = 0.100 s"
+    );
+}
+
+/// The sim closes the pseudo-terminal at 2 s, before contact: the link
+/// faults, the supervisor latches FAULT naming merlin-link, the servo holds
+/// the arm by its command timeout, and the run ends when the scenario does.
+#[test]
+fn closed_serial_port_faults_the_system_and_the_arm_holds() {
+    let sys = shipped_system("pty", |s| s);
+    let scenario = sys.dir.join("closed-port.toml");
+    let text = std::fs::read_to_string(repo("config/scenarios/wall-contact.toml"))
+        .expect("wall-contact.toml");
+    std::fs::write(
+        &scenario,
+        text.replace("duration_s = 9.0", "duration_s = 4.0")
+            + "\n[[world.faults]]\nat_s = 2.0\nkind = \"close_port\"\n",
+    )
+    .expect("write scenario");
+    let record = sys.dir.join("pty.mcap");
+    let run = run_up(&sys, &scenario, &record);
+    assert_eq!(run.code, Some(1), "a faulted run exits 1: {}", run.log);
+    let topics = read_topics(&record);
+
+    let events = topics.get("/system/events").expect("/system/events");
+    let texts: Vec<String> = events
+        .iter()
+        .map(|(_, d)| String::from_utf8_lossy(d).into_owned())
+        .collect();
+    assert!(
+        texts.iter().any(|t| t.contains("merlin-link")),
+        "no fault naming merlin-link in {texts:?}"
+    );
+
+    // Contact would start near 3 s; the arm stopped at 2 s, 10 mm above.
+    let contact = wrenches(&topics, "/sim/contact_wrench_crf");
+    let max_force = contact
+        .iter()
+        .filter(|(t, _)| *t > 2.0)
+        .map(|(_, w)| w[2].abs())
+        .fold(0.0, f64::max);
+    assert_eq!(
+        max_force, 0.0,
+        "the arm reached the wall after the port closed"
+    );
+}
+
+/// A link rate the baud rate cannot carry is refused at start-up with the
+/// arithmetic (docs/merlin-link.md §7), and the run does not start.
+#[test]
+fn link_rate_beyond_the_baud_rate_is_refused() {
+    let sys = shipped_system("baud", |s| s.replace("rate_hz = 250.0", "rate_hz = 1000.0"));
+    let record = sys.dir.join("baud.mcap");
+    let run = run_up(&sys, &repo("config/scenarios/free-motion.toml"), &record);
+    assert!(
+        run.code.is_some_and(|c| c != 0),
+        "reflex up should fail: {:?}\n{}",
+        run.code,
+        run.log
+    );
+    assert!(
+        run.log.contains("115200") && run.log.contains("1000"),
+        "the refusal names the baud and the rate: {}",
+        run.log
+    );
+}
