@@ -91,8 +91,9 @@ fn reflex_tare_waits_for_a_fresh_tare_and_reports_failures_by_exit_code() {
             up.log_text()
         );
         let (start, end) = tare_ticks(stdout.trim());
-        // One whole tare, after the previous one.
-        assert_eq!(end - start + 1, TARE_SAMPLES, "{stdout}");
+        // One whole tare (realtime may skip a raw tick under load, so at
+        // least `tare.samples` ticks), after the previous one.
+        assert!(end + 1 - start >= TARE_SAMPLES, "{stdout}");
         assert!(start > last_end, "{stdout}");
         last_end = end;
     }
@@ -111,6 +112,9 @@ fn reflex_tare_waits_for_a_fresh_tare_and_reports_failures_by_exit_code() {
     let out = sys.reflex(&["tare"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(5), "{stderr}");
-    assert!(stderr.contains("slave/merlin/wrench"), "{stderr}");
+    assert!(
+        stderr.contains("jr3-reader") && stderr.contains("not running"),
+        "{stderr}"
+    );
     drop(up);
 }

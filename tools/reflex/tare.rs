@@ -14,11 +14,12 @@ use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
 use reflex_msgs::{Jr3Command, Wrench};
-use reflex_runtime::config::SystemConfig;
+use reflex_runtime::config::{ServiceKind, SystemConfig};
 use reflex_runtime::{
     ChannelError, Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode,
 };
-use reflex_supervisor::control::supervisor_alive;
+use reflex_supervisor::control::{request, supervisor_alive};
+use reflex_supervisor::{Command, StatusReport};
 
 use crate::exit;
 
@@ -39,6 +40,8 @@ Exit codes:
 const TIMEOUT: Duration = Duration::from_secs(2);
 /// Node name of this command (`reflex-cli-tare`).
 const NODE: &str = "cli-tare";
+/// How long the supervisor may take to answer the status request.
+const STATUS_TIMEOUT: Duration = Duration::from_secs(10);
 
 #[derive(Debug, clap::Args)]
 #[command(after_help = TARE_EXIT_CODES)]
@@ -77,6 +80,10 @@ pub fn run(args: TareArgs) -> ExitCode {
             return ExitCode::from(exit::INTERNAL);
         }
     }
+    if let Err(Failure(e)) = reader_running(&cfg) {
+        eprintln!("error: {e}");
+        return ExitCode::from(exit::INTERNAL);
+    }
     match tare(&cfg) {
         Ok(text) => {
             println!("{text}");
@@ -86,6 +93,46 @@ pub fn run(args: TareArgs) -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::from(exit::INTERNAL)
         }
+    }
+}
+
+/// Succeeds when the supervisor reports the JR3 reader running. Only then are
+/// its channels opened: they exist already, so this command never creates
+/// one (a channel created in the wrong clock mode would keep the reader
+/// from opening it).
+fn reader_running(cfg: &SystemConfig) -> Result<(), Failure> {
+    let reader = cfg
+        .services
+        .iter()
+        .find(|s| s.kind == ServiceKind::Builtin("jr3-reader".into()))
+        .ok_or_else(|| {
+            Failure(format!(
+                "{}: no service runs the built-in `jr3-reader`: nothing to tare",
+                cfg.path.display()
+            ))
+        })?;
+    let text = match request(cfg, &Command::Status, STATUS_TIMEOUT) {
+        Ok((true, text)) => text,
+        Ok((false, text)) => return Err(Failure(format!("status refused: {text}"))),
+        Err(e) => return Err(Failure(e.to_string())),
+    };
+    let report: StatusReport = serde_json::from_str(&text).map_err(|e| {
+        Failure(format!(
+            "the supervisor sent a status this CLI cannot read ({e})"
+        ))
+    })?;
+    let state = report
+        .services
+        .iter()
+        .find(|s| s.name == reader.name)
+        .map_or("unknown", |s| s.state.as_str());
+    if state == "running" {
+        Ok(())
+    } else {
+        Err(Failure(format!(
+            "service `{}` (the JR3 reader) is {state}, not running",
+            reader.name
+        )))
     }
 }
 
