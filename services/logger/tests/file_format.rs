@@ -24,6 +24,15 @@ fn temp_path(name: &str) -> PathBuf {
     dir.join(name)
 }
 
+/// Removes a test file, and its directory once the last test's file is gone.
+fn remove_temp(path: &std::path::Path) {
+    std::fs::remove_file(path).unwrap();
+    if let Some(dir) = path.parent() {
+        // Fails while another test's file is still there: that test removes it.
+        let _ = std::fs::remove_dir(dir);
+    }
+}
+
 struct Written {
     schema: String,
     topic: String,
@@ -257,7 +266,7 @@ fn every_message_type_round_trips_through_the_file() {
     }
     assert_eq!(decoded_event.unwrap().reason, "event 7");
     assert_eq!(decoded_js.unwrap(), JointState::schema_sample());
-    std::fs::remove_file(&path).unwrap();
+    remove_temp(&path);
 }
 
 /// What a SIGKILL leaves: the chunks ended so far, plus possibly a chunk cut
@@ -301,7 +310,7 @@ fn killed_recording_is_readable_up_to_its_last_chunk() {
     // The file as the OS holds it at the moment of a SIGKILL.
     let on_disk = std::fs::read(&path).unwrap();
     drop(rec);
-    std::fs::remove_file(&path).unwrap();
+    remove_temp(&path);
 
     let recover = |bytes: &[u8]| -> Vec<u64> {
         let mut seqs = Vec::new();
@@ -353,5 +362,5 @@ fn writes_after_finish_are_errors() {
         .unwrap_err();
     assert!(err.to_string().contains("already finished"), "{err}");
     rec.finish().unwrap();
-    std::fs::remove_file(&path).unwrap();
+    remove_temp(&path);
 }
