@@ -154,7 +154,7 @@ fn parser_errors_name_the_key() {
     let unknown = SHIPPED.replace("cutoff_hz = 100.0", "cutoff_hz = 100.0\ncut_off = 3.0");
     assert!(err_of(&unknown).contains("cut_off"));
 
-    let missing = SHIPPED.replace("stale_after_s = 0.005", "");
+    let missing = SHIPPED.replace("stale_after_s = 0.02", "");
     assert!(err_of(&missing).contains("stale_after_s"));
 
     let wrong_type = SHIPPED.replace("mass_kg = 0.35", "mass_kg = \"heavy\"");
