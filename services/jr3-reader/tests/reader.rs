@@ -149,13 +149,13 @@ fn a_late_sample_is_flagged_stale_and_reported() {
     let (mut r, pose) = reader(vec![]);
     let x = *pose.initial();
     let c = counts_for(&r, &x, Vector6::zeros(), Vector6::zeros());
-    let fresh = r.step(&raw(10, c), 10 * PERIOD_NS + 4_000_000, &x);
-    assert_eq!(fresh.status & status::STALE, 0, "4 ms is within 5 ms");
+    let fresh = r.step(&raw(10, c), 10 * PERIOD_NS + 19_000_000, &x);
+    assert_eq!(fresh.status & status::STALE, 0, "19 ms is within 20 ms");
     assert_eq!(fresh.fault, None);
-    let stale = r.step(&raw(11, c), 11 * PERIOD_NS + 6_000_000, &x);
+    let stale = r.step(&raw(11, c), 11 * PERIOD_NS + 21_000_000, &x);
     assert_ne!(stale.status & status::STALE, 0);
     assert_eq!(stale.fault, Some(ReaderFault::Stale));
-    assert!((stale.age_s - 0.006).abs() < 1e-12);
+    assert!((stale.age_s - 0.021).abs() < 1e-12);
     assert!(stale.fault.unwrap().reason().contains("stale"));
 }
 
