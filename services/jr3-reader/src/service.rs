@@ -29,44 +29,28 @@ pub const MAX_POSE_AGE_S: f64 = 0.05;
 
 /// The reader's own arguments (after the supervisor's):
 /// `[--jr3 FILE] [--arm FILE] [--tare-at-tick N]...`.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, clap::Parser)]
+#[command(
+    name = "reflex-jr3-reader",
+    no_binary_name = true,
+    disable_help_flag = true
+)]
 pub struct ReaderArgs {
     /// Default: `jr3.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub jr3: Option<PathBuf>,
     /// Default: `arms/<slave>.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub arm: Option<PathBuf>,
     /// Ticks at which a tare (re)starts, besides the start-up one of `jr3.toml`.
+    #[arg(long = "tare-at-tick", value_name = "TICK")]
     pub tare_ticks: Vec<u64>,
 }
 
 impl ReaderArgs {
+    /// Parses the service's own arguments (`Invocation::rest`).
     pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
-        let mut out = Self::default();
-        let mut it = rest.iter();
-        while let Some(a) = it.next() {
-            let (flag, inline) = match a.split_once('=') {
-                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
-                _ => (a.as_str(), None),
-            };
-            let mut value = || {
-                inline
-                    .clone()
-                    .or_else(|| it.next().cloned())
-                    .ok_or_else(|| anyhow!("{flag}: expected a value after it"))
-            };
-            match flag {
-                "--jr3" => out.jr3 = Some(value()?.into()),
-                "--arm" => out.arm = Some(value()?.into()),
-                "--tare-at-tick" => {
-                    let v = value()?;
-                    out.tare_ticks.push(v.parse().map_err(|_| {
-                        anyhow!("--tare-at-tick: expected a tick number ≥ 0, got `{v}`")
-                    })?);
-                }
-                other => return Err(anyhow!("jr3-reader: unknown argument `{other}`")),
-            }
-        }
-        Ok(out)
+        <Self as clap::Parser>::try_parse_from(rest).map_err(|e| anyhow::anyhow!("{e}"))
     }
 }
 

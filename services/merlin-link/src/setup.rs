@@ -13,40 +13,28 @@ use reflex_merlin_proto::{LinkBudget, LinkConfig, check_link_rate};
 
 /// The service's own arguments (after the supervisor's):
 /// `[--link FILE] [--control FILE] [--arm FILE]`.
-#[derive(Debug, Clone, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, PartialEq, Eq, Default, clap::Parser)]
+#[command(
+    name = "reflex-merlin-link",
+    no_binary_name = true,
+    disable_help_flag = true
+)]
 pub struct LinkArgs {
     /// Default: `merlin-link.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub link: Option<PathBuf>,
     /// Default: `control.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub control: Option<PathBuf>,
     /// Default: `arms/<slave>.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub arm: Option<PathBuf>,
 }
 
 impl LinkArgs {
+    /// Parses the service's own arguments (`Invocation::rest`).
     pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
-        let mut out = Self::default();
-        let mut it = rest.iter();
-        while let Some(a) = it.next() {
-            let (flag, inline) = match a.split_once('=') {
-                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
-                _ => (a.as_str(), None),
-            };
-            let mut value = || -> anyhow::Result<PathBuf> {
-                inline
-                    .clone()
-                    .or_else(|| it.next().cloned())
-                    .map(PathBuf::from)
-                    .ok_or_else(|| anyhow!("{flag}: expected a file after it"))
-            };
-            match flag {
-                "--link" => out.link = Some(value()?),
-                "--control" => out.control = Some(value()?),
-                "--arm" => out.arm = Some(value()?),
-                other => return Err(anyhow!("merlin-link: unknown argument `{other}`")),
-            }
-        }
-        Ok(out)
+        <Self as clap::Parser>::try_parse_from(rest).map_err(|e| anyhow::anyhow!("{e}"))
     }
 
     /// The files, defaults resolved beside `system_config`.

@@ -20,40 +20,24 @@ use crate::world::SlaveWorld;
 
 /// The sim's own arguments (after the supervisor's):
 /// `[--link FILE] [--arm FILE] [--jr3 FILE]`.
-#[derive(Debug, Clone, PartialEq, Default)]
+#[derive(Debug, Clone, PartialEq, Default, clap::Parser)]
+#[command(name = "reflex-sim", no_binary_name = true, disable_help_flag = true)]
 pub struct SimArgs {
     /// Default: `merlin-link.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub link: Option<PathBuf>,
     /// Default: `arms/<slave>.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub arm: Option<PathBuf>,
     /// Default: `jr3.toml` beside the system config.
+    #[arg(long, value_name = "FILE")]
     pub jr3: Option<PathBuf>,
 }
 
 impl SimArgs {
+    /// Parses the service's own arguments (`Invocation::rest`).
     pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
-        let mut out = Self::default();
-        let mut it = rest.iter();
-        while let Some(a) = it.next() {
-            let (flag, inline) = match a.split_once('=') {
-                Some((f, v)) if f.starts_with("--") => (f, Some(v.to_owned())),
-                _ => (a.as_str(), None),
-            };
-            let mut value = || {
-                inline
-                    .clone()
-                    .or_else(|| it.next().cloned())
-                    .map(PathBuf::from)
-                    .ok_or_else(|| anyhow!("{flag}: expected a file after it"))
-            };
-            match flag {
-                "--link" => out.link = Some(value()?),
-                "--arm" => out.arm = Some(value()?),
-                "--jr3" => out.jr3 = Some(value()?),
-                other => return Err(anyhow!("reflex-sim: unknown argument `{other}`")),
-            }
-        }
-        Ok(out)
+        <Self as clap::Parser>::try_parse_from(rest).map_err(|e| anyhow::anyhow!("{e}"))
     }
 }
 
