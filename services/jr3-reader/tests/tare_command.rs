@@ -6,19 +6,16 @@
 //! wrench is back to ~0 when that tare completes, `tare.samples` ticks after
 //! the command.
 
-use std::path::PathBuf;
-use std::sync::atomic::{AtomicU32, Ordering};
-use std::time::{Duration, Instant};
+mod common;
+
+use common::{build, next_wrench, spawn_reader, unique_prefix, wait_for_heartbeat};
 
 use nalgebra::Vector6;
-use reflex_jr3_reader::{CommandOutcome, Jr3Reader, Jr3ReaderService, PoseSource, RawSample};
-use reflex_jr3_reader::{SimJr3, build_reader};
+use reflex_jr3_reader::{CommandOutcome, Jr3Reader, RawSample};
 use reflex_msgs::{Health, Jr3Command, Jr3Raw, Wrench};
-use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
-const Q0_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 const PERIOD_NS: u64 = 1_000_000;
 /// `tare.samples` in config/jr3.toml.
 const TARE_SAMPLES: u64 = 200;
@@ -29,32 +26,6 @@ const TICKS: u64 = 1000;
 /// One count is 200 N / 16384 ≈ 0.012 N on Fz (0.0006 N·m on moments):
 /// quantisation of the loads below stays well inside this.
 const TOL_N: f64 = 0.05;
-
-fn config(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config")
-        .join(rel)
-}
-
-fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "jr{}-{tag}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-fn build() -> (Jr3Reader, PoseSource) {
-    build_reader(
-        &config("jr3.toml"),
-        &config("arms/merlin.toml"),
-        1000.0,
-        Q0_DEG.map(f64::to_radians),
-        vec![],
-    )
-    .unwrap()
-}
 
 /// The sensor's own offset (a load in S that is there with the arm unloaded).
 fn offset() -> Vector6<f64> {
@@ -93,30 +64,14 @@ fn assert_reads(w: &Wrench, expected: &Vector6<f64>, what: &str) {
 fn a_tare_command_takes_a_constant_load_into_the_bias() {
     let ctx = SystemContext::new(unique_prefix("tare"), Clock::Lockstep);
     {
-        let thread_ctx = ctx.clone();
-        let reader = std::thread::spawn(move || {
-            let mut options = HarnessOptions::new("jr3-reader", thread_ctx, 1000.0);
-            options.max_steps = Some(TICKS);
-            options.handle_signals = false;
-            let mut runner = Runner::new(options).unwrap();
-            let (reader, pose) = build();
-            let sensor = SimJr3::new(runner.node()).unwrap();
-            let mut service = Jr3ReaderService::new(runner.node(), sensor, reader, pose).unwrap();
-            let stats = runner.run(&mut service).unwrap();
-            let r = service.reader();
-            (stats, r.commanded_tares(), r.refused_commands())
-        });
+        let reader = spawn_reader(&ctx, TICKS);
 
         let node = SystemNode::new(&ctx, "sim-stub").unwrap();
         let mut raw = Publisher::<Jr3Raw>::new(&node).unwrap();
         let mut command = Publisher::<Jr3Command>::new(&node).unwrap();
         let mut wrench = Subscriber::<Wrench>::new(&node).unwrap();
         let mut health = Subscriber::<Health>::on(&node, "system/health/jr3-reader").unwrap();
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while health.latest().unwrap().is_none() {
-            assert!(Instant::now() < deadline, "no heartbeat from the reader");
-            health.wait(Duration::from_millis(10)).unwrap();
-        }
+        wait_for_heartbeat(&mut health);
         raw.update_connections();
         command.update_connections();
 
@@ -141,21 +96,13 @@ fn a_tare_command_takes_a_constant_load_into_the_bias() {
             }
             let c = if k < LOAD_AT { unloaded } else { loaded };
             raw.publish(stamp, |r| r.counts = c).unwrap();
-            let deadline = Instant::now() + Duration::from_secs(30);
-            let w = loop {
-                health.latest().unwrap();
-                if let Some(w) = wrench.try_recv().unwrap() {
-                    break w;
-                }
-                assert!(Instant::now() < deadline, "no wrench for tick {k}");
-                wrench.wait(Duration::from_millis(5)).unwrap();
-            };
+            let w = next_wrench(&mut wrench, &mut health, k);
             assert_eq!(w.header.tick, k);
             outs.push(w);
         }
-        let (stats, tares, refused) = reader.join().unwrap();
-        assert_eq!(stats.cycles, TICKS);
-        assert_eq!((tares, refused), (1, 1));
+        let run = reader.join().unwrap();
+        assert_eq!(run.stats.cycles, TICKS);
+        assert_eq!((run.commanded_tares, run.refused_commands), (1, 1));
 
         let taring = |w: &Wrench| w.status & Wrench::STATUS_TARING != 0;
         let tared = |w: &Wrench| w.status & Wrench::STATUS_TARED != 0;
