@@ -250,6 +250,9 @@ fn closed_serial_port_faults_the_system_and_the_arm_holds() {
 
     // Contact would start near 3 s; the arm stopped at 2 s, 10 mm above.
     let contact = wrenches(&topics, "/sim/contact_wrench_crf");
+    // The recording goes on past the time contact would have begun.
+    let last = contact.last().map_or(0.0, |(t, _)| *t);
+    assert!(last >= 3.9, "the recording ends at {last:.3} s");
     let max_force = contact
         .iter()
         .filter(|(t, _)| *t > 2.0)
@@ -275,8 +278,8 @@ fn link_rate_beyond_the_baud_rate_is_refused() {
         run.log
     );
     assert!(
-        run.log.contains("115200") && run.log.contains("1000"),
-        "the refusal names the baud and the rate: {}",
+        run.log.contains("115200") && run.log.contains("252.9"),
+        "the refusal names the baud and the highest rate it carries: {}",
         run.log
     );
 }

@@ -57,10 +57,6 @@ pub struct Measurement {
     /// Servo tick the encoders were latched at.
     pub servo_tick: u32,
     pub status: ServoStatus,
-    /// `seq` of the last `JointTargets` the servo accepted, if any.
-    pub ack_seq: Option<u8>,
-    /// Host time it was decoded at, ns.
-    pub received_ns: u64,
 }
 
 /// What [`HostLink::update`] asks of the caller.
@@ -122,7 +118,6 @@ pub struct HostLink {
     /// ignored until a clean state arrives or this time passes.
     reset_grace_until: Option<u64>,
     last_targets: Option<[i32; JOINTS]>,
-    tx_total: u64,
     states_received: u64,
     decode_log: RateLimit,
 }
@@ -153,7 +148,6 @@ impl HostLink {
             reset_pending: false,
             reset_grace_until: None,
             last_targets: None,
-            tx_total: 0,
             states_received: 0,
             decode_log: RateLimit::default(),
         }
@@ -173,24 +167,9 @@ impl HostLink {
         self.measured.as_ref()
     }
 
-    /// The servo's last heartbeat.
-    pub fn servo_heartbeat(&self) -> Option<&Heartbeat> {
-        self.servo_heartbeat.as_ref()
-    }
-
-    /// The last `Fault` frame from the servo.
-    pub fn last_servo_fault(&self) -> Option<&Fault> {
-        self.last_servo_fault.as_ref()
-    }
-
     /// Decoder counters (CRC, framing, sequence errors).
     pub fn decoder_stats(&self) -> &DecoderStats {
         self.decoder.stats()
-    }
-
-    /// Bytes encoded for the port since start.
-    pub fn tx_total(&self) -> u64 {
-        self.tx_total
     }
 
     /// Valid `JointState`s received since start.
@@ -201,10 +180,6 @@ impl HostLink {
     /// The servo period from its heartbeat (default until one arrived), ns.
     pub fn servo_period_ns(&self) -> u64 {
         self.servo_period_ns
-    }
-
-    pub fn link_period_ns(&self) -> u64 {
-        self.link_period_ns
     }
 
     /// Streaming and a valid `JointState` arrived within the state timeout.
@@ -350,10 +325,7 @@ impl HostLink {
         // The writer sends host→servo frames and `out` is checked by the
         // caller's buffer size; a failure would only lose this cycle's frame.
         match self.writer.encode(&message, out) {
-            Ok(n) => {
-                self.tx_total += n as u64;
-                n
-            }
+            Ok(n) => n,
             Err(e) => {
                 tracing::error!(error = %e, "Merlin link: frame not encoded");
                 0
@@ -440,8 +412,6 @@ impl HostLink {
             counts: s.positions,
             servo_tick: s.servo_tick,
             status: s.status,
-            ack_seq: s.status.has_command().then_some(s.ack_seq),
-            received_ns: now_ns,
         });
         self.differencing = true;
         self.last_state_ns = now_ns;

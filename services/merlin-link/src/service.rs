@@ -95,7 +95,7 @@ impl MerlinLinkService {
         rate_hz: f64,
     ) -> Result<Self, ServiceError> {
         let context = node.context();
-        let ticks_per_cycle = ((context.tick_rate_hz / rate_hz).round() as u64).max(1);
+        let ticks_per_cycle = reflex_runtime::clock::ticks_per_step(context.tick_rate_hz, rate_hz);
         let clock = node.clock();
         Ok(Self {
             core,

@@ -149,7 +149,7 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     }
     let ticks_per_link = config
         .service(LINK_SERVICE)
-        .map(|s| ((config.rate_hz / s.rate_hz).round() as u64).max(1));
+        .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz));
     let mut runner = Runner::new(options)?;
     let device = sim_device_path(&config.prefix, &config.instances.slave);
     let pty = SimPty::open(&device, link.baud)?;
@@ -168,34 +168,9 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Kinds the shell handles (for docs and tests).
-pub const FAULT_KINDS: &[&str] = &[
-    "garbage",
-    "drop_tx",
-    "drop_rx",
-    "close_port",
-    "estop",
-    "estop_release",
-];
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::FaultKind;
-
-    #[test]
-    fn fault_kind_names_match_the_list() {
-        let kinds = [
-            FaultKind::Garbage { bytes: 1 },
-            FaultKind::DropTx { bytes: 1 },
-            FaultKind::DropRx { bytes: 1 },
-            FaultKind::ClosePort,
-            FaultKind::Estop,
-            FaultKind::EstopRelease,
-        ];
-        let names: Vec<&str> = kinds.iter().map(|k| k.name()).collect();
-        assert_eq!(names, FAULT_KINDS);
-    }
 
     #[test]
     fn lockstep_duration_is_whole_ticks() {

@@ -323,11 +323,7 @@ impl SimService {
         let t = &out.truth;
         let servo_tx = self.servo_tx;
         self.truth.publish(stamp, |s| {
-            let w = t.contact_wrench_crf;
-            s.contact_wrench_crf = Wrench6 {
-                force: [w[0], w[1], w[2]],
-                torque: [w[3], w[4], w[5]],
-            };
+            s.contact_wrench_crf = Wrench6::from_array(t.contact_wrench_crf);
             s.merlin_q = t.q;
             s.merlin_qd = t.qd;
             s.mrf_pose = Pose {
@@ -381,10 +377,8 @@ impl Service for SimService {
 
     fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
         match self.clock {
-            Clock::Lockstep => {
-                self.consume_states()?;
-                self.tick(cx.stamp())
-            }
+            // inputs_ready has just taken in the link's states of this tick.
+            Clock::Lockstep => self.tick(cx.stamp()),
             Clock::Realtime => {
                 let target = cx.tick();
                 if target < self.next_tick {

@@ -104,7 +104,7 @@ pub type ControlService = iceoryx2::service::port_factory::request_response::Por
 >;
 
 /// Open or create the control service with the settings both sides agree on.
-pub fn control_service(node: &Node<reflex_runtime::node::Ipc>) -> Result<ControlService, String> {
+pub fn control_service(node: &reflex_runtime::node::IoxNode) -> Result<ControlService, String> {
     let name = ServiceName::new(CONTROL_SERVICE).map_err(|e| format!("{e:?}"))?;
     node.service_builder(&name)
         .request_response::<ControlRequest, ControlResponse>()

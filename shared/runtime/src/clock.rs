@@ -31,6 +31,13 @@ pub fn sleep_until_ns(deadline_ns: u64) -> bool {
     rc == 0
 }
 
+/// Base ticks per step of a service at `rate_hz` on a system ticking at
+/// `tick_rate_hz` (a 250 Hz service on a 1 kHz system steps every 4th tick);
+/// at least 1.
+pub fn ticks_per_step(tick_rate_hz: f64, rate_hz: f64) -> u64 {
+    ((tick_rate_hz / rate_hz).round() as u64).max(1)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -258,8 +258,6 @@ pub struct Runner {
     stats: CycleStats,
     last_fault: ReasonText,
     faulted: bool,
-    /// The run ended at `max_steps` (reported in the last heartbeat).
-    finished: bool,
     next_heartbeat_ns: u64,
     heartbeat_period_ns: u64,
     period_ns: u64,
@@ -303,7 +301,6 @@ impl Runner {
             stats: CycleStats::default(),
             last_fault: ReasonText::new(),
             faulted: false,
-            finished: false,
             next_heartbeat_ns: 0,
             heartbeat_period_ns: (1e9 / HEARTBEAT_HZ) as u64,
             period_ns,
@@ -351,8 +348,8 @@ impl Runner {
         // stop from a hang, and "finished" when the run reached its end (a
         // lockstep clock's last tick), which ends the whole run cleanly;
         // failing to send it changes nothing at this point.
-        self.finished = result.is_ok() && shutdown.is_ok() && self.reached_max_steps();
-        let _ = self.heartbeat(service.lost_samples(), true);
+        let finished = result.is_ok() && shutdown.is_ok() && self.reached_max_steps();
+        let _ = self.heartbeat(service.lost_samples(), Some(finished));
         tracing::info!(
             service = %self.options.service,
             cycles = self.stats.cycles,
@@ -376,9 +373,10 @@ impl Runner {
         stop::requested() || self.reached_max_steps()
     }
 
-    fn heartbeat(&mut self, lost: u64, stopping: bool) -> Result<(), ChannelError> {
+    /// `stopping`: `Some(finished)` for the last heartbeat of the run.
+    fn heartbeat(&mut self, lost: u64, stopping: Option<bool>) -> Result<(), ChannelError> {
         let now = monotonic_ns();
-        if !stopping && now < self.next_heartbeat_ns {
+        if stopping.is_none() && now < self.next_heartbeat_ns {
             return Ok(());
         }
         self.next_heartbeat_ns = now + self.heartbeat_period_ns;
@@ -396,9 +394,9 @@ impl Runner {
         if self.faulted {
             status |= Health::STATUS_FAULT;
         }
-        if stopping {
+        if let Some(finished) = stopping {
             status |= Health::STATUS_STOPPING;
-            if self.finished {
+            if finished {
                 status |= Health::STATUS_FINISHED;
             }
         }
@@ -427,7 +425,7 @@ impl Runner {
     /// Waiting chores: keep `system/state` drained, heartbeat, let the service refresh.
     fn housekeeping<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
         self.system.latest()?;
-        self.heartbeat(service.lost_samples(), false)?;
+        self.heartbeat(service.lost_samples(), None)?;
         service.idle()
     }
 
@@ -549,7 +547,7 @@ impl Runner {
 
     /// Base ticks per step of a periodic source (base rate / service rate, ≥ 1).
     fn ticks_per_step(&self) -> u64 {
-        ((self.options.context.tick_rate_hz / self.options.rate_hz).round() as u64).max(1)
+        crate::clock::ticks_per_step(self.options.context.tick_rate_hz, self.options.rate_hz)
     }
 
     fn lockstep_stamp(&self, tick: u64, source_stamp_ns: Option<u64>) -> Stamp {
@@ -594,15 +592,26 @@ impl Runner {
                 if !self.wait_ready(service, h.tick)? {
                     break;
                 }
-                let stamp = self.lockstep_stamp(h.tick, Some(h.source_stamp_ns));
-                self.do_step(service, stamp)?;
-                if let Trigger::Input(trigger) = service.trigger() {
-                    trigger.consume_through(h.tick)?;
-                }
+                self.step_trigger(service, &h)?;
             }
             self.housekeeping(service)?;
         }
         self.drain_lockstep(service)
+    }
+
+    /// Lockstep: steps the trigger sample `h` (its inputs are ready) and
+    /// consumes the trigger through its tick.
+    fn step_trigger<S: Service>(
+        &mut self,
+        service: &mut S,
+        h: &Header,
+    ) -> Result<(), ServiceError> {
+        let stamp = self.lockstep_stamp(h.tick, Some(h.source_stamp_ns));
+        self.do_step(service, stamp)?;
+        if let Trigger::Input(trigger) = service.trigger() {
+            trigger.consume_through(h.tick)?;
+        }
+        Ok(())
     }
 
     /// After a stop in lockstep: step every trigger sample already delivered
@@ -620,11 +629,7 @@ impl Runner {
             if !service.inputs_ready(h.tick)? {
                 break;
             }
-            let stamp = self.lockstep_stamp(h.tick, Some(h.source_stamp_ns));
-            self.do_step(service, stamp)?;
-            if let Trigger::Input(trigger) = service.trigger() {
-                trigger.consume_through(h.tick)?;
-            }
+            self.step_trigger(service, &h)?;
         }
         Ok(())
     }

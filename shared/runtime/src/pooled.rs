@@ -176,6 +176,8 @@ impl<T: Send + Debug + Abandonable> ArcSyncPolicy<T> for PooledRc<T> {
 
 /// Per-thread free lists of released blocks, one per layout, intrusive (a
 /// free block holds the pointer to the next), so recycling never allocates.
+/// Every block holds an `Inner<T>`, whose counter makes it at least one
+/// pointer large and aligned, so the link always fits.
 mod free_list {
     use core::cell::Cell;
     use core::ptr::NonNull;
@@ -186,11 +188,12 @@ mod free_list {
     /// Blocks kept per layout; more are returned to the allocator.
     const MAX_KEPT: usize = 64;
 
+    type Link = Option<NonNull<u8>>;
+
     #[derive(Clone, Copy)]
     struct Class {
-        size: usize,
-        align: usize,
-        head: Option<NonNull<u8>>,
+        layout: Layout,
+        head: Link,
         kept: usize,
     }
 
@@ -198,19 +201,14 @@ mod free_list {
 
     impl Drop for Lists {
         fn drop(&mut self) {
-            for slot in &self.0 {
-                if let Some(class) = slot.take() {
-                    let Ok(layout) = Layout::from_size_align(class.size, class.align) else {
-                        continue;
-                    };
-                    let mut next = class.head;
-                    while let Some(block) = next {
-                        // SAFETY: every listed block is a released block of
-                        // this layout whose first word holds the next pointer.
-                        unsafe {
-                            next = block.cast::<Option<NonNull<u8>>>().as_ptr().read();
-                            std::alloc::dealloc(block.as_ptr(), layout);
-                        }
+            for class in self.0.iter().filter_map(Cell::take) {
+                let mut next = class.head;
+                while let Some(block) = next {
+                    // SAFETY: every listed block is a released block of this
+                    // layout whose first word holds the next pointer.
+                    unsafe {
+                        next = block.cast::<Link>().as_ptr().read();
+                        std::alloc::dealloc(block.as_ptr(), class.layout);
                     }
                 }
             }
@@ -221,39 +219,23 @@ mod free_list {
         static LISTS: Lists = const { Lists([const { Cell::new(None) }; CLASSES]) };
     }
 
-    fn fits_link(layout: Layout) -> bool {
-        layout.size() >= size_of::<usize>() && layout.align() >= align_of::<usize>()
-    }
-
     /// A block for `layout`: a recycled one, else a fresh allocation.
     pub(super) fn acquire(layout: Layout) -> Option<NonNull<u8>> {
-        let recycled = fits_link(layout)
-            .then(|| {
-                LISTS
-                    .try_with(|lists| {
-                        for slot in &lists.0 {
-                            let Some(mut class) = slot.get() else {
-                                continue;
-                            };
-                            if class.size != layout.size() || class.align != layout.align() {
-                                continue;
-                            }
-                            let block = class.head?;
-                            // SAFETY: a listed block's first word is the next pointer.
-                            class.head =
-                                unsafe { block.cast::<Option<NonNull<u8>>>().as_ptr().read() };
-                            class.kept -= 1;
-                            slot.set(Some(class));
-                            return Some(block);
-                        }
-                        None
-                    })
-                    .ok()
-                    .flatten()
-            })
-            .flatten();
-        if recycled.is_some() {
-            return recycled;
+        let recycled = LISTS.try_with(|lists| {
+            let slot = lists
+                .0
+                .iter()
+                .find(|slot| slot.get().is_some_and(|c| c.layout == layout))?;
+            let mut class = slot.get()?;
+            let block = class.head?;
+            // SAFETY: a listed block's first word is the next pointer.
+            class.head = unsafe { block.cast::<Link>().as_ptr().read() };
+            class.kept -= 1;
+            slot.set(Some(class));
+            Some(block)
+        });
+        if let Ok(Some(block)) = recycled {
+            return Some(block);
         }
         // SAFETY: the layout has a non-zero size (it holds a counter).
         NonNull::new(unsafe { std::alloc::alloc(layout) })
@@ -264,48 +246,28 @@ mod free_list {
     /// # Safety
     /// `block` came from [`acquire`] with the same `layout` and is not used again.
     pub(super) unsafe fn release(block: NonNull<u8>, layout: Layout) {
-        let kept = fits_link(layout)
-            && LISTS
-                .try_with(|lists| {
-                    let mut free = None;
-                    for slot in &lists.0 {
-                        match slot.get() {
-                            Some(mut class)
-                                if class.size == layout.size() && class.align == layout.align() =>
-                            {
-                                if class.kept >= MAX_KEPT {
-                                    return false;
-                                }
-                                // SAFETY: the block is ours now and large
-                                // and aligned enough for one pointer.
-                                unsafe {
-                                    block
-                                        .cast::<Option<NonNull<u8>>>()
-                                        .as_ptr()
-                                        .write(class.head)
-                                };
-                                class.head = Some(block);
-                                class.kept += 1;
-                                slot.set(Some(class));
-                                return true;
-                            }
-                            None if free.is_none() => free = Some(slot),
-                            _ => {}
-                        }
-                    }
-                    let Some(slot) = free else { return false };
-                    // SAFETY: as above.
-                    unsafe { block.cast::<Option<NonNull<u8>>>().as_ptr().write(None) };
-                    slot.set(Some(Class {
-                        size: layout.size(),
-                        align: layout.align(),
-                        head: Some(block),
-                        kept: 1,
-                    }));
-                    true
-                })
-                .unwrap_or(false);
-        if !kept {
+        let kept = LISTS.try_with(|lists| {
+            let slot = lists
+                .0
+                .iter()
+                .find(|slot| slot.get().is_some_and(|c| c.layout == layout))
+                .or_else(|| lists.0.iter().find(|slot| slot.get().is_none()))?;
+            let mut class = slot.get().unwrap_or(Class {
+                layout,
+                head: None,
+                kept: 0,
+            });
+            if class.kept >= MAX_KEPT {
+                return None;
+            }
+            // SAFETY: the block is ours now and holds at least one pointer.
+            unsafe { block.cast::<Link>().as_ptr().write(class.head) };
+            class.head = Some(block);
+            class.kept += 1;
+            slot.set(Some(class));
+            Some(())
+        });
+        if !matches!(kept, Ok(Some(()))) {
             // SAFETY: allocated by the global allocator with `layout`.
             unsafe { std::alloc::dealloc(block.as_ptr(), layout) };
         }
