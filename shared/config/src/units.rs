@@ -1,0 +1,194 @@
+//! Validated values and unit conversions, checked by serde while the file is
+//! parsed, so the error carries the parser's key path and line.
+//!
+//! Each type deserializes from a TOML number (integers are accepted where a
+//! float is expected) and refuses non-finite values. The unit types store SI
+//! and say in their name which unit the file uses: `Deg` is written in degrees
+//! and read with [`Deg::rad`].
+
+use std::time::Duration;
+
+use serde::Deserialize;
+
+macro_rules! checked_number {
+    ($(#[$doc:meta])* $name:ident, $expected:literal, |$v:ident| $valid:expr) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
+        #[serde(try_from = "f64")]
+        pub struct $name(f64);
+
+        impl $name {
+            /// The value, if it is valid for this type.
+            pub fn new($v: f64) -> Result<Self, String> {
+                if $v.is_finite() && $valid {
+                    Ok(Self($v))
+                } else {
+                    Err(format!(concat!("expected ", $expected, ", got {}"), $v))
+                }
+            }
+
+            /// The value.
+            pub fn get(self) -> f64 {
+                self.0
+            }
+        }
+
+        impl TryFrom<f64> for $name {
+            type Error = String;
+            fn try_from(v: f64) -> Result<Self, String> {
+                Self::new(v)
+            }
+        }
+
+        impl From<$name> for f64 {
+            fn from(v: $name) -> f64 {
+                v.0
+            }
+        }
+    };
+}
+
+checked_number!(
+    /// Any finite number (NaN and infinities are refused).
+    Finite, "a finite number", |v| true
+);
+checked_number!(
+    /// A finite number > 0.
+    Positive, "a positive number", |v| v > 0.0
+);
+checked_number!(
+    /// A finite number ≥ 0.
+    NonNegative, "a non-negative number", |v| v >= 0.0
+);
+checked_number!(
+    /// A time span in seconds, > 0 (keys ending in `_s`).
+    Seconds, "a positive number of seconds", |v| v > 0.0
+);
+checked_number!(
+    /// A rate in hertz, > 0 (keys ending in `_hz`).
+    Hz, "a positive rate in Hz", |v| v > 0.0
+);
+
+impl Seconds {
+    /// The span as a [`Duration`].
+    pub fn duration(self) -> Duration {
+        Duration::from_secs_f64(self.0)
+    }
+}
+
+impl Hz {
+    /// One period of this rate.
+    pub fn period(self) -> Duration {
+        Duration::from_secs_f64(1.0 / self.0)
+    }
+}
+
+macro_rules! unit {
+    ($(#[$doc:meta])* $name:ident, $unit:literal, $to_si:expr, $si:ident, $file:ident) => {
+        $(#[$doc])*
+        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
+        #[serde(try_from = "f64")]
+        pub struct $name(f64);
+
+        impl $name {
+            /// From a value in the file's unit.
+            pub fn new(v: f64) -> Result<Self, String> {
+                if v.is_finite() {
+                    Ok(Self(v * $to_si))
+                } else {
+                    Err(format!(concat!("expected a finite number of ", $unit, ", got {}"), v))
+                }
+            }
+
+            /// The value in SI.
+            pub fn $si(self) -> f64 {
+                self.0
+            }
+
+            /// The value in the file's unit.
+            pub fn $file(self) -> f64 {
+                self.0 / $to_si
+            }
+        }
+
+        impl TryFrom<f64> for $name {
+            type Error = String;
+            fn try_from(v: f64) -> Result<Self, String> {
+                Self::new(v)
+            }
+        }
+    };
+}
+
+unit!(
+    /// An angle written in degrees, read in radians.
+    Deg, "degrees", std::f64::consts::PI / 180.0, rad, deg
+);
+unit!(
+    /// An angular rate written in deg/s, read in rad/s.
+    DegPerSec, "deg/s", std::f64::consts::PI / 180.0, rad_s, deg_s
+);
+unit!(
+    /// A length written in inches, read in metres.
+    Inches, "inches", 0.0254, m, inches
+);
+
+/// Angles written in degrees, read in radians, element by element.
+pub fn rad<const N: usize>(deg: [Deg; N]) -> [f64; N] {
+    deg.map(Deg::rad)
+}
+
+/// Plain numbers of validated values.
+pub fn values<T: Into<f64> + Copy, const N: usize>(v: [T; N]) -> [f64; N] {
+    v.map(Into::into)
+}
+
+/// A name used in channel and file names: 1–32 characters of `a-z`, `0-9`
+/// and `-`, not starting with `-` (system prefixes, instances, services).
+#[derive(Debug, Clone, PartialEq, Eq, Hash, Deserialize)]
+#[serde(try_from = "String")]
+pub struct Name(String);
+
+impl Name {
+    /// The name, if it has the allowed form.
+    pub fn new(value: impl Into<String>) -> Result<Self, String> {
+        let value = value.into();
+        let ok = !value.is_empty()
+            && value.len() <= 32
+            && value
+                .bytes()
+                .all(|b| b.is_ascii_lowercase() || b.is_ascii_digit() || b == b'-')
+            && !value.starts_with('-');
+        if ok {
+            Ok(Self(value))
+        } else {
+            Err(format!(
+                "expected 1-32 characters of a-z, 0-9 and '-', not starting with '-', got \"{value}\""
+            ))
+        }
+    }
+
+    /// The name as text.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+}
+
+impl TryFrom<String> for Name {
+    type Error = String;
+    fn try_from(v: String) -> Result<Self, String> {
+        Self::new(v)
+    }
+}
+
+impl From<Name> for String {
+    fn from(n: Name) -> String {
+        n.0
+    }
+}
+
+impl std::fmt::Display for Name {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
