@@ -280,7 +280,7 @@ mod tests {
 
     #[derive(Debug)]
     struct Probe<'a>(&'a Cell<u32>, u64);
-    // SAFETY (test type): only used on one thread.
+    // SAFETY: a test type, only ever used on the thread that made it.
     unsafe impl Send for Probe<'_> {}
     impl Abandonable for Probe<'_> {
         unsafe fn abandon_in_place(_this: NonNull<Self>) {}
