@@ -58,8 +58,7 @@ pub struct ReaderOutput {
     pub s: Wrench6,
     pub mrf: Wrench6,
     pub crf: Wrench6,
-    /// `reflex_jr3::status` bits (bits 0–2 = `Wrench::STATUS_*`; bit 3
-    /// TARING, bit 4 SENSOR_ERROR).
+    /// Bit set of `reflex_msgs::WrenchStatus` (`reflex_jr3::status`).
     pub status: u32,
     /// Age of the sample when processed, s.
     pub age_s: f64,

@@ -15,21 +15,22 @@
 use nalgebra::{Isometry3, UnitQuaternion, Vector3, Vector6};
 use reflex_jr3::{Jr3Calibration, Payload};
 use reflex_kinematics::{rotate_6, transform_wrench};
+use reflex_msgs::Jr3RawStatus;
 
 use crate::config::Jr3SimConfig;
 use crate::rng::NoiseRng;
 
-/// `Jr3Raw::STATUS_SATURATED` of reflex-msgs (same bit).
-pub const JR3_STATUS_SATURATED: u32 = 1 << 0;
-/// `Jr3Raw::STATUS_SENSOR_ERROR` of reflex-msgs (same bit; the sim never sets it).
-pub const JR3_STATUS_SENSOR_ERROR: u32 = 1 << 1;
+/// [`Jr3RawStatus::SATURATED`] as a raw word.
+pub const JR3_STATUS_SATURATED: u32 = Jr3RawStatus::SATURATED.bits();
+/// [`Jr3RawStatus::SENSOR_ERROR`] as a raw word (the sim never sets it).
+pub const JR3_STATUS_SENSOR_ERROR: u32 = Jr3RawStatus::SENSOR_ERROR.bits();
 
 /// One JR3 sample.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Jr3Sample {
     /// Raw counts Fx, Fy, Fz, Mx, My, Mz.
     pub counts: [i32; 6],
-    /// `JR3_STATUS_*` bits.
+    /// Bit set of [`Jr3RawStatus`].
     pub status: u32,
     /// The noise-free load on the sensor in S (N, N·m), for truth.
     pub load_in_s: Vector6<f64>,

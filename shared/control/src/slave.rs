@@ -37,38 +37,40 @@ use crate::config::ConfigError;
 use crate::resolved_rate::{ResolvedRate, SolveError, SolvePath};
 use crate::slave_config::{SlaveConfig, SlaveConfigError};
 
-/// Bits of [`SlaveOutputs::status`]. The first six have the values of
-/// `reflex_msgs::SlaveState::STATUS_*` so the service can copy the word
-/// (bit 4, link down, is the service's own).
+/// Bits of [`SlaveOutputs::status`]: [`reflex_status::SlaveStatus`] (shared with
+/// `reflex_msgs::SlaveState::status`, so the service copies the word; bit 4,
+/// link down, is the service's own) as raw words.
 pub mod status {
-    /// Not moving on command: decelerating to, or at, a hold.
-    pub const HOLDING: u32 = 1 << 0;
-    /// A joint's rate was cut by its position limit (limit − margin).
-    pub const JOINT_LIMIT: u32 = 1 << 1;
-    /// The command, or the wrench with the wrench path on, was stale.
-    pub const STALE_INPUT: u32 = 1 << 2;
-    /// A system fault is reported, or this controller has latched one.
-    pub const FAULT: u32 = 1 << 3;
-    /// Joint rates were scaled down to their rate limits.
-    pub const RATE_LIMITED: u32 = 1 << 5;
-    /// The damped (singular) solver path was used.
-    pub const SINGULAR_DAMPED: u32 = 1 << 6;
-    /// The command was flagged invalid (or its pose quaternion was not unit).
-    pub const INVALID_COMMAND: u32 = 1 << 7;
-    /// The deadman is released.
-    pub const DEADMAN_RELEASED: u32 = 1 << 8;
-    /// Inputs are good but engage is refused (rate not near zero, or no fresh
-    /// deadman press since a fault).
-    pub const AWAITING_ENGAGE: u32 = 1 << 9;
-    /// The change of joint rate was cut to the acceleration limits.
-    pub const ACCEL_LIMITED: u32 = 1 << 10;
-    /// Bit 16 + i: joint i's commanded angle is at its limit − margin.
-    pub const AT_LIMIT_SHIFT: u32 = 16;
-    pub const AT_LIMIT_MASK: u32 = 0x3f << AT_LIMIT_SHIFT;
+    pub use reflex_status::SlaveStatus;
 
-    /// The at-limit bit of joint `joint` (0-based, < 6).
+    /// [`SlaveStatus::HOLDING`]: not moving on command (decelerating to, or at, a hold).
+    pub const HOLDING: u32 = SlaveStatus::HOLDING.bits();
+    /// [`SlaveStatus::JOINT_LIMIT`]: a joint's rate was cut by its position limit.
+    pub const JOINT_LIMIT: u32 = SlaveStatus::JOINT_LIMIT.bits();
+    /// [`SlaveStatus::STALE_INPUT`]: the command, or the wrench with the wrench path on, was stale.
+    pub const STALE_INPUT: u32 = SlaveStatus::STALE_INPUT.bits();
+    /// [`SlaveStatus::FAULT`]: a system fault is reported, or this controller has latched one.
+    pub const FAULT: u32 = SlaveStatus::FAULT.bits();
+    /// [`SlaveStatus::RATE_LIMITED`]: joint rates were scaled down to their rate limits.
+    pub const RATE_LIMITED: u32 = SlaveStatus::RATE_LIMITED.bits();
+    /// [`SlaveStatus::SINGULAR_DAMPED`]: the damped (singular) solver path was used.
+    pub const SINGULAR_DAMPED: u32 = SlaveStatus::SINGULAR_DAMPED.bits();
+    /// [`SlaveStatus::INVALID_COMMAND`]: the command was flagged invalid (or its pose quaternion was not unit).
+    pub const INVALID_COMMAND: u32 = SlaveStatus::INVALID_COMMAND.bits();
+    /// [`SlaveStatus::DEADMAN_RELEASED`]: the deadman is released.
+    pub const DEADMAN_RELEASED: u32 = SlaveStatus::DEADMAN_RELEASED.bits();
+    /// [`SlaveStatus::AWAITING_ENGAGE`]: inputs are good but engage is refused.
+    pub const AWAITING_ENGAGE: u32 = SlaveStatus::AWAITING_ENGAGE.bits();
+    /// [`SlaveStatus::ACCEL_LIMITED`]: the change of joint rate was cut to the acceleration limits.
+    pub const ACCEL_LIMITED: u32 = SlaveStatus::ACCEL_LIMITED.bits();
+    /// Bit 16 + i: joint i's commanded angle is at its limit − margin.
+    pub const AT_LIMIT_SHIFT: u32 = SlaveStatus::AT_LIMIT_SHIFT;
+    /// [`SlaveStatus::AT_LIMIT`]: every per-joint at-limit bit.
+    pub const AT_LIMIT_MASK: u32 = SlaveStatus::AT_LIMIT.bits();
+
+    /// The at-limit bit of joint `joint` (0-based; 0 for `joint` ≥ 6).
     pub const fn at_limit(joint: usize) -> u32 {
-        1 << (AT_LIMIT_SHIFT + joint as u32)
+        SlaveStatus::at_limit(joint).bits()
     }
 }
 

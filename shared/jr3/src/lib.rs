@@ -14,7 +14,8 @@
 //! - payload weight with a general centre of mass: [`gravity`];
 //! - the order of the per-sample chain, and why the bias is subtracted after
 //!   the (linear, unit-DC-gain) filter: [`pipeline`];
-//! - status bits (aligned with `reflex_msgs::Wrench::STATUS_*`): [`status`].
+//! - status bits (the `reflex_msgs::Wrench` word, one definition in
+//!   `reflex-status`): [`status`].
 
 pub mod calibration;
 pub mod config;

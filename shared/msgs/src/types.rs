@@ -11,6 +11,12 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::text::FixedText;
 
+/// The typed views of the `status` words below (one definition per word,
+/// shared with the controller and the JR3 model).
+pub use reflex_status::{
+    HealthStatus, Jr3RawStatus, MasterTorqueStatus, SlaveStatus, WrenchStatus,
+};
+
 /// Number of Merlin 6500 joints.
 pub const MERLIN_JOINTS: usize = 6;
 /// Number of FreFlex joints (and motors).
@@ -135,15 +141,20 @@ pub struct Jr3Raw {
     pub header: Header,
     /// Raw counts Fx, Fy, Fz, Mx, My, Mz (before decoupling and scaling).
     pub counts: [i32; JR3_CHANNELS],
-    /// Bit set of `Jr3Raw::STATUS_*`.
+    /// Bit set of [`Jr3RawStatus`].
     pub status: u32,
 }
 
 impl Jr3Raw {
-    /// At least one channel is at full scale.
-    pub const STATUS_SATURATED: u32 = 1 << 0;
-    /// The board reports an error (bad sensor, cable).
-    pub const STATUS_SENSOR_ERROR: u32 = 1 << 1;
+    /// [`Jr3RawStatus::SATURATED`] as a raw word.
+    pub const STATUS_SATURATED: u32 = Jr3RawStatus::SATURATED.bits();
+    /// [`Jr3RawStatus::SENSOR_ERROR`] as a raw word.
+    pub const STATUS_SENSOR_ERROR: u32 = Jr3RawStatus::SENSOR_ERROR.bits();
+
+    /// The typed view of `status` (unknown bits kept).
+    pub const fn status_flags(&self) -> Jr3RawStatus {
+        Jr3RawStatus::from_bits_retain(self.status)
+    }
 }
 
 /// `master/{master}/state`: FreFlex joint state and grip pose.
@@ -185,17 +196,22 @@ pub struct MasterTorque {
     pub damping: [f64; FREFLEX_JOINTS],
     /// Reflection ramp factor 0..1 (ramps in on engage, out on deadman release/fault).
     pub reflection_scale: f64,
-    /// Bit set of `MasterTorque::STATUS_*`.
+    /// Bit set of [`MasterTorqueStatus`].
     pub status: u32,
 }
 
 impl MasterTorque {
-    /// At least one motor torque was clipped to its limit.
-    pub const STATUS_LIMITED: u32 = 1 << 0;
-    /// Input was stale; only gravity compensation is applied.
-    pub const STATUS_STALE_INPUT: u32 = 1 << 1;
-    /// System in fault: gravity only.
-    pub const STATUS_FAULT_HOLD: u32 = 1 << 2;
+    /// [`MasterTorqueStatus::LIMITED`] as a raw word.
+    pub const STATUS_LIMITED: u32 = MasterTorqueStatus::LIMITED.bits();
+    /// [`MasterTorqueStatus::STALE_INPUT`] as a raw word.
+    pub const STATUS_STALE_INPUT: u32 = MasterTorqueStatus::STALE_INPUT.bits();
+    /// [`MasterTorqueStatus::FAULT_HOLD`] as a raw word.
+    pub const STATUS_FAULT_HOLD: u32 = MasterTorqueStatus::FAULT_HOLD.bits();
+
+    /// The typed view of `status` (unknown bits kept).
+    pub const fn status_flags(&self) -> MasterTorqueStatus {
+        MasterTorqueStatus::from_bits_retain(self.status)
+    }
 }
 
 /// Teleop command mode.
@@ -246,21 +262,26 @@ pub struct Wrench {
     pub mrf: Wrench6,
     /// In CRF axes, about the MRF origin (what the slave exerts on the environment).
     pub crf: Wrench6,
-    /// Bit set of `Wrench::STATUS_*`.
+    /// Bit set of [`WrenchStatus`].
     pub status: u32,
 }
 
 impl Wrench {
-    pub const STATUS_SATURATED: u32 = 1 << 0;
-    pub const STATUS_STALE: u32 = 1 << 1;
-    /// A tare has completed since start-up: a bias is removed.
-    pub const STATUS_TARED: u32 = 1 << 2;
-    /// A tare is being collected (the arm must stay unloaded). It clears on
-    /// the sample that completes the tare, so "TARING seen, then a sample
-    /// with TARING clear and TARED set" is the signal of a fresh tare.
-    pub const STATUS_TARING: u32 = 1 << 3;
-    /// The board reported an error, or the reader refused the sample.
-    pub const STATUS_SENSOR_ERROR: u32 = 1 << 4;
+    /// [`WrenchStatus::SATURATED`] as a raw word.
+    pub const STATUS_SATURATED: u32 = WrenchStatus::SATURATED.bits();
+    /// [`WrenchStatus::STALE`] as a raw word.
+    pub const STATUS_STALE: u32 = WrenchStatus::STALE.bits();
+    /// [`WrenchStatus::TARED`] as a raw word.
+    pub const STATUS_TARED: u32 = WrenchStatus::TARED.bits();
+    /// [`WrenchStatus::TARING`] as a raw word.
+    pub const STATUS_TARING: u32 = WrenchStatus::TARING.bits();
+    /// [`WrenchStatus::SENSOR_ERROR`] as a raw word.
+    pub const STATUS_SENSOR_ERROR: u32 = WrenchStatus::SENSOR_ERROR.bits();
+
+    /// The typed view of `status` (unknown bits kept).
+    pub const fn status_flags(&self) -> WrenchStatus {
+        WrenchStatus::from_bits_retain(self.status)
+    }
 }
 
 /// `slave/{slave}/jr3_command`: a request to the JR3 reader (`reflex tare`).
@@ -322,7 +343,7 @@ pub struct SlaveState {
     pub speed_scale: f64,
     /// `SolverPath as u32`.
     pub solver: u32,
-    /// Bit set of `SlaveState::STATUS_*`.
+    /// Bit set of [`SlaveStatus`]: the controller's word plus `LINK_DOWN`.
     pub status: u32,
     /// Serial link error counters since start.
     pub crc_errors: u32,
@@ -334,18 +355,23 @@ pub struct SlaveState {
 }
 
 impl SlaveState {
-    /// Holding position (deadman released, invalid command, stale input or fault).
-    pub const STATUS_HOLDING: u32 = 1 << 0;
-    /// A joint command was clamped at limit − margin.
-    pub const STATUS_JOINT_LIMIT: u32 = 1 << 1;
-    /// An input was stale.
-    pub const STATUS_STALE_INPUT: u32 = 1 << 2;
-    /// System fault seen.
-    pub const STATUS_FAULT: u32 = 1 << 3;
-    /// Serial link down.
-    pub const STATUS_LINK_DOWN: u32 = 1 << 4;
-    /// Joint rates were limited.
-    pub const STATUS_RATE_LIMITED: u32 = 1 << 5;
+    /// [`SlaveStatus::HOLDING`] as a raw word.
+    pub const STATUS_HOLDING: u32 = SlaveStatus::HOLDING.bits();
+    /// [`SlaveStatus::JOINT_LIMIT`] as a raw word.
+    pub const STATUS_JOINT_LIMIT: u32 = SlaveStatus::JOINT_LIMIT.bits();
+    /// [`SlaveStatus::STALE_INPUT`] as a raw word.
+    pub const STATUS_STALE_INPUT: u32 = SlaveStatus::STALE_INPUT.bits();
+    /// [`SlaveStatus::FAULT`] as a raw word.
+    pub const STATUS_FAULT: u32 = SlaveStatus::FAULT.bits();
+    /// [`SlaveStatus::LINK_DOWN`] as a raw word.
+    pub const STATUS_LINK_DOWN: u32 = SlaveStatus::LINK_DOWN.bits();
+    /// [`SlaveStatus::RATE_LIMITED`] as a raw word.
+    pub const STATUS_RATE_LIMITED: u32 = SlaveStatus::RATE_LIMITED.bits();
+
+    /// The typed view of `status` (unknown bits kept).
+    pub const fn status_flags(&self) -> SlaveStatus {
+        SlaveStatus::from_bits_retain(self.status)
+    }
 }
 
 /// System state machine value (DESIGN §6).
@@ -391,7 +417,7 @@ impl SystemState {
 pub struct Health {
     pub header: Header,
     pub pid: u32,
-    /// Bit set of `Health::STATUS_*`.
+    /// Bit set of [`HealthStatus`].
     pub status: u32,
     /// Steps done.
     pub cycles: u64,
@@ -410,15 +436,19 @@ pub struct Health {
 }
 
 impl Health {
-    /// The service reports a fault of its own.
-    pub const STATUS_FAULT: u32 = 1 << 0;
-    /// The service is shutting down.
-    pub const STATUS_STOPPING: u32 = 1 << 1;
-    /// The service sees the system in fault.
-    pub const STATUS_SYSTEM_FAULT: u32 = 1 << 2;
-    /// With `STATUS_STOPPING`: the service completed its run (a lockstep
-    /// clock reached the scenario's end), so its exit ends the run cleanly.
-    pub const STATUS_FINISHED: u32 = 1 << 3;
+    /// [`HealthStatus::FAULT`] as a raw word.
+    pub const STATUS_FAULT: u32 = HealthStatus::FAULT.bits();
+    /// [`HealthStatus::STOPPING`] as a raw word.
+    pub const STATUS_STOPPING: u32 = HealthStatus::STOPPING.bits();
+    /// [`HealthStatus::SYSTEM_FAULT`] as a raw word.
+    pub const STATUS_SYSTEM_FAULT: u32 = HealthStatus::SYSTEM_FAULT.bits();
+    /// [`HealthStatus::FINISHED`] as a raw word.
+    pub const STATUS_FINISHED: u32 = HealthStatus::FINISHED.bits();
+
+    /// The typed view of `status` (unknown bits kept).
+    pub const fn status_flags(&self) -> HealthStatus {
+        HealthStatus::from_bits_retain(self.status)
+    }
 }
 
 /// `sim/truth`: ground truth from the simulator (sim only).
