@@ -5,9 +5,13 @@
 //! delimiter, so whatever garbage, truncation or corruption came before, the
 //! next 0x00 starts a fresh packet. A damaged packet costs one error and
 //! nothing beyond its own delimiters. The decoder holds one fixed-size body
-//! buffer, so memory is bounded and nothing is allocated.
+//! buffer, so memory is bounded and nothing is allocated: the `cobs` crate's
+//! buffer-less state machine unstuffs byte by byte into it, and this decoder
+//! keeps the counting (a packet too long for the buffer is still unstuffed to
+//! its end, then refused as one error).
 
-use crate::cobs::{BlockState, Step};
+use cobs::{DecodeResult, DecoderState};
+
 use crate::crc::crc16;
 use crate::frame::{self, CRC_LEN, Direction, Frame, FrameType, HEADER_LEN, MAX_BODY_LEN};
 
@@ -182,7 +186,7 @@ impl DecoderStats {
 }
 
 /// Streaming frame decoder for one receiving end.
-#[derive(Clone, Debug)]
+#[derive(Debug)]
 pub struct Decoder {
     receives: Direction,
     /// Before the first 0x00 we may be mid-frame: skip, don't count errors.
@@ -190,7 +194,7 @@ pub struct Decoder {
     in_packet: bool,
     encoded_len: usize,
     overflow: bool,
-    block: BlockState,
+    block: DecoderState,
     len: usize,
     body: [u8; MAX_BODY_LEN],
     last_seq: Option<u8>,
@@ -207,7 +211,7 @@ impl Decoder {
             in_packet: false,
             encoded_len: 0,
             overflow: false,
-            block: BlockState::new(),
+            block: DecoderState::Idle,
             len: 0,
             body: [0; MAX_BODY_LEN],
             last_seq: None,
@@ -265,16 +269,19 @@ impl Decoder {
                 // Back-to-back delimiters: an empty packet, nothing to report.
                 return None;
             }
-            let event = self.finish_packet();
+            // Well stuffed only if the delimiter comes where the last code
+            // byte said its block ends.
+            let stuffed = matches!(self.block.feed(0), Ok(DecodeResult::DataComplete));
+            let event = self.finish_packet(stuffed);
             self.clear_packet();
             return Some(event);
         }
         self.in_packet = true;
         self.encoded_len = self.encoded_len.saturating_add(1);
-        match self.block.step(byte) {
-            Step::Nothing => {}
-            Step::Zero => self.store(0),
-            Step::Data(d) => self.store(d),
+        // A non-zero byte is data, an implied zero, or a code byte that emits
+        // nothing; completion and errors come only with a 0x00 (above).
+        if let Ok(DecodeResult::DataContinue(d)) = self.block.feed(byte) {
+            self.store(d);
         }
         None
     }
@@ -302,12 +309,12 @@ impl Decoder {
         self.in_packet = false;
         self.encoded_len = 0;
         self.overflow = false;
-        self.block = BlockState::new();
+        self.block = DecoderState::Idle;
         self.len = 0;
     }
 
-    fn finish_packet(&mut self) -> Event {
-        let result = self.parse();
+    fn finish_packet(&mut self, stuffed: bool) -> Event {
+        let result = self.parse(stuffed);
         match &result {
             Ok(_) => self.stats.frames += 1,
             Err(e) if e.is_crc() => self.stats.crc_errors += 1,
@@ -318,12 +325,12 @@ impl Decoder {
         Ok(Received { frame, seq_check })
     }
 
-    fn parse(&self) -> Result<Frame, DecodeError> {
+    fn parse(&self, stuffed: bool) -> Result<Frame, DecodeError> {
         let encoded_len = self.encoded_len;
         if self.overflow {
             return Err(DecodeError::TooLong { encoded_len });
         }
-        if self.block.truncated() {
+        if !stuffed {
             return Err(DecodeError::Stuffing { encoded_len });
         }
         let body = &self.body[..self.len];
@@ -395,6 +402,22 @@ impl Decoder {
         }
         self.last_seq = Some(seq);
         verdict
+    }
+}
+
+// By hand: `cobs::DecoderState` is not `Clone`, but its variants are public.
+impl Clone for Decoder {
+    fn clone(&self) -> Self {
+        #[allow(
+            clippy::needless_match,
+            reason = "the state is not Copy: rebuilding it is the copy"
+        )]
+        let block = match self.block {
+            DecoderState::Idle => DecoderState::Idle,
+            DecoderState::Grab(n) => DecoderState::Grab(n),
+            DecoderState::GrabChain(n) => DecoderState::GrabChain(n),
+        };
+        Self { block, ..*self }
     }
 }
 

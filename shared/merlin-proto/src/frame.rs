@@ -3,9 +3,11 @@
 //! Wire form of every frame: `0x00 | COBS(body) | 0x00`, where
 //! `body = type u8 | seq u8 | len u8 | payload[len] | crc16 u16 (LE)` and the
 //! CRC covers `type..payload`. All multi-byte fields are little-endian.
+//! COBS (Cheshire & Baker, 1999) leaves 0x00 only as the delimiter, so a
+//! receiver re-synchronises at the next 0x00 whatever came before; for bodies
+//! shorter than 254 bytes (all of ours) it costs exactly one byte.
 
 use crate::JOINTS;
-use crate::cobs;
 use crate::crc::crc16;
 use crate::status::{ServoStatus, TargetFlags};
 
@@ -375,7 +377,7 @@ pub fn encode_raw(
         return Err(EncodeError::PayloadTooLong { len: payload.len() });
     }
     let body_len = HEADER_LEN + payload.len() + CRC_LEN;
-    let needed = 2 + cobs::max_encoded_len(body_len);
+    let needed = 2 + cobs::max_encoding_length(body_len);
     if out.len() < needed {
         return Err(EncodeError::BufferTooSmall {
             needed,
@@ -392,8 +394,8 @@ pub fn encode_raw(
     body[HEADER_LEN + payload.len()..body_len].copy_from_slice(&crc.to_le_bytes());
 
     out[0] = 0;
-    let Some(stuffed) = cobs::encode(&body[..body_len], &mut out[1..needed - 1]) else {
-        // Unreachable: out[1..needed-1] is max_encoded_len(body_len) long.
+    let Ok(stuffed) = cobs::try_encode(&body[..body_len], &mut out[1..needed - 1]) else {
+        // Unreachable: out[1..needed-1] is max_encoding_length(body_len) long.
         return Err(EncodeError::BufferTooSmall {
             needed,
             available: out.len(),

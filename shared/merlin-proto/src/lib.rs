@@ -13,7 +13,6 @@
 //! - [`frame_wire_bytes`], [`frame_time`], [`max_frame_rate`] and
 //!   [`check_link_rate`] do the byte-time arithmetic.
 
-mod cobs;
 mod crc;
 mod decode;
 mod frame;
