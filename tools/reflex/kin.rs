@@ -55,7 +55,7 @@ struct IkArgs {
     /// Arm name (config/arms/ARM.toml under the working directory) or a path.
     arm: String,
     /// Pose JSON file, or - for stdin: {"T": [[4×4]]} (length in the arm
-    /// file's unit) or {"position": [x,y,z], "euler_zyx_deg": [γ,β,α]}.
+    /// file's unit) or {"position": [x, y, z], "euler_zyx_deg": [γ, β, α]}.
     #[arg(long, value_name = "FILE_OR_-")]
     pose_json: String,
     /// Current joint angles θ1 … θ6 in degrees, to sort solutions by distance.

@@ -47,7 +47,7 @@ pub struct UpArgs {
     /// run until Ctrl-C or `reflex down`.
     #[arg(long, value_name = "SECS")]
     pub duration: Option<f64>,
-    /// Record to this MCAP file (default: <run_dir>/<UTC timestamp>.mcap).
+    /// Record to this MCAP file (default: run_dir/UTC_TIMESTAMP.mcap).
     #[arg(long, value_name = "FILE", conflicts_with = "no_record")]
     pub record: Option<PathBuf>,
     /// Run without the logger service.

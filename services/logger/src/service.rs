@@ -272,7 +272,7 @@ impl Logger {
     }
 
     /// Sleeps until a sample is likely there (the last active channel
-    /// notifies) or the next heartbeat/flush is due, at most [`IDLE_WAIT`].
+    /// notifies) or the next heartbeat/flush is due, at most `IDLE_WAIT`.
     ///
     /// In lockstep the logger never sleeps, it only yields: a publisher that
     /// appears mid-run (a service starting) sends its first ticks within

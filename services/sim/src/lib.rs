@@ -12,7 +12,7 @@
 //! - [`config`]: the scenario's `[world]` table;
 //! - [`joints`]: joint dynamics and the PID loops;
 //! - [`servo_cpu`]: the servo end of `docs/merlin-link.md`;
-//! - [`line`]: byte-time pacing of one direction of the serial line;
+//! - [`mod@line`]: byte-time pacing of one direction of the serial line;
 //! - [`contact`]: planes and boxes against the tool tip (MRF origin);
 //! - [`jr3_model`]: contact wrench → load in S → raw counts;
 //! - [`world`]: all of it, one tick at a time;

@@ -57,7 +57,7 @@ impl Throttle {
     }
 }
 
-/// Everything the shell runs, built by [`run`] from files or by a test.
+/// Everything the shell runs, built by [`run`](crate::launch::run) from files or by a test.
 #[derive(Debug)]
 pub struct SimSetup {
     pub world: SlaveWorld,

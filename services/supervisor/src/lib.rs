@@ -5,7 +5,7 @@
 //! `system/state`, and answers the `reflex` CLI over request-response.
 //!
 //! The decisions are a pure state machine ([`core::SupervisorCore::step`]);
-//! [`run`] is the process around it.
+//! [`run()`] is the process around it.
 
 pub mod control;
 pub mod core;

@@ -50,13 +50,13 @@ pub fn apply_pose_difference(actual: &Isometry3<f64>, delta: &Vector6<f64>) -> I
     )
 }
 
-/// The skew matrix [p]× with [p]× v = p × v.
+/// The skew matrix \[p\]× with \[p\]× v = p × v.
 pub fn skew(p: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -p.z, p.y, p.z, 0.0, -p.x, -p.y, p.x, 0.0)
 }
 
 /// 6×6 twist transform ᴬX_B: ᴬV = ᴬX_B · ᴮV, with V about each frame's origin.
-/// ᴬX_B = [R, [p]×R; 0, R] for ᴬ_B T = (R, p).
+/// ᴬX_B = [R, \[p\]×R; 0, R] for ᴬ_B T = (R, p).
 pub fn twist_transform(a_from_b: &Isometry3<f64>) -> Matrix6<f64> {
     let r = a_from_b.rotation.to_rotation_matrix().into_inner();
     let pr = skew(&a_from_b.translation.vector) * r;
@@ -68,7 +68,7 @@ pub fn twist_transform(a_from_b: &Isometry3<f64>) -> Matrix6<f64> {
 }
 
 /// 6×6 wrench transform ᴬX*_B: ᴬF = ᴬX*_B · ᴮF, with moments about each
-/// frame's origin. ᴬX*_B = [R, 0; [p]×R, R] = (ᴬX_B)⁻ᵀ.
+/// frame's origin. ᴬX*_B = [R, 0; \[p\]×R, R] = (ᴬX_B)⁻ᵀ.
 pub fn wrench_transform(a_from_b: &Isometry3<f64>) -> Matrix6<f64> {
     let r = a_from_b.rotation.to_rotation_matrix().into_inner();
     let pr = skew(&a_from_b.translation.vector) * r;

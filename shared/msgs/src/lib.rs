@@ -1,7 +1,7 @@
 //! Sample types, the fixed-capacity text type and the channel registry shared
 //! by every reflex service (DESIGN §3).
 //!
-//! Every sample is a `#[repr(C)]` [`ZeroCopySend`](iceoryx2::prelude::ZeroCopySend)
+//! Every sample is a `#[repr(C)]` [`ZeroCopySend`]
 //! struct that starts with a [`Header`], is `Copy`, and is zeroed by `Default`.
 //! Its iceoryx2 type name is versioned (`reflex_msgs::Wrench@v1`), so a build
 //! with a different layout fails to open the channel instead of misreading it.
