@@ -457,3 +457,37 @@ impl Drop for Feed<'_, '_> {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::{JointTargets, MAX_FRAME_WIRE_BYTES, Message, encode};
+    use crate::status::TargetFlags;
+
+    /// The hand-written `Clone` must carry the unstuffing state: a clone taken
+    /// mid-frame finishes that frame exactly as the original does.
+    #[test]
+    fn a_clone_taken_mid_frame_decodes_the_same() {
+        let frame = Frame {
+            seq: 3,
+            message: Message::JointTargets(JointTargets {
+                flags: TargetFlags::empty().with(TargetFlags::ENABLE, true),
+                // Zero bytes inside the payload give several COBS blocks.
+                targets: [0, 1, -1, 0x0100, 0x7fff_0000, 5],
+            }),
+        };
+        let mut wire = [0u8; MAX_FRAME_WIRE_BYTES];
+        let n = encode(&frame, &mut wire).expect("buffer holds any frame");
+        for split in 1..n {
+            let mut original = Decoder::new(Direction::HostToServo);
+            assert!(original.feed(&wire[..split]).next().is_none());
+            let mut copy = original.clone();
+            let a: Vec<Event> = original.feed(&wire[split..n]).collect();
+            let b: Vec<Event> = copy.feed(&wire[split..n]).collect();
+            assert_eq!(a, b, "split at {split}");
+            assert_eq!(a.len(), 1, "split at {split}");
+            assert_eq!(a[0].map(|r| r.frame), Ok(frame), "split at {split}");
+            assert_eq!(original.stats(), copy.stats());
+        }
+    }
+}
