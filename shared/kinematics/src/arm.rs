@@ -10,6 +10,8 @@ use std::collections::BTreeMap;
 use std::fmt;
 
 use nalgebra::{Isometry3, SMatrix, Translation3, UnitQuaternion, Vector3};
+use reflex_config::units::values;
+use reflex_config::{ConfigError, Document, Finite};
 use serde::Deserialize;
 use serde::de::{self, Deserializer, Visitor};
 
@@ -23,17 +25,6 @@ pub type Matrix7 = SMatrix<f64, 7, 7>;
 /// A coupling matrix whose condition number exceeds this is rejected as
 /// singular: its inverse would amplify pot noise by more than 1e10.
 const MAX_COUPLING_CONDITION: f64 = 1e10;
-
-/// A malformed arm file. Display: `<file>: <key>: <what was expected>`.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{origin}: {key}: {message}")]
-pub struct ArmError {
-    /// The file path given to the parser.
-    pub origin: String,
-    /// Dotted path of the offending key, e.g. `joints[2].limits`.
-    pub key: String,
-    pub message: String,
-}
 
 /// Length unit declared by `length_unit`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -230,10 +221,15 @@ pub struct ArmSpec {
 }
 
 impl ArmSpec {
-    /// Parses an arm file. `origin` (the file path) prefixes every error.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<ArmSpec, ArmError> {
-        let raw = parse_raw(text, origin)?;
-        build(raw, origin)
+    /// Parses an arm file. `origin` (the file path) starts every error.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<ArmSpec, ConfigError> {
+        Self::from_document(&Document::new(origin, text))
+    }
+
+    /// Parses the arm file `doc`; errors name its file, the key and line.
+    pub fn from_document(doc: &Document) -> Result<ArmSpec, ConfigError> {
+        let raw: RawArm = doc.parse()?;
+        build(doc, raw)
     }
 
     /// Number of joints.
@@ -267,20 +263,22 @@ struct RawArm {
     length_unit: LengthUnit,
     angle_unit: AngleUnit,
     #[serde(default)]
-    lengths: BTreeMap<String, f64>,
+    lengths: BTreeMap<String, Finite>,
     joints: Vec<RawJoint>,
     frames: RawFrames,
     coupling: Option<RawCoupling>,
 }
 
+// Lists are vectors, not arrays: toml silently drops the surplus items of a
+// too-long fixed-size array, and a length check here names the key.
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawJoint {
-    alpha_prev: f64,
+    alpha_prev: Finite,
     a_prev: LengthValue,
     d: LengthValue,
-    theta_offset: f64,
-    limits: Vec<f64>,
+    theta_offset: Finite,
+    limits: Vec<Finite>,
 }
 
 #[derive(Deserialize)]
@@ -298,17 +296,17 @@ struct RawFrames {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFrame {
-    xyz: Vec<f64>,
-    euler_zyx: Vec<f64>,
+    xyz: Vec<Finite>,
+    euler_zyx: Vec<Finite>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawCoupling {
-    joint_from_motor: Vec<Vec<f64>>,
+    joint_from_motor: Vec<Vec<Finite>>,
 }
 
-/// A length: a number in `length_unit`, or a name defined in `[lengths]`.
+/// A length: a finite number in `length_unit`, or a name defined in `[lengths]`.
 enum LengthValue {
     Number(f64),
     Name(String),
@@ -323,13 +321,15 @@ impl<'de> Deserialize<'de> for LengthValue {
                 f.write_str("a number or the name of an entry in [lengths]")
             }
             fn visit_f64<E: de::Error>(self, v: f64) -> Result<LengthValue, E> {
-                Ok(LengthValue::Number(v))
+                Finite::new(v)
+                    .map(|v| LengthValue::Number(v.get()))
+                    .map_err(E::custom)
             }
             fn visit_i64<E: de::Error>(self, v: i64) -> Result<LengthValue, E> {
-                Ok(LengthValue::Number(v as f64))
+                self.visit_f64(v as f64)
             }
             fn visit_u64<E: de::Error>(self, v: u64) -> Result<LengthValue, E> {
-                Ok(LengthValue::Number(v as f64))
+                self.visit_f64(v as f64)
             }
             fn visit_str<E: de::Error>(self, v: &str) -> Result<LengthValue, E> {
                 Ok(LengthValue::Name(v.to_owned()))
@@ -339,73 +339,40 @@ impl<'de> Deserialize<'de> for LengthValue {
     }
 }
 
-fn err(origin: &str, key: impl Into<String>, message: impl Into<String>) -> ArmError {
-    ArmError {
-        origin: origin.to_owned(),
-        key: key.into(),
-        message: message.into(),
-    }
-}
-
-fn line_of(text: &str, byte: usize) -> usize {
-    text.as_bytes()[..byte.min(text.len())]
-        .iter()
-        .filter(|&&b| b == b'\n')
-        .count()
-        + 1
-}
-
-/// A TOML parse error's message with the 1-based line it points at; shared by
-/// every config parser that reports `file: key: message`.
+/// A TOML parse error's message with the 1-based line it points at.
+#[deprecated(
+    note = "parse through reflex_config::Document: its ConfigError carries the key path and line"
+)]
 pub fn toml_message(text: &str, e: &toml::de::Error) -> String {
-    match e.span() {
-        Some(span) => format!("{} (line {})", e.message(), line_of(text, span.start)),
+    match Document::new("", text).toml_error(e).line {
+        Some(line) => format!("{} (line {line})", e.message()),
         None => e.message().to_owned(),
     }
 }
 
-fn parse_raw(text: &str, origin: &str) -> Result<RawArm, ArmError> {
-    let de = toml::Deserializer::parse(text)
-        .map_err(|e| err(origin, "(syntax)", toml_message(text, &e)))?;
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let key = e.path().to_string();
-        let key = if key == "." {
-            "(top level)".to_owned()
-        } else {
-            key
-        };
-        err(origin, key, toml_message(text, e.inner()))
-    })
+/// `v` as an array of exactly `N` numbers; otherwise an error at `key`.
+fn exactly<const N: usize>(
+    doc: &Document,
+    key: &str,
+    v: &[Finite],
+) -> Result<[f64; N], ConfigError> {
+    <[Finite; N]>::try_from(v)
+        .map(values)
+        .map_err(|_| doc.error(key, format!("expected {N} numbers, got {}", v.len())))
 }
 
-fn finite(origin: &str, key: &str, v: f64) -> Result<f64, ArmError> {
-    if v.is_finite() {
-        Ok(v)
-    } else {
-        Err(err(
-            origin,
-            key,
-            format!("expected a finite number, got {v}"),
-        ))
-    }
-}
-
-fn build(raw: RawArm, origin: &str) -> Result<ArmSpec, ArmError> {
+fn build(doc: &Document, raw: RawArm) -> Result<ArmSpec, ConfigError> {
     if raw.name.trim().is_empty() {
-        return Err(err(origin, "name", "expected a non-empty name"));
+        return Err(doc.error("name", "expected a non-empty name"));
     }
     let metres = raw.length_unit.metres();
     let radians = raw.angle_unit.radians();
 
-    for (name, &v) in &raw.lengths {
-        finite(origin, &format!("lengths.{name}"), v)?;
-    }
-    let length = |key: &str, v: &LengthValue| -> Result<f64, ArmError> {
+    let length = |key: &str, v: &LengthValue| -> Result<f64, ConfigError> {
         let file_value = match v {
-            LengthValue::Number(x) => finite(origin, key, *x)?,
-            LengthValue::Name(n) => *raw.lengths.get(n).ok_or_else(|| {
-                err(
-                    origin,
+            LengthValue::Number(x) => *x,
+            LengthValue::Name(n) => raw.lengths.get(n).map(|v| v.get()).ok_or_else(|| {
+                doc.error(
                     key,
                     format!("unknown length name `{n}` (not defined in [lengths])"),
                 )
@@ -418,31 +385,19 @@ fn build(raw: RawArm, origin: &str) -> Result<ArmSpec, ArmError> {
     let mut limits = Vec::with_capacity(raw.joints.len());
     for (i, j) in raw.joints.iter().enumerate() {
         let key = |field: &str| format!("joints[{i}].{field}");
-        let row = DhRow {
-            alpha_prev: finite(origin, &key("alpha_prev"), j.alpha_prev)? * radians,
+        rows.push(DhRow {
+            alpha_prev: j.alpha_prev.get() * radians,
             a_prev: length(&key("a_prev"), &j.a_prev)?,
             d: length(&key("d"), &j.d)?,
-            theta_offset: finite(origin, &key("theta_offset"), j.theta_offset)? * radians,
-        };
-        let &[lo, hi] = j.limits.as_slice() else {
-            return Err(err(
-                origin,
-                key("limits"),
-                format!("expected 2 numbers, got {}", j.limits.len()),
-            ));
-        };
-        let (lo, hi) = (
-            finite(origin, &key("limits"), lo)?,
-            finite(origin, &key("limits"), hi)?,
-        );
+            theta_offset: j.theta_offset.get() * radians,
+        });
+        let [lo, hi] = exactly(doc, &key("limits"), &j.limits)?;
         if lo == hi {
-            return Err(err(
-                origin,
-                key("limits"),
+            return Err(doc.error(
+                &key("limits"),
                 format!("expected two distinct bounds, got {lo} twice"),
             ));
         }
-        rows.push(row);
         limits.push(JointLimit::from_pair(lo * radians, hi * radians));
     }
 
@@ -450,18 +405,18 @@ fn build(raw: RawArm, origin: &str) -> Result<ArmSpec, ArmError> {
         6 => ArmChain::Six(Chain::new(to_array(&rows), to_array(&limits))),
         7 => ArmChain::Seven(Chain::new(to_array(&rows), to_array(&limits))),
         n => {
-            return Err(err(
-                origin,
-                "joints",
-                format!("expected 6 or 7 joints, got {n}"),
-            ));
+            return Err(doc.error("joints", format!("expected 6 or 7 joints, got {n}")));
         }
     };
 
-    let frame = |name: &str, f: &RawFrame| -> Result<Isometry3<f64>, ArmError> {
+    let frame = |name: &str, f: &RawFrame| -> Result<Isometry3<f64>, ConfigError> {
         let key = format!("frames.{name}");
-        let xyz = three(origin, &format!("{key}.xyz"), &f.xyz)?;
-        let e = three(origin, &format!("{key}.euler_zyx"), &f.euler_zyx)?;
+        let xyz = Vector3::from(exactly::<3>(doc, &format!("{key}.xyz"), &f.xyz)?);
+        let e = Vector3::from(exactly::<3>(
+            doc,
+            &format!("{key}.euler_zyx"),
+            &f.euler_zyx,
+        )?);
         let rotation = rotation_from_euler_zyx(&(e * radians));
         Ok(Isometry3::from_parts(
             Translation3::from(xyz * metres),
@@ -483,12 +438,12 @@ fn build(raw: RawArm, origin: &str) -> Result<ArmSpec, ArmError> {
 
     let coupling = match &raw.coupling {
         None => None,
-        Some(c) => Some(coupling(origin, chain.dof(), &c.joint_from_motor)?),
+        Some(c) => Some(coupling(doc, chain.dof(), &c.joint_from_motor)?),
     };
 
     Ok(ArmSpec {
         name: raw.name,
-        origin: origin.to_owned(),
+        origin: doc.file().display().to_string(),
         length_unit: raw.length_unit,
         angle_unit: raw.angle_unit,
         length_scale: 1.0 / metres,
@@ -502,54 +457,26 @@ fn to_array<T: Copy, const N: usize>(v: &[T]) -> [T; N] {
     std::array::from_fn(|i| v[i])
 }
 
-fn three(origin: &str, key: &str, v: &[f64]) -> Result<Vector3<f64>, ArmError> {
-    let &[x, y, z] = v else {
-        return Err(err(
-            origin,
-            key,
-            format!("expected 3 numbers, got {}", v.len()),
-        ));
-    };
-    Ok(Vector3::new(
-        finite(origin, key, x)?,
-        finite(origin, key, y)?,
-        finite(origin, key, z)?,
-    ))
-}
-
-fn coupling(origin: &str, dof: usize, rows: &[Vec<f64>]) -> Result<Coupling, ArmError> {
+fn coupling(doc: &Document, dof: usize, rows: &[Vec<Finite>]) -> Result<Coupling, ConfigError> {
     let key = "coupling.joint_from_motor";
     if dof != 7 {
-        return Err(err(
-            origin,
+        return Err(doc.error(
             key,
             format!("a coupling matrix is supported for 7-joint arms only; this arm has {dof}"),
         ));
     }
     if rows.len() != 7 {
-        return Err(err(
-            origin,
-            key,
-            format!("expected 7 rows, got {}", rows.len()),
-        ));
+        return Err(doc.error(key, format!("expected 7 rows, got {}", rows.len())));
     }
     let mut c = Matrix7::zeros();
     for (r, row) in rows.iter().enumerate() {
-        let rkey = format!("{key}[{r}]");
-        if row.len() != 7 {
-            return Err(err(
-                origin,
-                rkey,
-                format!("expected 7 numbers, got {}", row.len()),
-            ));
-        }
-        for (col, &v) in row.iter().enumerate() {
-            c[(r, col)] = finite(origin, &rkey, v)?;
+        let row: [f64; 7] = exactly(doc, &format!("{key}[{r}]"), row)?;
+        for (col, v) in row.into_iter().enumerate() {
+            c[(r, col)] = v;
         }
     }
     Coupling::new(c).ok_or_else(|| {
-        err(
-            origin,
+        doc.error(
             key,
             format!(
                 "expected an invertible matrix (condition number ≤ {MAX_COUPLING_CONDITION:e})"

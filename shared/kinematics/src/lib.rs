@@ -12,7 +12,7 @@ pub mod merlin_ik;
 pub mod metrics;
 pub mod pose;
 
-pub use arm::{AngleUnit, ArmChain, ArmError, ArmSpec, Coupling, FixedFrames, LengthUnit};
+pub use arm::{AngleUnit, ArmChain, ArmSpec, Coupling, FixedFrames, LengthUnit};
 pub use dh::{Chain, DhRow};
 pub use euler::{euler_zyx_from_matrix, euler_zyx_from_rotation, rotation_from_euler_zyx};
 pub use jacobian::{FkJacobian, Jacobian, PreparedChain, jacobian_of_point, rotate_jacobian};

@@ -2,7 +2,8 @@
 //! errors that name the file and the key.
 
 use nalgebra::{SMatrix, Vector3};
-use reflex_kinematics::arm::{AngleUnit, ArmError, ArmSpec, LengthUnit, Matrix7};
+use reflex_config::ConfigError;
+use reflex_kinematics::arm::{AngleUnit, ArmSpec, LengthUnit, Matrix7};
 use reflex_kinematics::{DhRow, JointLimit};
 
 const MERLIN: &str = include_str!("../../../config/arms/merlin.toml");
@@ -145,11 +146,11 @@ fn freflex_coupling_is_invertible_and_not_identity() {
     assert!((back - theta_dot).amax() < 1e-12);
 }
 
-fn load_err(text: &str) -> ArmError {
+fn load_err(text: &str) -> ConfigError {
     ArmSpec::from_toml_str(text, "config/arms/test.toml").expect_err("must be rejected")
 }
 
-fn assert_names(e: &ArmError, key: &str) {
+fn assert_names(e: &ConfigError, key: &str) {
     let shown = e.to_string();
     assert!(
         shown.starts_with("config/arms/test.toml: ") && e.key.contains(key),
@@ -244,5 +245,40 @@ fn singular_coupling_is_rejected() {
 fn syntax_error_names_file_and_line() {
     let e = load_err("name = \"x\"\nlength_unit = \n");
     assert!(e.to_string().starts_with("config/arms/test.toml: "), "{e}");
-    assert!(e.message.contains("line 2"), "{e}");
+    assert_eq!(e.line, Some(2), "{e}");
+}
+
+#[test]
+fn errors_carry_the_key_path_and_line() {
+    let line_of =
+        |text: &str, needle: &str| text[..text.find(needle).unwrap()].matches('\n').count() + 1;
+    // A value the parser refuses (not finite) ...
+    let text = MERLIN.replacen("alpha_prev = 90", "alpha_prev = nan", 1);
+    let e = load_err(&text);
+    assert_eq!(e.key, "joints[4].alpha_prev", "{e}");
+    assert_eq!(e.line, Some(line_of(&text, "alpha_prev = nan")), "{e}");
+    assert!(e.message.contains("finite"), "{e}");
+    // ... a named length that is not finite ...
+    let text = MERLIN.replacen(
+        "a_prev = 0
+d = 0
+theta_offset = 0
+limits = [147",
+        "a_prev = inf
+d = 0
+theta_offset = 0
+limits = [147",
+        1,
+    );
+    assert_ne!(text, MERLIN);
+    assert_eq!(load_err(&text).key, "joints[0].a_prev");
+    // ... and a check made after parsing all point at the offending line.
+    let text = MERLIN.replacen("limits = [90, -90]", "limits = [90, 90]", 1);
+    let e = load_err(&text);
+    assert_eq!(e.line, Some(line_of(&text, "limits = [90, 90]")), "{e}");
+    assert!(
+        e.to_string()
+            .ends_with(&format!("(line {})", e.line.unwrap())),
+        "{e}"
+    );
 }
