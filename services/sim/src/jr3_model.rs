@@ -57,7 +57,7 @@ impl Jr3Model {
         mrf_in_s: Isometry3<f64>,
         seed: u64,
         origin: &str,
-    ) -> Result<Self, reflex_jr3::Jr3ConfigError> {
+    ) -> Result<Self, reflex_jr3::ConfigError> {
         let payload = Payload::new(
             cfg.payload.mass_kg,
             Vector3::from(cfg.payload.com_m),

@@ -27,7 +27,9 @@
 
 use nalgebra::{Matrix6, Vector6};
 
-use crate::config::{Jr3Config, Jr3ConfigError};
+use reflex_config::ConfigError;
+
+use crate::config::Jr3Config;
 
 /// Largest raw count magnitude a JR3 channel can carry (16-bit words).
 pub const MAX_COUNT_LIMIT: i32 = 32767;
@@ -59,30 +61,26 @@ impl Jr3Calibration {
         count_full_scale: i32,
         count_limit: i32,
         origin: &str,
-    ) -> Result<Self, Jr3ConfigError> {
-        let invalid = |key: String, problem: String| Jr3ConfigError::Invalid {
-            origin: origin.to_owned(),
-            key,
-            problem,
-        };
+    ) -> Result<Self, ConfigError> {
+        let invalid = |key: String, message: String| ConfigError::new(origin, key, message);
         for (i, v) in full_scale.iter().enumerate() {
             if !(v.is_finite() && *v > 0.0) {
                 return Err(invalid(
                     format!("calibration.full_scale[{i}]"),
-                    format!("must be a finite number > 0 (N or N·m), got {v}"),
+                    format!("expected a finite number > 0 (N or N·m), got {v}"),
                 ));
             }
         }
         if count_full_scale <= 0 || count_full_scale > MAX_COUNT_LIMIT {
             return Err(invalid(
                 "calibration.count_full_scale".into(),
-                format!("must be in 1..={MAX_COUNT_LIMIT}, got {count_full_scale}"),
+                format!("expected an integer in 1..={MAX_COUNT_LIMIT}, got {count_full_scale}"),
             ));
         }
         if count_limit <= 0 || count_limit > MAX_COUNT_LIMIT {
             return Err(invalid(
                 "calibration.count_limit".into(),
-                format!("must be in 1..={MAX_COUNT_LIMIT}, got {count_limit}"),
+                format!("expected an integer in 1..={MAX_COUNT_LIMIT}, got {count_limit}"),
             ));
         }
         for r in 0..6 {
@@ -91,7 +89,7 @@ impl Jr3Calibration {
                 if !v.is_finite() {
                     return Err(invalid(
                         format!("calibration.decoupling[{r}][{c}]"),
-                        format!("must be finite, got {v}"),
+                        format!("expected a finite number, got {v}"),
                     ));
                 }
             }
@@ -102,7 +100,7 @@ impl Jr3Calibration {
             return Err(invalid(
                 "calibration.decoupling".into(),
                 format!(
-                    "must be invertible (condition number ≤ {MAX_DECOUPLING_CONDITION:e}); \
+                    "expected an invertible matrix (condition number ≤ {MAX_DECOUPLING_CONDITION:e}); \
                      singular values range {min:e} … {max:e}"
                 ),
             ));
@@ -112,7 +110,7 @@ impl Jr3Calibration {
         let Some(counts_per_load) = load_per_count.try_inverse() else {
             return Err(invalid(
                 "calibration.decoupling".into(),
-                "is numerically singular after full-scale scaling".into(),
+                "expected a matrix still invertible after full-scale scaling".into(),
             ));
         };
         Ok(Self {
@@ -126,8 +124,8 @@ impl Jr3Calibration {
     }
 
     /// Parses `config/jr3.toml` (the whole file is validated) and returns its
-    /// calibration. `origin` (the file path) prefixes every error.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, Jr3ConfigError> {
+    /// calibration. `origin` (the file path) starts every error.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
         Jr3Config::from_toml_str(text, origin).map(|c| c.calibration)
     }
 

@@ -3,27 +3,11 @@
 //! S) is not here: it lives in the arm file (`config/arms/merlin.toml`).
 
 use nalgebra::{Matrix6, Vector3, Vector6};
+use reflex_config::{ConfigError, Document, Hz, NonNegative, Seconds};
 use serde::Deserialize;
 
 use crate::calibration::Jr3Calibration;
 use crate::gravity::Payload;
-
-/// A bad `config/jr3.toml` (or bad values given in code): names the origin
-/// (file path), the key and what was expected.
-#[derive(Clone, Debug, PartialEq, thiserror::Error)]
-pub enum Jr3ConfigError {
-    /// Not TOML, an unknown key, a missing key or a value of the wrong type
-    /// (the message of the TOML parser names the key and shows the line).
-    #[error("{origin}: {message}")]
-    Syntax { origin: String, message: String },
-    /// A value that parsed but is out of range.
-    #[error("{origin}: `{key}` {problem}")]
-    Invalid {
-        origin: String,
-        key: String,
-        problem: String,
-    },
-}
 
 /// Low-pass filter settings (`[filter]`).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -35,26 +19,24 @@ pub struct FilterConfig {
 }
 
 impl FilterConfig {
-    /// Checks 0 < cutoff < sample_rate / 2, both finite.
-    pub fn validate(&self, origin: &str) -> Result<(), Jr3ConfigError> {
-        let invalid = |key: &str, problem: String| Jr3ConfigError::Invalid {
-            origin: origin.to_owned(),
-            key: key.to_owned(),
-            problem,
-        };
+    /// Checks 0 < cutoff < sample_rate / 2, both finite. `origin` (a file
+    /// path) starts every error; keys are those of `[filter]`.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
         let fs = self.sample_rate_hz;
         if !(fs.is_finite() && fs > 0.0) {
-            return Err(invalid(
+            return Err(ConfigError::new(
+                origin,
                 "filter.sample_rate_hz",
-                format!("must be a finite rate > 0 Hz, got {fs}"),
+                format!("expected a finite rate > 0 Hz, got {fs}"),
             ));
         }
         let fc = self.cutoff_hz;
         if !(fc.is_finite() && fc > 0.0 && fc < 0.5 * fs) {
-            return Err(invalid(
+            return Err(ConfigError::new(
+                origin,
                 "filter.cutoff_hz",
                 format!(
-                    "must lie strictly between 0 and the Nyquist frequency {} Hz \
+                    "expected a rate strictly between 0 and the Nyquist frequency {} Hz \
                      (sample_rate_hz / 2), got {fc}",
                     0.5 * fs
                 ),
@@ -78,9 +60,13 @@ pub struct TareConfig {
 pub struct Jr3Config {
     /// Free-text sensor model label.
     pub sensor: String,
+    /// Counts ↔ load (`[calibration]`).
     pub calibration: Jr3Calibration,
+    /// Low-pass filter (`[filter]`).
     pub filter: FilterConfig,
+    /// Bias estimation (`[tare]`).
     pub tare: TareConfig,
+    /// What hangs on the sensor (`[payload]`).
     pub payload: Payload,
     /// A sample older than this (s) is flagged stale.
     pub stale_after_s: f64,
@@ -97,13 +83,15 @@ struct RawConfig {
     status: RawStatus,
 }
 
+// Lists are vectors checked here, not arrays: toml drops the surplus items of
+// a too-long fixed-size array without an error. Their items are plain numbers
+// because `Jr3Calibration::new` and `Payload::new` check them and name the
+// index (a serde error inside a list points at the whole list).
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawCalibration {
     count_full_scale: i64,
     count_limit: i64,
-    // Vectors, not arrays, so a wrong length gets an error naming the key
-    // (the TOML parser's message shows only the offending line).
     full_scale: Vec<f64>,
     decoupling: Vec<Vec<f64>>,
 }
@@ -111,54 +99,57 @@ struct RawCalibration {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFilter {
-    cutoff_hz: f64,
-    sample_rate_hz: f64,
+    cutoff_hz: Hz,
+    sample_rate_hz: Hz,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawTare {
-    samples: i64,
+    samples: usize,
     at_startup: bool,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPayload {
-    mass_kg: f64,
+    mass_kg: NonNegative,
     com_m: Vec<f64>,
 }
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawStatus {
-    stale_after_s: f64,
+    stale_after_s: Seconds,
 }
 
 impl Jr3Config {
     /// Parses and validates `config/jr3.toml`. `origin` (the file path)
-    /// prefixes every error.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, Jr3ConfigError> {
-        let raw: RawConfig = toml::from_str(text).map_err(|e| Jr3ConfigError::Syntax {
-            origin: origin.to_owned(),
-            message: e.to_string(),
-        })?;
-        let invalid = |key: &str, problem: String| Jr3ConfigError::Invalid {
-            origin: origin.to_owned(),
-            key: key.to_owned(),
-            problem,
-        };
+    /// starts every error.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        Self::from_document(&Document::new(origin, text))
+    }
+
+    /// Parses and validates the JR3 config `doc`; errors name its file, the
+    /// key and the line.
+    pub fn from_document(doc: &Document) -> Result<Self, ConfigError> {
+        let raw: RawConfig = doc.parse()?;
+        // The constructors below check values given in code too; their errors
+        // name the key, and the document adds the line.
+        let origin = doc.file().display().to_string();
+        let located = |e: ConfigError| doc.locate(e, "");
         let count = |key: &str, v: i64| {
-            i32::try_from(v).map_err(|_| invalid(key, format!("must fit in 32 bits, got {v}")))
+            i32::try_from(v)
+                .map_err(|_| doc.error(key, format!("expected a 32-bit integer, got {v}")))
         };
-        let c = &raw.calibration;
         let length = |key: &str, got: usize, want: usize| {
             if got == want {
                 Ok(())
             } else {
-                Err(invalid(key, format!("must have {want} entries, got {got}")))
+                Err(doc.error(key, format!("expected {want} entries, got {got}")))
             }
         };
+        let c = &raw.calibration;
         length("calibration.full_scale", c.full_scale.len(), 6)?;
         length("calibration.decoupling", c.decoupling.len(), 6)?;
         for (r, row) in c.decoupling.iter().enumerate() {
@@ -170,44 +161,33 @@ impl Jr3Config {
             Vector6::from_column_slice(&c.full_scale),
             count("calibration.count_full_scale", c.count_full_scale)?,
             count("calibration.count_limit", c.count_limit)?,
-            origin,
-        )?;
+            &origin,
+        )
+        .map_err(located)?;
         let filter = FilterConfig {
-            cutoff_hz: raw.filter.cutoff_hz,
-            sample_rate_hz: raw.filter.sample_rate_hz,
+            cutoff_hz: raw.filter.cutoff_hz.get(),
+            sample_rate_hz: raw.filter.sample_rate_hz.get(),
         };
-        filter.validate(origin)?;
-        let samples = usize::try_from(raw.tare.samples)
-            .ok()
-            .filter(|n| *n >= 1)
-            .ok_or_else(|| {
-                invalid(
-                    "tare.samples",
-                    format!("must be an integer ≥ 1, got {}", raw.tare.samples),
-                )
-            })?;
-        let payload = Payload::new(
-            raw.payload.mass_kg,
-            Vector3::from_column_slice(&raw.payload.com_m),
-            origin,
-        )?;
-        let stale = raw.status.stale_after_s;
-        if !(stale.is_finite() && stale > 0.0) {
-            return Err(invalid(
-                "status.stale_after_s",
-                format!("must be a finite time > 0 s, got {stale}"),
-            ));
+        filter.validate(&origin).map_err(located)?;
+        if raw.tare.samples == 0 {
+            return Err(doc.error("tare.samples", "expected an integer ≥ 1, got 0"));
         }
+        let payload = Payload::new(
+            raw.payload.mass_kg.get(),
+            Vector3::from_column_slice(&raw.payload.com_m),
+            &origin,
+        )
+        .map_err(located)?;
         Ok(Self {
             sensor: raw.sensor,
             calibration,
             filter,
             tare: TareConfig {
-                samples,
+                samples: raw.tare.samples,
                 at_startup: raw.tare.at_startup,
             },
             payload,
-            stale_after_s: stale,
+            stale_after_s: raw.status.stale_after_s.get(),
         })
     }
 }

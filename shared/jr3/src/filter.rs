@@ -27,7 +27,9 @@
 
 use nalgebra::Vector6;
 
-use crate::config::{FilterConfig, Jr3ConfigError};
+use reflex_config::ConfigError;
+
+use crate::config::FilterConfig;
 
 /// The Butterworth biquad, by its two parameters (see the module doc).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -38,10 +40,7 @@ pub struct Biquad {
 
 impl Biquad {
     /// The Butterworth low-pass of `config` (validated: 0 < f_c < f_s/2).
-    pub fn butterworth_low_pass(
-        config: &FilterConfig,
-        origin: &str,
-    ) -> Result<Self, Jr3ConfigError> {
+    pub fn butterworth_low_pass(config: &FilterConfig, origin: &str) -> Result<Self, ConfigError> {
         config.validate(origin)?;
         let k = (std::f64::consts::PI * config.cutoff_hz / config.sample_rate_hz).tan();
         let r2k = std::f64::consts::SQRT_2 * k;
@@ -100,7 +99,7 @@ impl LowPass6 {
     }
 
     /// Butterworth low-pass from a config (see [`Biquad::butterworth_low_pass`]).
-    pub fn from_config(config: &FilterConfig, origin: &str) -> Result<Self, Jr3ConfigError> {
+    pub fn from_config(config: &FilterConfig, origin: &str) -> Result<Self, ConfigError> {
         Biquad::butterworth_low_pass(config, origin).map(Self::new)
     }
 

@@ -22,7 +22,7 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector6};
 use reflex_kinematics::ArmSpec;
 use reflex_kinematics::pose::{rotate_6, transform_wrench};
 
-use crate::config::Jr3ConfigError;
+use reflex_config::ConfigError;
 
 /// The load a sensor reads when the slave exerts `exerted_s` on the
 /// environment while carrying a payload of weight `gravity_load_s` (both in S
@@ -63,11 +63,13 @@ impl Jr3Frames {
     /// ᴹT_S = (ᵂʳT_M)⁻¹ · ᵂʳT_S from `frames.mrf_in_wrist` and
     /// `frames.sensor_in_wrist`, and ᵂT_C from `frames.crf_in_world`.
     /// A missing frame is an error naming the arm file and the key.
-    pub fn from_arm(spec: &ArmSpec) -> Result<Self, Jr3ConfigError> {
-        let missing = |key: &str| Jr3ConfigError::Invalid {
-            origin: spec.origin.clone(),
-            key: format!("frames.{key}"),
-            problem: "is missing; the slave arm file must give it for the JR3 sensor".into(),
+    pub fn from_arm(spec: &ArmSpec) -> Result<Self, ConfigError> {
+        let missing = |key: &str| {
+            ConfigError::new(
+                &spec.origin,
+                format!("frames.{key}"),
+                "expected this frame: the slave arm file must give it for the JR3 sensor",
+            )
         };
         let f = &spec.frames;
         let sensor = f

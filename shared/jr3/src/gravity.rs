@@ -9,7 +9,7 @@
 
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 
-use crate::config::Jr3ConfigError;
+use reflex_config::ConfigError;
 
 /// Standard gravity (m/s²).
 pub const STANDARD_GRAVITY: f64 = 9.80665;
@@ -23,21 +23,21 @@ pub struct Payload {
 
 impl Payload {
     /// Validates mass ≥ 0 and a finite COM (m, in S). Errors name
-    /// `payload.mass_kg` / `payload.com_m[i]` and are prefixed by `origin`.
-    pub fn new(mass_kg: f64, com_in_s: Vector3<f64>, origin: &str) -> Result<Self, Jr3ConfigError> {
+    /// `payload.mass_kg` / `payload.com_m[i]` of the file `origin`.
+    pub fn new(mass_kg: f64, com_in_s: Vector3<f64>, origin: &str) -> Result<Self, ConfigError> {
         if !(mass_kg.is_finite() && mass_kg >= 0.0) {
-            return Err(Jr3ConfigError::Invalid {
-                origin: origin.to_owned(),
-                key: "payload.mass_kg".into(),
-                problem: format!("must be a finite mass ≥ 0 kg, got {mass_kg}"),
-            });
+            return Err(ConfigError::new(
+                origin,
+                "payload.mass_kg",
+                format!("expected a finite mass ≥ 0 kg, got {mass_kg}"),
+            ));
         }
         if let Some(i) = com_in_s.iter().position(|v| !v.is_finite()) {
-            return Err(Jr3ConfigError::Invalid {
-                origin: origin.to_owned(),
-                key: format!("payload.com_m[{i}]"),
-                problem: format!("must be finite (m, in S), got {}", com_in_s[i]),
-            });
+            return Err(ConfigError::new(
+                origin,
+                format!("payload.com_m[{i}]"),
+                format!("expected a finite number (m, in S), got {}", com_in_s[i]),
+            ));
         }
         Ok(Self { mass_kg, com_in_s })
     }

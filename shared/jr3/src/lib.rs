@@ -26,11 +26,13 @@ pub mod status;
 pub mod tare;
 
 pub use calibration::{Jr3Calibration, MAX_COUNT_LIMIT, MAX_DECOUPLING_CONDITION};
-pub use config::{FilterConfig, Jr3Config, Jr3ConfigError, TareConfig};
+pub use config::{FilterConfig, Jr3Config, TareConfig};
 pub use filter::{Biquad, LowPass6};
 pub use frames::{
     Jr3Frames, exerted_from_load, load_from_exerted, wrench_mrf_to_crf, wrench_s_to_mrf,
 };
 pub use gravity::{Payload, STANDARD_GRAVITY};
 pub use pipeline::{Jr3Error, Jr3Output, Jr3Pipeline, Jr3Sample};
+/// The error of every JR3 configuration check (file, key, line, message).
+pub use reflex_config::ConfigError;
 pub use tare::Tare;

@@ -17,7 +17,9 @@
 use nalgebra::{Isometry3, Vector6};
 
 use crate::calibration::Jr3Calibration;
-use crate::config::{Jr3Config, Jr3ConfigError};
+use reflex_config::ConfigError;
+
+use crate::config::Jr3Config;
 use crate::filter::LowPass6;
 use crate::frames::{Jr3Frames, wrench_mrf_to_crf, wrench_s_to_mrf};
 use crate::gravity::Payload;
@@ -85,18 +87,14 @@ fn isometry_is_finite(t: &Isometry3<f64>) -> bool {
 impl Jr3Pipeline {
     /// Builds the chain from `config/jr3.toml` and the arm's frames. Starts a
     /// tare at once when `tare.at_startup` is set. `origin` prefixes errors.
-    pub fn new(
-        config: &Jr3Config,
-        frames: Jr3Frames,
-        origin: &str,
-    ) -> Result<Self, Jr3ConfigError> {
+    pub fn new(config: &Jr3Config, frames: Jr3Frames, origin: &str) -> Result<Self, ConfigError> {
         let filter = LowPass6::from_config(&config.filter, origin)?;
         if !(isometry_is_finite(&frames.mrf_from_s) && isometry_is_finite(&frames.world_from_crf)) {
-            return Err(Jr3ConfigError::Invalid {
-                origin: origin.to_owned(),
-                key: "frames".into(),
-                problem: "ᴹT_S and ᵂT_C must be finite".into(),
-            });
+            return Err(ConfigError::new(
+                origin,
+                "frames",
+                "expected finite ᴹT_S and ᵂT_C",
+            ));
         }
         let mut tare = Tare::new(config.tare.samples);
         if config.tare.at_startup {

@@ -1,7 +1,7 @@
 //! Counts ↔ load round trips, saturation and config-file errors.
 
 use nalgebra::{Matrix6, Vector6};
-use reflex_jr3::{Jr3Calibration, Jr3Config, Jr3ConfigError};
+use reflex_jr3::{Jr3Calibration, Jr3Config};
 
 const SHIPPED: &str = include_str!("../../../config/jr3.toml");
 const ORIGIN: &str = "config/jr3.toml";
@@ -210,8 +210,43 @@ fn parser_errors_name_the_key() {
     let neg_mass = SHIPPED.replace("mass_kg = 0.35", "mass_kg = -1.0");
     assert!(err_of(&neg_mass).contains("payload.mass_kg"));
 
-    assert!(matches!(
-        Jr3Config::from_toml_str("not toml [", "x.toml"),
-        Err(Jr3ConfigError::Syntax { .. })
-    ));
+    // Not TOML: an error about the whole file, at the line of the fault.
+    let e = Jr3Config::from_toml_str("not toml [", "x.toml").unwrap_err();
+    assert!(e.key.is_empty() && e.line == Some(1), "{e}");
+}
+
+#[test]
+fn errors_point_at_the_line_of_the_key() {
+    let line_of = |text: &str, needle: &str| {
+        let at = text
+            .find(needle)
+            .unwrap_or_else(|| panic!("{needle} not in the text"));
+        text[..at].matches('\n').count() + 1
+    };
+    let located = |text: &str, key: &str, needle: &str| {
+        let e = Jr3Config::from_toml_str(text, "cfg/bad-jr3.toml").unwrap_err();
+        assert_eq!(e.key, key, "{e}");
+        assert_eq!(e.line, Some(line_of(text, needle)), "{e}");
+        e
+    };
+    // Refused while parsing: not a number of seconds, a NaN rate, a
+    // negative mass, a negative sample count.
+    let text = SHIPPED.replace("stale_after_s = 0.02", "stale_after_s = nan");
+    let e = located(&text, "status.stale_after_s", "stale_after_s = nan");
+    assert!(e.message.contains("seconds"), "{e}");
+    let text = SHIPPED.replace("sample_rate_hz = 1000.0", "sample_rate_hz = nan");
+    located(&text, "filter.sample_rate_hz", "sample_rate_hz = nan");
+    let text = SHIPPED.replace("mass_kg = 0.35", "mass_kg = -0.35");
+    located(&text, "payload.mass_kg", "mass_kg = -0.35");
+    let text = SHIPPED.replace("samples = 200", "samples = -200");
+    located(&text, "tare.samples", "samples = -200");
+    // Refused by a check after parsing: the key's line is looked up.
+    let text = SHIPPED.replace("count_limit = 16384", "count_limit = 40000");
+    located(&text, "calibration.count_limit", "count_limit = 40000");
+    // An item of a list written over several lines: its own line.
+    let text = SHIPPED.replace(
+        "com_m = [0.0, 0.0, 0.045]",
+        "com_m = [\n  0.0,\n  inf,\n  0.045,\n]",
+    );
+    located(&text, "payload.com_m[1]", "  inf,");
 }

@@ -2,7 +2,7 @@
 //! priming, validation.
 
 use nalgebra::Vector6;
-use reflex_jr3::{Biquad, FilterConfig, Jr3ConfigError, LowPass6};
+use reflex_jr3::{Biquad, ConfigError, FilterConfig, LowPass6};
 
 fn filter(cutoff_hz: f64, sample_rate_hz: f64) -> LowPass6 {
     LowPass6::from_config(
@@ -128,8 +128,8 @@ fn validation_names_the_key() {
         },
         "cfg/jr3.toml",
     ) {
-        Err(Jr3ConfigError::Invalid { key, origin, .. }) => {
-            assert_eq!(origin, "cfg/jr3.toml");
+        Err(ConfigError { key, file, .. }) => {
+            assert_eq!(file, std::path::Path::new("cfg/jr3.toml"));
             key
         }
         other => panic!("{fc}/{fs} accepted: {other:?}"),

@@ -4,8 +4,8 @@ mod common;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use reflex_jr3::{
-    Jr3ConfigError, Jr3Frames, Payload, STANDARD_GRAVITY, Tare, exerted_from_load,
-    load_from_exerted, wrench_mrf_to_crf, wrench_s_to_mrf,
+    ConfigError, Jr3Frames, Payload, STANDARD_GRAVITY, Tare, exerted_from_load, load_from_exerted,
+    wrench_mrf_to_crf, wrench_s_to_mrf,
 };
 use reflex_kinematics::ArmSpec;
 use reflex_kinematics::pose::{rotate_6, transform_twist};
@@ -35,8 +35,8 @@ fn missing_sensor_frame_names_the_arm_file_and_key() {
         .join("\n");
     let arm = ArmSpec::from_toml_str(&text, "arms/no-sensor.toml").unwrap();
     match Jr3Frames::from_arm(&arm) {
-        Err(Jr3ConfigError::Invalid { origin, key, .. }) => {
-            assert_eq!(origin, "arms/no-sensor.toml");
+        Err(ConfigError { file, key, .. }) => {
+            assert_eq!(file, std::path::Path::new("arms/no-sensor.toml"));
             assert_eq!(key, "frames.sensor_in_wrist");
         }
         other => panic!("{other:?}"),
