@@ -29,7 +29,7 @@ pub use frame::{
     FrameWriter, HEADER_LEN, Heartbeat, JointState, JointTargets, MAX_BODY_LEN,
     MAX_FRAME_WIRE_BYTES, MAX_PAYLOAD_LEN, MAX_RAW_PAYLOAD_LEN, Message, encode, encode_raw,
 };
-pub use link_config::{DEFAULT_BAUD, LinkConfig, LinkConfigError, PortDevice};
+pub use link_config::{DEFAULT_BAUD, LinkConfig, PortDevice};
 pub use scale::{
     ConversionError, DEFAULT_COUNTS_PER_REV, EncoderScale, MAX_COUNTS_PER_REV, ScaleError,
 };

@@ -11,8 +11,9 @@
 //! ```
 //!
 //! Parsing does no I/O (the caller reads the file); every error names the
-//! file, the dotted key and what was expected.
+//! file, the key path, the line and what was expected.
 
+use reflex_config::{ConfigError, Document};
 use serde::Deserialize;
 
 use crate::JOINTS;
@@ -33,8 +34,11 @@ pub enum PortDevice {
 /// The parsed link config.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LinkConfig {
+    /// The port the host opens (`port.device`).
     pub device: PortDevice,
+    /// Line rate in baud, 8N1 (`port.baud`).
     pub baud: u32,
+    /// Encoder counts per joint revolution (`encoder.counts_per_rev`).
     pub scale: EncoderScale,
 }
 
@@ -46,15 +50,6 @@ impl Default for LinkConfig {
             scale: EncoderScale::DEFAULT,
         }
     }
-}
-
-/// A bad link config. Display: `<file>: <key>: <what was expected>`.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{origin}: {key}: {message}")]
-pub struct LinkConfigError {
-    pub origin: String,
-    pub key: String,
-    pub message: String,
 }
 
 #[derive(Deserialize, Default)]
@@ -76,84 +71,62 @@ struct RawPort {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawEncoder {
-    counts_per_rev: Option<[i64; JOINTS]>,
+    // A vector checked below, not an array: toml drops the surplus items of
+    // a too-long fixed-size array without an error.
+    counts_per_rev: Option<Vec<i64>>,
 }
 
 impl LinkConfig {
     /// Parses the text of a link config read from `origin`.
-    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, LinkConfigError> {
-        let err = |key: &str, message: String| LinkConfigError {
-            origin: origin.to_owned(),
-            key: key.to_owned(),
-            message,
-        };
-        let de = toml::Deserializer::parse(text).map_err(|e| err("(syntax)", message(text, &e)))?;
-        let raw: RawLink = serde_path_to_error::deserialize(de).map_err(|e| {
-            let key = match e.path().to_string() {
-                k if k == "." => "(top level)".to_owned(),
-                k => k,
-            };
-            err(&key, message(text, e.inner()))
-        })?;
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ConfigError> {
+        Self::from_document(&Document::new(origin, text))
+    }
+
+    /// Parses the link config `doc`.
+    pub fn from_document(doc: &Document) -> Result<Self, ConfigError> {
+        let raw: RawLink = doc.parse()?;
         let device = match raw.port.device.as_deref() {
             None | Some("sim") => PortDevice::Sim,
             Some("") => {
-                return Err(err(
+                return Err(doc.error(
                     "port.device",
-                    "expected \"sim\" or a device path such as \"/dev/ttyS0\", got an empty string"
-                        .into(),
+                    "expected \"sim\" or a device path such as \"/dev/ttyS0\", got an empty string",
                 ));
             }
             Some(path) => PortDevice::Path(path.to_owned()),
         };
         let baud = match raw.port.baud {
             None => DEFAULT_BAUD,
-            Some(b) if b > 0 && b <= i64::from(u32::MAX) => b as u32,
-            Some(b) => {
-                return Err(err(
+            Some(b) => u32::try_from(b).ok().filter(|&b| b > 0).ok_or_else(|| {
+                doc.error(
                     "port.baud",
                     format!("expected a baud rate > 0 (e.g. 115200), got {b}"),
-                ));
-            }
+                )
+            })?,
         };
-        let counts = raw
-            .encoder
-            .counts_per_rev
-            .unwrap_or(DEFAULT_COUNTS_PER_REV.map(i64::from));
+        let key = "encoder.counts_per_rev";
+        let counts = match raw.encoder.counts_per_rev {
+            None => DEFAULT_COUNTS_PER_REV.map(i64::from),
+            Some(v) => <[i64; JOINTS]>::try_from(v.as_slice()).map_err(|_| {
+                doc.error(key, format!("expected {JOINTS} counts, got {}", v.len()))
+            })?,
+        };
         let mut per_rev = [0u32; JOINTS];
         for (j, (&c, out)) in counts.iter().zip(per_rev.iter_mut()).enumerate() {
             *out = u32::try_from(c).map_err(|_| {
-                err(
-                    &format!("encoder.counts_per_rev[{j}]"),
+                doc.error(
+                    &format!("{key}[{j}]"),
                     format!("expected a positive count, got {c}"),
                 )
             })?;
         }
-        let scale = EncoderScale::new(per_rev).map_err(|e| {
-            err(
-                &format!("encoder.counts_per_rev[{}]", e.joint),
-                e.to_string(),
-            )
-        })?;
+        let scale = EncoderScale::new(per_rev)
+            .map_err(|e| doc.error(&format!("{key}[{}]", e.joint), e.to_string()))?;
         Ok(Self {
             device,
             baud,
             scale,
         })
-    }
-}
-
-fn message(text: &str, e: &toml::de::Error) -> String {
-    match e.span() {
-        Some(span) => {
-            let line = text.as_bytes()[..span.start.min(text.len())]
-                .iter()
-                .filter(|&&b| b == b'\n')
-                .count()
-                + 1;
-            format!("{} (line {line})", e.message())
-        }
-        None => e.message().to_owned(),
     }
 }
 
@@ -190,7 +163,11 @@ mod tests {
     #[test]
     fn errors_name_file_and_key() {
         let e = LinkConfig::from_toml_str("[port]\nbaud = -5\n", "l.toml").unwrap_err();
-        assert_eq!((e.origin.as_str(), e.key.as_str()), ("l.toml", "port.baud"));
+        assert_eq!(
+            (e.file.as_path(), e.key.as_str()),
+            (std::path::Path::new("l.toml"), "port.baud")
+        );
+        assert_eq!(e.line, Some(2));
         let e = LinkConfig::from_toml_str("[port]\nbaudrate = 5\n", "l.toml").unwrap_err();
         assert_eq!(e.key, "port.baudrate");
         assert!(e.to_string().contains("unknown field"), "{e}");
@@ -200,5 +177,25 @@ mod tests {
             LinkConfig::from_toml_str("[encoder]\ncounts_per_rev = [1, 1, 1, 1, 1, 0]\n", "l.toml")
                 .unwrap_err();
         assert_eq!(e.key, "encoder.counts_per_rev[5]");
+        assert_eq!(e.line, Some(2));
+    }
+
+    #[test]
+    fn a_count_list_of_the_wrong_length_is_refused() {
+        // toml would silently drop a seventh item of a fixed-size array.
+        for list in ["[1, 1, 1, 1, 1, 1, 1]", "[1, 1]"] {
+            let text = format!("[encoder]\ncounts_per_rev = {list}\n");
+            let e = LinkConfig::from_toml_str(&text, "l.toml").unwrap_err();
+            assert_eq!(e.key, "encoder.counts_per_rev", "{e}");
+            assert!(e.message.starts_with("expected 6 counts, got "), "{e}");
+            assert_eq!(e.line, Some(2), "{e}");
+        }
+    }
+
+    #[test]
+    fn a_baud_rate_beyond_32_bits_is_refused() {
+        let e = LinkConfig::from_toml_str("[port]\nbaud = 4294967296\n", "l.toml").unwrap_err();
+        assert_eq!(e.key, "port.baud");
+        assert!(e.message.contains("4294967296"), "{e}");
     }
 }
