@@ -6,7 +6,9 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use super::{ClockMode, ConfigError, render};
+use reflex_config::Document;
+
+use super::{ClockMode, ConfigError};
 
 /// `duration_s` and `clock` of a scenario file.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -25,19 +27,16 @@ struct RawHeader {
 impl ScenarioHeader {
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-            file: path.to_path_buf(),
-            source,
-        })?;
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::read(path, &e))?;
         Self::from_toml_str(path, &text)
     }
 
     pub fn from_toml_str(path: &Path, text: &str) -> Result<Self, ConfigError> {
-        let raw: RawHeader = render::from_toml(path, text)?;
+        let raw: RawHeader = Document::new(path, text).parse()?;
         if let Some(d) = raw.duration_s
             && !(d.is_finite() && d > 0.0)
         {
-            return Err(ConfigError::invalid(
+            return Err(ConfigError::new(
                 path,
                 "duration_s",
                 format!("expected a positive number of seconds, got {d}"),

@@ -123,12 +123,12 @@ fn negative_rate_is_rejected() {
     let e = err(&BASE.replace("rate_hz = 250.0", "rate_hz = -5.0"));
     assert_eq!(
         e,
-        "config/system.toml: services[1].rate_hz: expected a positive number, got -5"
+        "config/system.toml: services[1].rate_hz: expected a positive rate in Hz, got -5 (line 16)"
     );
     let e = err(&BASE.replace("rate_hz = 1000.0", "rate_hz = 0.0"));
     assert_eq!(
         e,
-        "config/system.toml: system.rate_hz: expected a positive number, got 0"
+        "config/system.toml: system.rate_hz: expected a positive rate in Hz, got 0 (line 5)"
     );
 }
 
@@ -152,7 +152,7 @@ fn rate_and_divider_together_are_rejected() {
     let e = err(&BASE.replace("rate_hz = 250.0", "rate_hz = 250.0\ndivider = 4"));
     assert_eq!(
         e,
-        "config/system.toml: services[1]: expected either `rate_hz` or `divider`, not both"
+        "config/system.toml: services[1]: expected either `rate_hz` or `divider`, not both (line 13)"
     );
 }
 
@@ -161,7 +161,7 @@ fn zero_divider_is_rejected() {
     let e = err(&BASE.replace("rate_hz = 250.0", "divider = 0"));
     assert_eq!(
         e,
-        "config/system.toml: services[1].divider: expected a positive integer, got 0"
+        "config/system.toml: services[1].divider: expected a positive integer, got 0 (line 16)"
     );
 }
 
@@ -200,7 +200,7 @@ fn builtin_and_exe_together_are_rejected() {
     ));
     assert_eq!(
         e,
-        "config/system.toml: services[0]: expected either `builtin` or `exe`, not both"
+        "config/system.toml: services[0]: expected either `builtin` or `exe`, not both (line 7)"
     );
 }
 
@@ -218,7 +218,7 @@ fn missing_dependency_is_rejected() {
     let e = err(&BASE.replace("depends_on = [\"src\"]", "depends_on = [\"sim\"]"));
     assert_eq!(
         e,
-        "config/system.toml: services[1].depends_on[0]: expected the name of a configured service, got \"sim\""
+        "config/system.toml: services[1].depends_on[0]: expected the name of a configured service, got \"sim\" (line 17)"
     );
 }
 
@@ -237,7 +237,7 @@ fn dependency_cycle_is_rejected() {
 fn bad_prefix_and_clock_are_rejected() {
     let e = err(&BASE.replace("prefix = \"unit\"", "prefix = \"my_sys\""));
     assert!(
-        e.starts_with("config/system.toml: system.prefix: expected a system prefix"),
+        e.starts_with("config/system.toml: system.prefix: expected 1-32 characters of a-z"),
         "{e}"
     );
     let e = err(&BASE.replace("clock = \"lockstep\"", "clock = \"fast\""));
@@ -369,4 +369,82 @@ fn repository_config_files_are_valid() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/system.toml");
     let c = SystemConfig::load(&root).unwrap_or_else(|e| panic!("{e}"));
     assert!(c.iceoryx2_path.is_some());
+}
+
+#[test]
+fn omitted_settings_get_their_defaults() {
+    let c = load(BASE).unwrap();
+    assert_eq!(c.supervisor.startup_timeout, Duration::from_secs(10));
+    assert_eq!(c.supervisor.stop_grace, Duration::from_secs(2));
+    assert_eq!(c.supervisor.state_rate_hz, 100.0);
+    assert_eq!(c.supervisor.node_scan_hz, 10.0);
+    assert_eq!(c.safety.engage_max_linear_rate, 0.005);
+    assert_eq!(c.safety.engage_max_angular_rate, 0.01);
+    let logger = &c.services[2];
+    assert_eq!(logger.restart.max_restarts, 3);
+    assert_eq!(logger.restart.backoff, Duration::from_millis(500));
+    assert_eq!(logger.restart.backoff_max, Duration::from_secs(5));
+    assert_eq!(
+        logger.watchdog.heartbeat_timeout,
+        Duration::from_millis(500)
+    );
+    assert_eq!(logger.watchdog.trigger_timeout, None);
+    // The restart table of services[0] gives only some keys.
+    assert_eq!(c.services[0].restart.backoff, Duration::from_millis(100));
+    assert_eq!(c.services[0].restart.backoff_max, Duration::from_secs(5));
+}
+
+#[test]
+fn values_refused_while_parsing_name_key_and_line() {
+    let line_of = |text: &str, needle: &str| {
+        let at = text
+            .find(needle)
+            .unwrap_or_else(|| panic!("`{needle}` not in the text"));
+        text[..at].matches('\n').count() + 1
+    };
+    let cases = [
+        (
+            BASE.replace("heartbeat_timeout_s = 0.5", "heartbeat_timeout_s = nan"),
+            "services[0].watchdog.heartbeat_timeout_s",
+            "trigger_timeout_s",
+            "expected a positive number of seconds, got NaN",
+        ),
+        (
+            format!("{BASE}[supervisor]\nnode_scan_hz = inf\n"),
+            "supervisor.node_scan_hz",
+            "node_scan_hz",
+            "expected a positive rate in Hz, got inf",
+        ),
+        (
+            format!("{BASE}[safety]\nengage_max_angular_rate = -0.1\n"),
+            "safety.engage_max_angular_rate",
+            "engage_max_angular_rate",
+            "expected a positive number, got -0.1",
+        ),
+        (
+            format!("{BASE}[instances]\nslave = \"Merlin\"\n"),
+            "instances.slave",
+            "slave = ",
+            "got \"Merlin\"",
+        ),
+        (
+            BASE.replace("name = \"xform\"", "name = \"x_form\""),
+            "services[1].name",
+            "x_form",
+            "got \"x_form\"",
+        ),
+        (
+            BASE.replace("backoff_s = 0.1", "backoff_s = 0"),
+            "services[0].restart.backoff_s",
+            "backoff_s = 0",
+            "expected a positive number of seconds, got 0",
+        ),
+    ];
+    for (text, key, needle, message) in cases {
+        let e = load(&text).expect_err(key);
+        assert_eq!(e.file, Path::new(FILE), "{e}");
+        assert_eq!(e.key, key, "{e}");
+        assert_eq!(e.line, Some(line_of(&text, needle)), "{e}");
+        assert!(e.message.contains(message), "{e}");
+    }
 }
