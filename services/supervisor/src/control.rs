@@ -7,7 +7,7 @@ use iceoryx2::prelude::*;
 use reflex_msgs::FixedText;
 use reflex_runtime::config::SystemConfig;
 
-use crate::core::Command;
+use crate::supervision::Command;
 
 /// The request-response service of the supervisor.
 pub const CONTROL_SERVICE: &str = "system/control";

@@ -12,7 +12,7 @@ use reflex_runtime::config::{ClockMode, SystemConfig};
 use reflex_runtime::node::{Clock, Ipc, SystemContext, SystemNode};
 use reflex_runtime::{Subscriber, channel::channel_name};
 
-use crate::core::HealthReport;
+use crate::supervision::HealthReport;
 use crate::run::report_of;
 use crate::state::{SystemStateMachine, TeleopInput};
 

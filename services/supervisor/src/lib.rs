@@ -4,17 +4,17 @@
 //! policy, owns the system state (disabled / engaged / fault, latched) on
 //! `system/state`, and answers the `reflex` CLI over request-response.
 //!
-//! The decisions are a pure state machine ([`core::SupervisorCore::step`]);
+//! The decisions are a pure state machine ([`supervision::SupervisorCore::step`]);
 //! [`run`] is the process around it.
 
 pub mod control;
-pub mod core;
 pub mod ipc;
 pub mod process;
 pub mod run;
 pub mod state;
 pub mod status;
+pub mod supervision;
 
-pub use crate::core::{Command, RunOutcome};
+pub use crate::supervision::{Command, RunOutcome};
 pub use run::{RunError, RunOptions, run};
 pub use status::StatusReport;

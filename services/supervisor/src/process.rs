@@ -6,7 +6,7 @@ use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 
-use crate::core::ExitKind;
+use crate::supervision::ExitKind;
 
 /// What to run for one service.
 #[derive(Debug, Clone, PartialEq)]

@@ -12,7 +12,7 @@ use reflex_runtime::config::{ClockMode, Invocation, ServiceKind, SystemConfig};
 use reflex_runtime::node::{SystemContext, SystemNode};
 
 use crate::control::{ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive};
-use crate::core::{Action, Event, HealthReport, Reply, RunOutcome, ShutdownCause, SupervisorCore};
+use crate::supervision::{Action, Event, HealthReport, Reply, RunOutcome, ShutdownCause, SupervisorCore};
 use crate::ipc::Channels;
 use crate::process::{Children, LaunchSpec};
 

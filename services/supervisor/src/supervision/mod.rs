@@ -918,5 +918,4 @@ fn describe(name: &str, c: &Condition, bounds: &WatchdogBounds) -> String {
 }
 
 #[cfg(test)]
-#[path = "core_tests.rs"]
 mod tests;
