@@ -3,140 +3,51 @@
 
 use std::time::Instant;
 
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher as RawPublisher;
-use iceoryx2::prelude::{BackpressureStrategy, ServiceName};
-use iceoryx2::service::port_factory::{event, publish_subscribe};
-use reflex_msgs::{ChannelKind, Header, Health, SystemState, TeleopCommand};
-use reflex_runtime::config::{ClockMode, SystemConfig};
-use reflex_runtime::node::{Clock, Ipc, SystemContext, SystemNode};
-use reflex_runtime::{Subscriber, channel::channel_name};
+use reflex_msgs::{Health, SystemState, TeleopCommand};
+use reflex_runtime::clock::monotonic_ns;
+use reflex_runtime::node::SystemNode;
+use reflex_runtime::{Publisher, Stamp, Subscriber, channel::channel_name};
 
-use crate::supervision::HealthReport;
 use crate::run::report_of;
 use crate::state::{SystemStateMachine, TeleopInput};
-
-/// The run's `SystemContext` (prefix, clock, instances, iceoryx2 settings).
-pub fn context(cfg: &SystemConfig, clock: ClockMode) -> SystemContext {
-    let mut ctx = SystemContext::new(
-        cfg.prefix.clone(),
-        match clock {
-            ClockMode::Lockstep => Clock::Lockstep,
-            ClockMode::Realtime => Clock::Realtime,
-        },
-    );
-    ctx.instances = reflex_msgs::Instances {
-        master: cfg.instances.master.clone(),
-        slave: cfg.instances.slave.clone(),
-    };
-    ctx.tick_rate_hz = cfg.rate_hz;
-    ctx.iceoryx2 = Some(cfg.iceoryx2().clone());
-    ctx
-}
+use crate::supervision::HealthReport;
 
 /// `system/state` publisher. Unlike a service's publisher it never waits for a
 /// slow subscriber, whatever the clock: a stuck service must not stall the
 /// watchdog that is about to flag it.
 struct StatePublisher {
-    publisher: RawPublisher<Ipc, SystemState, ()>,
-    notifier: Notifier<Ipc>,
-    seq: u64,
+    publisher: Publisher<SystemState>,
     started: Instant,
-    _pubsub: publish_subscribe::PortFactory<Ipc, SystemState, ()>,
-    _event: event::PortFactory<Ipc>,
 }
 
 impl StatePublisher {
     fn open(node: &SystemNode) -> Result<Self, String> {
-        let channel = channel_name::<SystemState>(node, None).map_err(|e| e.to_string())?;
-        let name = ServiceName::new(&channel).map_err(|e| format!("{channel}: {e:?}"))?;
-        let qos = ChannelKind::SystemState.spec().qos;
-        // Same service settings as every other opener of this channel (runtime::channel).
-        let safe_overflow = qos.safe_overflow && node.clock() == Clock::Realtime;
-        let pubsub = node
-            .iceoryx()
-            .service_builder(&name)
-            .publish_subscribe::<SystemState>()
-            .history_size(qos.history)
-            .subscriber_max_buffer_size(qos.subscriber_buffer)
-            .enable_safe_overflow(safe_overflow)
-            .max_publishers(qos.max_publishers)
-            .max_subscribers(qos.max_subscribers)
-            .max_nodes(qos.max_nodes)
-            .open_or_create()
-            .map_err(|e| format!("{channel}: cannot open or create: {e:?}"))?;
-        let ev = node
-            .iceoryx()
-            .service_builder(&name)
-            .event()
-            .max_notifiers(qos.max_publishers)
-            .max_listeners(qos.max_subscribers)
-            .max_nodes(qos.max_nodes)
-            .open_or_create()
-            .map_err(|e| format!("{channel}: cannot open or create the event: {e:?}"))?;
-        let publisher = pubsub
-            .publisher_builder()
-            .backpressure_strategy(BackpressureStrategy::DiscardData)
-            .create()
-            .map_err(|e| format!("{channel}: cannot create the publisher: {e:?}"))?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(|e| format!("{channel}: cannot create the notifier: {e:?}"))?;
         Ok(Self {
-            publisher,
-            notifier,
-            seq: 0,
+            publisher: Publisher::never_blocking(node).map_err(|e| e.to_string())?,
             started: Instant::now(),
-            _pubsub: pubsub,
-            _event: ev,
         })
     }
 
     fn publish(&mut self, sm: &SystemStateMachine) {
         let stamp_ns = monotonic_ns();
-        let mut state = SystemState {
-            header: Header {
-                seq: self.seq,
-                // The supervisor has no control tick; its own publish count stands in.
-                tick: self.started.elapsed().as_millis() as u64,
-                stamp_ns,
-                source_stamp_ns: stamp_ns,
-            },
-            state: sm.mode() as u32,
-            deadman: sm.deadman(),
-            transition: sm.transition(),
-            ..SystemState::default()
+        let stamp = Stamp {
+            // The supervisor has no control tick; its run time in ms stands in.
+            tick: self.started.elapsed().as_millis() as u64,
+            stamp_ns,
+            source_stamp_ns: stamp_ns,
         };
-        if let Some(f) = sm.fault() {
-            state.fault_reason.set(f);
-        }
-        let sent = self
-            .publisher
-            .loan_uninit()
-            .map(|s| s.write_payload(state).send());
-        match sent {
-            Ok(Ok(_)) => {
-                self.seq += 1;
-                if let Err(e) = self.notifier.notify() {
-                    tracing::debug!(error = ?e, "system/state notify failed");
-                }
+        let published = self.publisher.publish(stamp, |state| {
+            state.state = sm.mode() as u32;
+            state.deadman = sm.deadman();
+            state.transition = sm.transition();
+            if let Some(f) = sm.fault() {
+                state.fault_reason.set(f);
             }
-            other => {
-                tracing::warn!(result = ?other.map(|r| r.map(|_| ())), "system/state publish failed")
-            }
+        });
+        if let Err(e) = published {
+            tracing::warn!(error = %e, "system/state publish failed");
         }
     }
-}
-
-fn monotonic_ns() -> u64 {
-    let mut ts = libc::timespec {
-        tv_sec: 0,
-        tv_nsec: 0,
-    };
-    // SAFETY: clock_gettime writes into `ts`, a valid timespec.
-    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
-    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// All channels of the supervisor.
@@ -148,6 +59,8 @@ pub struct Channels {
 }
 
 impl Channels {
+    /// Open the heartbeat channel of every one of `services`, the teleop
+    /// command and `system/state`.
     pub fn open(node: &SystemNode, services: &[String]) -> Result<Self, String> {
         let mut health = Vec::with_capacity(services.len());
         for s in services {
@@ -198,6 +111,7 @@ impl Channels {
         })
     }
 
+    /// Publish the system state now.
     pub fn publish_state(&mut self, sm: &SystemStateMachine) {
         self.state.publish(sm);
     }

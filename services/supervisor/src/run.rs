@@ -85,7 +85,7 @@ pub fn launch_spec(opts: &RunOptions, i: usize) -> LaunchSpec {
 /// Run the system until the duration ends, a signal, or `reflex down`. A run that
 /// ends leaves nothing of its prefix in shared memory.
 pub fn run(opts: RunOptions) -> Result<RunOutcome, RunError> {
-    let ctx = crate::ipc::context(&opts.config, opts.clock);
+    let ctx = SystemContext::from_config(&opts.config, opts.clock);
     let result = run_system(opts, &ctx);
     if !matches!(result, Err(RunError::AnotherSupervisor { .. })) {
         // Every node of the run is gone now (a CLI still connected keeps them).

@@ -232,6 +232,25 @@ impl<T: Sample> Publisher<T> {
 
     /// Publisher on an explicit channel name (must carry `T`).
     pub fn on(node: &SystemNode, channel: &str) -> Result<Self, ChannelError> {
+        Self::open(node, channel, node.clock() == Clock::Lockstep)
+    }
+
+    /// Publisher on `T`'s registry channel that never waits for a full
+    /// subscriber, whatever the clock (that reader misses the sample instead):
+    /// for the supervisor's `system/state`, whose publisher must not stall
+    /// behind the stuck service it is about to flag.
+    pub fn never_blocking(node: &SystemNode) -> Result<Self, ChannelError> {
+        let name = channel_name::<T>(node, Some(node.service()))?;
+        Self::open(node, &name, false)
+    }
+
+    /// `wait_for_readers`: lockstep delivery (wait for a full subscriber, up
+    /// to the block limit) rather than latest-wins.
+    fn open(
+        node: &SystemNode,
+        channel: &str,
+        wait_for_readers: bool,
+    ) -> Result<Self, ChannelError> {
         let (pubsub, event) = open_services::<T>(node, channel)?;
         let open_err = |what, reason: String| ChannelError::Open {
             channel: channel.to_owned(),
@@ -239,11 +258,12 @@ impl<T: Sample> Publisher<T> {
             reason,
         };
         let builder = pubsub.publisher_builder();
-        let publisher = match node.clock() {
-            Clock::Realtime => builder.backpressure_strategy(BackpressureStrategy::DiscardData),
-            Clock::Lockstep => builder
+        let publisher = if wait_for_readers {
+            builder
                 .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-                .set_backpressure_handler(lockstep_backpressure),
+                .set_backpressure_handler(lockstep_backpressure)
+        } else {
+            builder.backpressure_strategy(BackpressureStrategy::DiscardData)
         }
         .create()
         .map_err(|e| open_err("publisher", format!("{e:?}")))?;
