@@ -286,3 +286,123 @@ fn status_without_a_supervisor_exits_3() {
     assert_eq!(out.status.code(), Some(3));
     assert!(String::from_utf8_lossy(&out.stderr).contains("no supervisor"));
 }
+
+/// `text` without ANSI colour sequences (tracing colours its stderr lines).
+fn plain(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            // ESC [ parameters, up to a final byte in '@'..='~'.
+            for c in chars.by_ref() {
+                if ('@'..='~').contains(&c) && c != '[' {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+#[test]
+fn a_service_failing_before_its_first_heartbeat_ends_the_start_up_with_its_error() {
+    // The source rejects its arguments, as it would a bad configuration: a restart
+    // would only repeat that, so none is made and the timeout is not waited for.
+    let body = format!(
+        r#"[supervisor]
+startup_timeout_s = 600.0
+
+[[services]]
+name = "source"
+exe = "{src}"
+args = ["--bogus"]
+restart = {{ policy = "on-failure", max_restarts = 3, backoff_s = 0.2 }}
+
+[[services]]
+name = "transformer"
+exe = "{xf}"
+depends_on = ["source"]
+"#,
+        src = fixture("fixture-source").display(),
+        xf = fixture("fixture-transformer").display(),
+    );
+    let sys = TempSystem::new("fail-fast", "realtime", &body);
+    let mut sup = sys.up(&[]);
+    let code = sup.wait_exit(GENEROUS);
+    let log = plain(&sup.log_text());
+    assert_eq!(code, Some(4), "start-up failure exits 4: {log}");
+    let exit_line = log
+        .lines()
+        .find(|l| l.starts_with("error: start-up failed: "))
+        .unwrap_or_else(|| panic!("no start-up failure message: {log}"));
+    assert!(
+        exit_line.contains("service source")
+            && exit_line.contains("exit status 1")
+            && exit_line.contains("unknown argument `--bogus`"),
+        "the message names the service and carries its own error: {exit_line}"
+    );
+    assert!(
+        !log.contains("restarting per policy"),
+        "a start-up failure is not restarted: {log}"
+    );
+    assert!(
+        !log.lines()
+            .any(|l| l.contains("spawned") && l.contains("service=transformer")),
+        "the dependent service never started: {log}"
+    );
+}
+
+#[test]
+fn a_held_deadman_with_a_moving_command_never_engages_and_the_end_says_why() {
+    // The script alone, in realtime: deadman held, 8 mm/s commanded from the start,
+    // above the 5 mm/s engage threshold.
+    let sys = TempSystem::new(
+        "no-engage",
+        "realtime",
+        r#"[supervisor]
+startup_timeout_s = 60.0
+
+[safety]
+engage_max_linear_rate = 0.005
+engage_max_angular_rate = 0.01
+
+[[services]]
+name = "script"
+watchdog = { heartbeat_timeout_s = 3.0 }
+"#,
+    );
+    let scenario = sys.dir.join("moving.toml");
+    std::fs::write(
+        &scenario,
+        r#"duration_s = 2.0
+clock = "realtime"
+
+[command]
+source = "script"
+
+[[command.segment]]
+duration_s = 2.0
+mode = "rate"
+twist = [0.008, 0.0, 0.0, 0.0, 0.0, 0.0]
+deadman = true
+"#,
+    )
+    .expect("write scenario");
+    let scenario = scenario.to_str().expect("utf-8 temp path");
+    let mut sup = sys.up(&["--scenario", scenario]);
+    let code = sup.wait_exit(GENEROUS);
+    let log = plain(&sup.log_text());
+    assert_eq!(code, Some(0), "no fault, so a clean exit: {log}");
+    let end = log
+        .lines()
+        .find(|l| l.starts_with("note: the system never engaged: "))
+        .unwrap_or_else(|| panic!("the end of the run does not say it never engaged: {log}"));
+    assert!(
+        end.contains("linear rate 0.0080 m/s") && end.contains("engage_max_linear_rate 0.0050"),
+        "it names the commanded rate and the threshold: {end}"
+    );
+    let warnings = log.matches("not engaging: ").count();
+    assert_eq!(warnings, 1, "warned once, not per cycle: {log}");
+}

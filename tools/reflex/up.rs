@@ -21,7 +21,9 @@ Exit codes:
   1  a fault was latched during the run (even if reset later)
   2  usage or configuration error (the message names the file and key)
   3  another supervisor is already running on this system prefix
-  4  services did not all become healthy within supervisor.startup_timeout_s
+  4  start-up failed: a service ended before its first heartbeat (its error is
+     printed), or services did not all become healthy within
+     supervisor.startup_timeout_s
   5  internal error (iceoryx2 or the operating system refused something)";
 
 /// Start the system: the supervisor and every configured service.
@@ -138,8 +140,18 @@ pub fn run(args: UpArgs) -> ExitCode {
         }),
     };
     match reflex_supervisor::run(opts) {
-        Ok(RunOutcome::Clean) => ExitCode::SUCCESS,
-        Ok(outcome) => ExitCode::from(outcome as u8),
+        Ok(report) => {
+            if let Some(reason) = &report.startup_failure {
+                eprintln!("error: start-up failed: {reason}");
+            } else if let Some(why) = &report.never_engaged {
+                // A run can end cleanly without ever moving; say so rather than stay silent.
+                eprintln!("note: the system never engaged: {why}");
+            }
+            match report.outcome {
+                RunOutcome::Clean => ExitCode::SUCCESS,
+                outcome => ExitCode::from(outcome as u8),
+            }
+        }
         Err(e @ RunError::AnotherSupervisor { .. }) => {
             eprintln!("error: {e}");
             ExitCode::from(exit::ANOTHER_SUPERVISOR)

@@ -15,6 +15,6 @@ pub mod state;
 pub mod status;
 pub mod supervision;
 
-pub use crate::supervision::{Command, RunOutcome};
+pub use crate::supervision::{Command, NotEngaged, RunOutcome, RunReport};
 pub use run::{RunError, RunOptions, run};
 pub use status::StatusReport;

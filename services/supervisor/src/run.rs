@@ -12,21 +12,26 @@ use reflex_runtime::config::{ClockMode, Invocation, ServiceKind, SystemConfig};
 use reflex_runtime::node::{SystemContext, SystemNode};
 
 use crate::control::{ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive};
-use crate::supervision::{Action, Event, HealthReport, Reply, RunOutcome, ShutdownCause, SupervisorCore};
 use crate::ipc::Channels;
 use crate::process::{Children, LaunchSpec};
+use crate::supervision::{
+    Action, Event, HealthReport, Reply, RunReport, ShutdownCause, SupervisorCore,
+};
 
 /// Loop period: heartbeats, requests and reaping are looked at this often.
 const LOOP_PERIOD: Duration = Duration::from_millis(5);
 
 /// Everything one run needs.
 pub struct RunOptions {
+    /// The validated system configuration.
     pub config: SystemConfig,
     /// Which of `config.services` take part (e.g. the logger not with `--no-record`).
     pub enabled: Vec<bool>,
     /// Effective clock mode (CLI > scenario > config).
     pub clock: ClockMode,
+    /// Scenario handed to every service with `--scenario`.
     pub scenario: Option<PathBuf>,
+    /// Wall time after which the run ends by itself.
     pub duration: Option<Duration>,
     /// MCAP path handed to the logger.
     pub record: Option<PathBuf>,
@@ -38,13 +43,21 @@ pub struct RunOptions {
     pub on_ready: Option<Box<dyn FnOnce()>>,
 }
 
+/// Why a run could not be carried out.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    /// A supervisor is alive on this prefix already (exit code 3).
     #[error(
         "another supervisor{} is already running on system prefix \"{prefix}\"; stop it with `reflex down` or use another prefix",
         pid.map(|p| format!(" (pid {p})")).unwrap_or_default()
     )]
-    AnotherSupervisor { prefix: String, pid: Option<u32> },
+    AnotherSupervisor {
+        /// The system prefix.
+        prefix: String,
+        /// The other supervisor's pid, when known.
+        pid: Option<u32>,
+    },
+    /// iceoryx2 or the operating system refused something at set-up.
     #[error("{0}")]
     Setup(String),
 }
@@ -78,13 +91,14 @@ pub fn launch_spec(opts: &RunOptions, i: usize) -> LaunchSpec {
         program,
         args,
         env: Vec::new(),
-        stderr_log: None,
     }
 }
 
 /// Run the system until the duration ends, a signal, or `reflex down`. A run that
-/// ends leaves nothing of its prefix in shared memory.
-pub fn run(opts: RunOptions) -> Result<RunOutcome, RunError> {
+/// ends leaves nothing of its prefix in shared memory. The report says how it
+/// ended: the outcome (exit code), why a start-up failed, and why the system
+/// never engaged if it did not.
+pub fn run(opts: RunOptions) -> Result<RunReport, RunError> {
     let ctx = SystemContext::from_config(&opts.config, opts.clock);
     let result = run_system(opts, &ctx);
     if !matches!(result, Err(RunError::AnotherSupervisor { .. })) {
@@ -114,7 +128,7 @@ pub fn effective_watchdogs(mut cfg: SystemConfig, clock: ClockMode) -> SystemCon
     cfg
 }
 
-fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, RunError> {
+fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunReport, RunError> {
     let cfg = effective_watchdogs(opts.config.clone(), opts.clock);
     if let Some(pid) = supervisor_alive(&cfg).map_err(RunError::Setup)? {
         return Err(RunError::AnotherSupervisor {
@@ -176,8 +190,8 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, R
             events.push(Event::Heartbeat { service: k, report });
         }
         let reaped = !exits.is_empty();
-        for (pid, exit) in exits {
-            events.push(Event::Exited { pid, exit });
+        for (pid, exit, error) in exits {
+            events.push(Event::Exited { pid, exit, error });
         }
         if reaped || now >= next_scan {
             next_scan = now + scan_period;
@@ -288,8 +302,14 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunOutcome, R
     channels.publish_state(core.system());
     // Children of an earlier instance cannot outlive the run.
     children.kill_all();
-    tracing::info!(?outcome, "supervisor done");
-    Ok(outcome)
+    let report = core.report();
+    debug_assert_eq!(report.outcome, outcome);
+    tracing::info!(
+        ?outcome,
+        engaged = report.never_engaged.is_none(),
+        "supervisor done"
+    );
+    Ok(report)
 }
 
 type ActiveRequest = iceoryx2::active_request::ActiveRequest<

@@ -26,8 +26,17 @@ impl TeleopInput {
 /// Thresholds of the engage rule.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EngageLimits {
+    /// `safety.engage_max_linear_rate`, m/s.
     pub max_linear_rate: f64,
+    /// `safety.engage_max_angular_rate`, rad/s.
     pub max_angular_rate: f64,
+}
+
+impl EngageLimits {
+    /// The command is near enough to zero to engage on (no jump on engage).
+    pub fn admits(&self, t: &TeleopInput) -> bool {
+        t.linear_rate <= self.max_linear_rate && t.angular_rate <= self.max_angular_rate
+    }
 }
 
 /// Why a reset was refused.
@@ -105,9 +114,7 @@ impl SystemStateMachine {
         match self.mode {
             SystemMode::Fault => false,
             SystemMode::Disabled => {
-                let near_zero = t.linear_rate <= self.limits.max_linear_rate
-                    && t.angular_rate <= self.limits.max_angular_rate;
-                t.deadman && near_zero && self.set(SystemMode::Engaged)
+                t.deadman && self.limits.admits(&t) && self.set(SystemMode::Engaged)
             }
             SystemMode::Engaged => !t.deadman && self.set(SystemMode::Disabled),
         }

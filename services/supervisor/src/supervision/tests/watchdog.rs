@@ -1,0 +1,98 @@
+//! Watchdog trips of running services.
+
+use super::*;
+
+#[test]
+fn heartbeat_late_trips_once_and_clears_when_beats_resume() {
+    let mut b = Bench::new(vec![spec("src", &[], RestartMode::Never, None)], vec![0]);
+    b.bring_up();
+    b.advance(400 * MS);
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    let a = b.advance(200 * MS);
+    assert!(a.contains(&Action::PublishState));
+    assert_eq!(
+        b.core.system().fault(),
+        Some("service src: heartbeat late (none for more than 500ms)")
+    );
+    let r = reply(&b.step(vec![req(1, Command::Reset)]), 1);
+    assert!(
+        matches!(r, Reply::Err(ref m) if m.contains("heartbeat late")),
+        "{r:?}"
+    );
+    b.beat_all(1);
+    assert!(matches!(
+        reply(&b.step(vec![req(2, Command::Reset)]), 2),
+        Reply::Ok(_)
+    ));
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+}
+
+#[test]
+fn trigger_late_trips_when_steps_stop() {
+    let mut b = Bench::new(
+        vec![
+            spec("src", &[], RestartMode::Never, None),
+            spec("xf", &[0], RestartMode::Never, Some(50)),
+        ],
+        vec![0, 1],
+    );
+    b.bring_up();
+    for c in 1..=10 {
+        b.now += 10 * MS;
+        b.beat_all(c);
+    }
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    // Heartbeats continue but cycles stop advancing: trigger input late.
+    for _ in 0..10 {
+        b.now += 10 * MS;
+        b.beat_all(10);
+    }
+    let fault = b.core.system().fault().unwrap_or_default().to_string();
+    assert!(
+        fault.starts_with("service xf: trigger input late"),
+        "{fault}"
+    );
+}
+
+#[test]
+fn reported_fault_trips() {
+    let mut b = Bench::new(vec![spec("src", &[], RestartMode::Never, None)], vec![0]);
+    b.bring_up();
+    let pid = b.pid(0);
+    b.step(vec![Event::Heartbeat {
+        service: 0,
+        report: HealthReport {
+            pid,
+            cycles: 5,
+            misses: 2,
+            fault: Some("input not finite".into()),
+            finished: false,
+        },
+    }]);
+    assert_eq!(
+        b.core.system().fault(),
+        Some("service src reports a fault: input not finite")
+    );
+    assert_eq!(b.core.status().services[0].misses, 2);
+}
+
+#[test]
+fn node_dead_trips_only_for_the_current_process() {
+    let mut b = Bench::new(vec![spec("src", &[], RestartMode::Never, None)], vec![0]);
+    b.bring_up();
+    let pid = b.pid(0);
+    b.step(vec![Event::NodeDead {
+        service: 0,
+        pid: pid + 1000,
+    }]);
+    assert_eq!(
+        b.core.system().mode(),
+        SystemMode::Disabled,
+        "an old instance's node"
+    );
+    b.step(vec![Event::NodeDead { service: 0, pid }]);
+    assert_eq!(
+        b.core.system().fault(),
+        Some(format!("service src: node dead (pid {pid})").as_str())
+    );
+}
