@@ -2,38 +2,11 @@
 //! wrench/twist transforms, limit checks) never touch the heap: a counting
 //! allocator sees no allocation on this thread while they run.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-
 use nalgebra::{IsometryMatrix3, SVector, Vector3, Vector6};
 use reflex_kinematics::{
     ArmSpec, pose_difference, shift_wrench, transform_twist, transform_wrench,
 };
-
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator; the counter is a thread-local
-// Cell with a const initialiser, which itself never allocates.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
+use reflex_test_kit::alloc::allocations;
 
 #[test]
 fn cycle_paths_do_not_allocate() {

@@ -4,7 +4,7 @@
 use nalgebra::SVector;
 use reflex_kinematics::{ArmSpec, Chain};
 
-mod peer_chain;
+use crate::peer_chain;
 use peer_chain::k_chain;
 
 const MERLIN: &str = include_str!("../../../config/arms/merlin.toml");
