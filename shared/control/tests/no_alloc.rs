@@ -1,48 +1,15 @@
 //! solve() allocates nothing, on every path, for 6×6 and 6×7 (DESIGN §9).
-//! Its own test binary, with a counting global allocator; one #[test] so that
-//! no other test thread allocates meanwhile (the count is per thread anyway).
+//! The kit's counting allocator counts per thread, so the other tests of
+//! this binary, on threads of their own, do not disturb the count.
 
-mod common;
+use crate::common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 
 use common::*;
 use nalgebra::{SMatrix, Vector6};
 use reflex_control::{ResolvedRate, SolveError, SolvePath};
-
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
+use reflex_test_kit::alloc::allocations;
 
 /// Scaled singular values (2, …, σ_min): σ_min picks the path.
 fn jacobian<const N: usize>(seed: u64, sigma_min: f64) -> SMatrix<f64, 6, N> {

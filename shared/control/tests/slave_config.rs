@@ -1,7 +1,7 @@
 //! `[slave]` of config/control.toml and a scenario's `[control.slave]`
 //! overrides: values, units, and errors that name the file and the key.
 
-mod slave_common;
+use crate::slave_common;
 
 use reflex_control::{SlaveConfig, SlaveConfigError, SlaveOverrides};
 use slave_common::*;

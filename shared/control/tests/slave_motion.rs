@@ -3,7 +3,7 @@
 //! position/force, a pass through the θ5 = 0 wrist singularity, and a joint
 //! limit. Control-law tests: the arm follows q_cmd exactly.
 
-mod slave_common;
+use crate::slave_common;
 
 use nalgebra::{Isometry3, Vector3, Vector6};
 use reflex_control::{OperatorCommand, SolvePath, status};

@@ -2,7 +2,7 @@
 //! deadman release mid-motion, stale / invalid / faulted inputs, non-finite
 //! inputs, the engage rule.
 
-mod slave_common;
+use crate::slave_common;
 
 use nalgebra::{Quaternion, Vector3, Vector6};
 use reflex_control::{NonFiniteInput, OperatorCommand, SlaveFault, SlaveInputs, status};

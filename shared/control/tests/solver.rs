@@ -1,6 +1,6 @@
 //! Resolved-rate solver on synthetic Jacobians with known singular values.
 
-mod common;
+use crate::common;
 
 use common::*;
 use nalgebra::{Matrix3, Matrix6, SMatrix, SVector, Vector6};

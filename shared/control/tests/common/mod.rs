@@ -1,4 +1,4 @@
-//! Helpers shared by the solver test binaries (each binary uses a subset).
+//! Helpers shared by the solver tests and benchmark (each uses a subset).
 #![allow(dead_code)]
 
 use nalgebra::{Matrix6, SMatrix, SVector, Vector6};
