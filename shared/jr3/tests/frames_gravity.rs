@@ -1,6 +1,6 @@
 //! Sign convention, S → MRF → CRF transforms, payload gravity, tare.
 
-mod common;
+use crate::common;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use reflex_jr3::{

@@ -1,6 +1,6 @@
 //! The whole chain: counts from a sensor model → wrench in S, MRF, CRF.
 
-mod common;
+use crate::common;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use reflex_jr3::{Jr3Error, Jr3Sample, status};
