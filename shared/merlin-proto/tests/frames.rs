@@ -1,6 +1,6 @@
 //! Round trips of every frame type, wire sizes, and refusal of bad frames.
 
-mod common;
+use crate::common;
 
 use common::{Rng, wire_from_body};
 use reflex_merlin_proto::*;

@@ -3,7 +3,7 @@
 //! panics, every intact frame is recovered, nothing unsent is accepted,
 //! counters add up, and chunking does not change the result.
 
-mod common;
+use crate::common;
 
 use common::Rng;
 use reflex_merlin_proto::*;
