@@ -8,9 +8,6 @@
 //! (`reflex_runtime::pooled::PooledIpc`) recycles those blocks, so a
 //! steady-state publish calls the allocator not at all.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use reflex_msgs::Jr3Raw;
@@ -19,79 +16,8 @@ use reflex_runtime::harness::{
 };
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
-
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-    static BYTES_MAX: Cell<usize> = const { Cell::new(0) };
-}
-
-fn note(size: usize) {
-    // `try_with`: the allocator may run during thread teardown.
-    let _ = COUNTING.try_with(|c| {
-        if c.get() {
-            let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
-            let _ = BYTES_MAX.try_with(|m| m.set(m.get().max(size)));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; only adds thread-local counting.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note(layout.size());
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note(layout.size());
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note(new_size);
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-/// Allocations of one measured stretch.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-struct Counted {
-    /// Heap allocations on the measuring thread: must be zero.
-    allocs: u64,
-    /// Largest one, bytes (to name the culprit when there is one).
-    bytes_max: usize,
-}
-
-fn start_counting() {
-    ALLOCS.with(|a| a.set(0));
-    BYTES_MAX.with(|a| a.set(0));
-    COUNTING.with(|c| c.set(true));
-}
-
-fn stop_counting() -> Counted {
-    COUNTING.with(|c| c.set(false));
-    Counted {
-        allocs: ALLOCS.with(|a| a.get()),
-        bytes_max: BYTES_MAX.with(|a| a.get()),
-    }
-}
-
-fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "a{}-{}-{}",
-        std::process::id(),
-        tag,
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
+use reflex_test_kit::alloc::{Counted, start_counting, stop_counting};
+use reflex_test_kit::iox::unique_prefix;
 
 #[test]
 fn the_counter_sees_allocations() {

@@ -1,21 +1,11 @@
 //! Channel behaviour over real iceoryx2 shared memory, each test in its own prefix.
 
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use reflex_msgs::{Jr3Raw, Wrench};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
-
-fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "t{}-{}-{}",
-        std::process::id(),
-        tag,
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
+use reflex_test_kit::iox::unique_prefix;
 
 /// Removes the system's iceoryx2 files when dropped; declare it before the
 /// nodes so it drops after them.

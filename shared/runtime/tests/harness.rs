@@ -1,24 +1,13 @@
 //! Harness semantics in one process: system-state awareness, fault reporting
 //! in the heartbeat, lockstep stamps, and a clean stop request.
 
-use std::sync::atomic::{AtomicU32, Ordering};
-
 use reflex_msgs::{Health, SystemMode, SystemState};
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
-
-fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "h{}-{}-{}",
-        std::process::id(),
-        tag,
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
+use reflex_test_kit::iox::unique_prefix;
 
 #[derive(Default)]
 struct Watcher {
