@@ -3,7 +3,7 @@
 //! `slave/merlin/wrench` of tick k, carrying the raw stamp as its source
 //! stamp and the wrench the pure step computes.
 
-mod common;
+use crate::common;
 
 use common::{build, next_wrench, spawn_reader, unique_prefix, wait_for_heartbeat};
 

@@ -15,9 +15,7 @@ const PERIOD_NS: u64 = 1_000_000;
 const Q0_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 
 fn config(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config")
-        .join(rel)
+    reflex_test_kit::repo::config_path(rel)
 }
 
 fn reader(tare_ticks: Vec<u64>) -> (Jr3Reader, PoseSource) {

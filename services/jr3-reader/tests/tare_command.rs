@@ -6,7 +6,7 @@
 //! wrench is back to ~0 when that tare completes, `tare.samples` ticks after
 //! the command.
 
-mod common;
+use crate::common;
 
 use common::{build, next_wrench, spawn_reader, unique_prefix, wait_for_heartbeat};
 

@@ -5,7 +5,6 @@
 #![allow(dead_code)]
 
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -18,19 +17,10 @@ pub const Q0_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 
 /// A file of the repository's `config/`.
 pub fn config(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config")
-        .join(rel)
+    reflex_test_kit::repo::config_path(rel)
 }
 
-pub fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "jr{}-{tag}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
+pub use reflex_test_kit::iox::unique_prefix;
 
 /// The reader of the shipped jr3.toml and Merlin arm file, at 1 kHz.
 pub fn build() -> (Jr3Reader, PoseSource) {
