@@ -20,9 +20,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 const N: u64 = 2000;
 
 fn arm(file: &str) -> ArmSpec {
-    let path = format!("{}/../../config/arms/{file}", env!("CARGO_MANIFEST_DIR"));
-    let text = std::fs::read_to_string(&path).unwrap();
-    ArmSpec::from_toml_str(&text, &path).unwrap()
+    let (text, origin) = reflex_test_kit::repo::read(&format!("config/arms/{file}"));
+    ArmSpec::from_toml_str(&text, &origin).unwrap()
 }
 
 fn stamp(k: u64) -> Stamp {
@@ -52,7 +51,7 @@ fn publish_n<T: Sample>(node: &SystemNode, n: u64, fill: impl Fn(u64, &mut T)) {
 
 #[test]
 fn publisher_threads_are_recorded_completely() {
-    let prefix = format!("logtest{}", std::process::id());
+    let prefix = reflex_test_kit::iox::unique_prefix("log");
     let context = SystemContext::new(prefix, Clock::Lockstep);
     let dir = std::env::temp_dir().join(format!("reflex-logger-inproc-{}", std::process::id()));
     let path = dir.join("run.mcap");
