@@ -2,7 +2,6 @@
 //! with a prefix of its own: every `sim/truth` tick k gives exactly one
 //! `teleop/merlin/command` of tick k, the player's command of that tick.
 
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use reflex_msgs::{Health, SimTruth, TeleopCommand, TeleopMode};
@@ -10,6 +9,7 @@ use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_script::{CommandScript, LockstepTrigger, ScriptPlayer, ScriptService};
+use reflex_test_kit::iox::unique_prefix;
 
 const SCRIPT: &str = r#"
 [command]
@@ -28,15 +28,6 @@ mode = "pose"
 pose = { position_m = [0.8, 0.3, 0.3], euler_zyx_deg = [180.0, -60.0, 0.0] }
 "#;
 const TICKS: u64 = 400;
-
-fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "sc{}-{tag}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
 
 fn script() -> CommandScript {
     CommandScript::from_scenario_str(SCRIPT, "test.toml").unwrap()

@@ -13,9 +13,7 @@ use reflex_script::{CommandScript, ScriptPlayer};
 use reflex_sim::{PlanePlacement, SurfaceShape, WorldConfig};
 
 fn repo(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
+    reflex_test_kit::repo::path(rel)
 }
 
 const SHIPPED: [&str; 5] = [

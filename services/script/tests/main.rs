@@ -1,0 +1,15 @@
+//! The integration tests of reflex-script, one binary: every other file of
+//! tests/ is a module of it (`autotests = false`; one binary links far
+//! faster than one per file).
+
+mod lockstep;
+mod scenarios;
+mod script;
+
+#[test]
+fn every_test_file_is_a_module_of_this_binary() {
+    reflex_test_kit::suite::assert_every_file_is_a_module(
+        env!("CARGO_MANIFEST_DIR"),
+        include_str!("main.rs"),
+    );
+}
