@@ -3,7 +3,7 @@
 
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use reflex_sim::{PlanePlacement, SlaveWorld, SurfaceShape, WorldConfig, WorldError};
 

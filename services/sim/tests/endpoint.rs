@@ -3,7 +3,7 @@
 
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use common::Host;
 use reflex_merlin_proto::{EncoderScale, FaultCode, IDLE_PERIOD_MS, TargetFlags};

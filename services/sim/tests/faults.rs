@@ -1,7 +1,7 @@
 //! `[[world.faults]]`: parsing (errors name file and key) and the plan that
 //! applies each fault at tick round(at_s / period) through the servo CPU.
 
-mod common;
+use crate::common;
 
 use common::Host;
 use reflex_merlin_proto::FaultCode;

@@ -3,7 +3,7 @@
 
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use reflex_kinematics::{rotate_6, transform_wrench};

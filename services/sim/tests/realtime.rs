@@ -6,10 +6,9 @@
 // Joint-indexed checks read as the physics does.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use std::io::{Read, Write};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use common::Host;
@@ -19,17 +18,9 @@ use reflex_runtime::harness::{HarnessOptions, Runner, Service};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Subscriber, SystemContext, SystemNode};
 use reflex_sim::{SimPty, SimService, SimSetup};
+use reflex_test_kit::iox::unique_prefix;
 
 const STEPS: u64 = 300;
-
-fn unique_prefix(tag: &str) -> String {
-    static K: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "t-simrt-{tag}-{}-{}",
-        std::process::id(),
-        K.fetch_add(1, Ordering::Relaxed)
-    )
-}
 
 #[test]
 fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {

@@ -4,7 +4,7 @@
 // Joint-indexed loops read as the physics does.
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
 use reflex_kinematics::JointLimit;
 use reflex_merlin_proto::EncoderScale;

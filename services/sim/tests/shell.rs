@@ -6,13 +6,10 @@
 
 #![allow(clippy::needless_range_loop)]
 
-mod common;
+use crate::common;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use common::Host;
@@ -25,44 +22,8 @@ use reflex_runtime::harness::{
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_sim::{SimPty, SimService, SimSetup};
-
-struct Counting;
-
-thread_local! {
-    static COUNTING: Cell<bool> = const { Cell::new(false) };
-    static ALLOCS: Cell<u64> = const { Cell::new(0) };
-}
-
-fn note() {
-    // `try_with`: the allocator may run during thread teardown.
-    let _ = COUNTING.try_with(|c| {
-        if c.get() {
-            let _ = ALLOCS.try_with(|a| a.set(a.get() + 1));
-        }
-    });
-}
-
-// SAFETY: forwards to the system allocator; only adds thread-local counting.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        note();
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        note();
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use reflex_test_kit::alloc;
+use reflex_test_kit::iox::unique_prefix;
 
 /// The sim service with its own code (step, inputs_ready, idle) counted
 /// for heap allocations from step `count_from` on.
@@ -79,9 +40,9 @@ impl Counted {
 }
 
 fn counted<R>(on: bool, f: impl FnOnce() -> R) -> R {
-    COUNTING.with(|c| c.set(on));
+    alloc::set_counting(on);
     let r = f();
-    COUNTING.with(|c| c.set(false));
+    alloc::set_counting(false);
     r
 }
 
@@ -118,15 +79,6 @@ const Q0_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 const GOAL_OFFSET_DEG: [f64; 6] = [4.0, 0.0, -3.0, 0.0, 2.0, 0.0];
 /// Target ramp per link cycle (well inside the servo's 3° step limit).
 const RAMP_DEG_PER_CYCLE: f64 = 0.25;
-
-fn unique_prefix(tag: &str) -> String {
-    static K: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "t-sim-{tag}-{}-{}",
-        std::process::id(),
-        K.fetch_add(1, Ordering::Relaxed)
-    )
-}
 
 /// What the sim thread reports after its run.
 #[derive(Debug)]
@@ -276,7 +228,7 @@ fn run_link(
                 count_from: WARM_UP,
             };
             let stats = runner.run(&mut counted).unwrap();
-            let allocs = ALLOCS.with(|a| a.get());
+            let allocs = alloc::counted().allocs;
             let service = counted.inner;
             SimSummary {
                 allocs,
@@ -347,9 +299,9 @@ const WARM_UP: u64 = 200;
 #[test]
 fn streamed_targets_move_the_arm_there_and_two_runs_are_bit_identical() {
     // The counter counts (on this thread, only while on).
-    let before = ALLOCS.with(|a| a.get());
+    let before = alloc::counted().allocs;
     let v = counted(true, || Vec::<u8>::with_capacity(8));
-    assert_eq!(ALLOCS.with(|a| a.get()), before + 1, "{}", v.capacity());
+    assert_eq!(alloc::counted().allocs, before + 1, "{}", v.capacity());
     let mut link_ticks_checked = 0;
     let (a, host, summary) = run_link("move", FREE, TICKS, |t, host, _| {
         if t.header.tick % N == 0 {
