@@ -9,7 +9,7 @@
 //! k_eff = k_e k_s / (k_e + k_s), not 1 / (K_F k_e). The steady force does
 //! not depend on either. The tests print k_s.
 
-mod rig;
+use crate::rig;
 
 use nalgebra::Matrix3;
 use reflex_msgs::SlaveState;

@@ -3,7 +3,7 @@
 //! with the motion continuing; the host's bytes stopping makes the servo
 //! hold (command timeout) and the link fault within HOST_STATE_TIMEOUT_MS.
 
-mod rig;
+use crate::rig;
 
 use reflex_merlin_link::{LinkFault, LinkPhase};
 use reflex_merlin_proto::{FaultCode, HOST_STATE_TIMEOUT_MS};

@@ -4,7 +4,7 @@
 //! Merlin (servo CPU, PID loops, joint dynamics), the controller runs inside
 //! `LinkCore`; every figure is read from `sim/truth` or the link's state.
 
-mod rig;
+use crate::rig;
 
 use nalgebra::Vector3;
 use reflex_msgs::SlaveState;

@@ -2,7 +2,7 @@
 //! lockstep: handshake, streaming, scale mismatch, state timeout, servo
 //! faults, damaged bytes, and reset.
 
-mod support;
+use crate::support;
 
 use reflex_merlin_link::{LinkFault, LinkPhase};
 use reflex_merlin_proto::{EncoderScale, FaultCode, HOST_STATE_TIMEOUT_MS};

@@ -1,48 +1,16 @@
 //! `LinkCore::step` allocates nothing in steady state: streaming with the
 //! arm moving, holding on a system fault, and with damaged bytes counted.
-//! Own test binary with a counting global allocator; one #[test].
+//! Counted per thread by the kit's allocator, so other tests running beside
+//! it in this binary do not disturb the count.
 
-mod support;
+use crate::support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::hint::black_box;
 
 use reflex_control::SlaveInputs;
 use reflex_merlin_link::{LinkOutputs, LinkPhase};
+use reflex_test_kit::alloc::allocations;
 use support::*;
-
-struct Counting;
-
-thread_local! {
-    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
-}
-
-// SAFETY: forwards to the system allocator unchanged; only counts.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.alloc_zeroed(layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        unsafe { System.dealloc(ptr, layout) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
-
-fn allocations() -> usize {
-    ALLOCATIONS.with(|c| c.get())
-}
 
 /// Runs `ms` ticks like `Rig::tick`, but with fixed buffers, and counts
 /// the allocations of `LinkCore::step` alone.

@@ -5,11 +5,10 @@
 //! the `SlaveWorld`, writes the servo's bytes, then publishes `sim/truth`
 //! (with `servo_tx_bytes`), the command and the wrench of tick k.
 
-mod support;
+use crate::support;
 
 use std::io::{Read, Write};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector6;
@@ -21,6 +20,7 @@ use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_sim::SlaveOutputs;
+use reflex_test_kit::iox::unique_prefix;
 use serialport::{SerialPort, TTYPort};
 use support::*;
 
@@ -28,15 +28,6 @@ const TICKS: u64 = 1200;
 /// The command starts moving at this tick (deadman pressed from tick 0).
 const MOVE_AT: u64 = 300;
 const VZ: f64 = -0.01;
-
-fn unique_prefix(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "t-ml{}-{tag}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
 
 fn open_serial(path: &std::path::Path, baud: u32) -> std::io::Result<Box<dyn MerlinPort>> {
     Ok(Box::new(SerialMerlinPort::open(path, baud)?))

@@ -6,9 +6,7 @@ use std::path::{Path, PathBuf};
 use reflex_merlin_link::setup::{LinkArgs, LinkFiles, check_rate, load};
 
 fn repo_config(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../../config")
-        .join(rel)
+    reflex_test_kit::repo::config_path(rel)
 }
 
 fn shipped() -> LinkFiles {

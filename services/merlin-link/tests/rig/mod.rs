@@ -46,16 +46,11 @@ pub const LINK_DT: f64 = LINK_PERIOD_NS as f64 * 1e-9;
 const POSE_MAX_AGE_TICKS: u64 = 2 * LINK_EVERY;
 
 pub fn repo(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .join(rel)
+    reflex_test_kit::repo::path(rel)
 }
 
 fn read(rel: &str) -> (String, String) {
-    let path = repo(rel);
-    let text = std::fs::read_to_string(&path)
-        .unwrap_or_else(|e| panic!("cannot read {}: {e}", path.display()));
-    (text, rel.to_owned())
+    reflex_test_kit::repo::read(rel)
 }
 
 pub fn merlin() -> ArmSpec {
