@@ -1,7 +1,7 @@
 //! Bad configuration: exit code 2, a message naming the file and the key, and no
 //! shared memory left behind.
 
-mod support;
+use crate::support;
 
 use support::TempSystem;
 

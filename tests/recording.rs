@@ -4,7 +4,7 @@
 //! seq continuity), then checked independently by Python's `mcap` +
 //! `mcap-ros2-support` (tests/python/check_mcap.py) when those are installed.
 
-mod support;
+use crate::support;
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -5,7 +5,7 @@
 //! Lockstep runs; the assertions are on the physics read back from the MCAP
 //! recording (DESIGN §4, §8), never on wall-clock time.
 
-mod support;
+use crate::support;
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

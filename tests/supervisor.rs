@@ -1,6 +1,6 @@
 //! End-to-end: `reflex up` with the fixture services, driven through the CLI.
 
-mod support;
+use crate::support;
 
 use std::time::{Duration, Instant};
 

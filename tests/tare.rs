@@ -6,7 +6,7 @@
 //! services/jr3-reader/tests/tare_command.rs; this checks the CLI's
 //! protocol only.
 
-mod support;
+use crate::support;
 
 use std::path::Path;
 

@@ -37,10 +37,7 @@ pub fn fixture(name: &str) -> PathBuf {
 static COUNTER: AtomicU32 = AtomicU32::new(0);
 
 /// A unique system prefix for this test (a-z, 0-9, '-').
-pub fn unique_prefix(tag: &str) -> String {
-    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
-    format!("t-{tag}-{}-{n}", std::process::id())
-}
+pub use reflex_test_kit::iox::unique_prefix;
 
 /// A temp directory holding one system's config, removed on drop.
 pub struct TempSystem {
@@ -137,55 +134,14 @@ impl TempSystem {
 
     /// /dev/shm entries of this system's prefix.
     pub fn shm_entries(&self) -> Vec<String> {
-        shm_entries_with(&format!("iox2_{}_", self.prefix))
+        reflex_test_kit::iox::shm_entries(&self.prefix)
     }
 }
 
 impl Drop for TempSystem {
     fn drop(&mut self) {
-        remove_prefix_resources(&self.prefix);
+        reflex_test_kit::iox::remove_leftovers(&self.prefix);
         let _ = std::fs::remove_dir_all(&self.dir);
-    }
-}
-
-pub fn shm_entries_with(start: &str) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir("/dev/shm")
-        .map(|d| {
-            d.filter_map(|e| e.ok())
-                .map(|e| e.file_name().to_string_lossy().into_owned())
-                .filter(|n| n.starts_with(start))
-                .collect()
-        })
-        .unwrap_or_default();
-    v.sort();
-    v
-}
-
-/// Remove whatever iceoryx2 files of this prefix remain (after a SIGKILL).
-fn remove_prefix_resources(prefix: &str) {
-    let start = format!("iox2_{prefix}_");
-    for name in shm_entries_with(&start) {
-        let _ = std::fs::remove_file(Path::new("/dev/shm").join(name));
-    }
-    remove_matching(Path::new("/tmp/iceoryx2"), &start, 0);
-}
-
-fn remove_matching(dir: &Path, start: &str, depth: u32) {
-    let Ok(entries) = std::fs::read_dir(dir) else {
-        return;
-    };
-    for e in entries.flatten() {
-        let path = e.path();
-        let name = e.file_name().to_string_lossy().into_owned();
-        if name.starts_with(start) {
-            let _ = if path.is_dir() {
-                std::fs::remove_dir_all(&path)
-            } else {
-                std::fs::remove_file(&path)
-            };
-        } else if path.is_dir() && depth < 4 {
-            remove_matching(&path, start, depth + 1);
-        }
     }
 }
 

@@ -1,0 +1,20 @@
+//! The end-to-end tests of the reflex executable, one binary: every other
+//! file of tests/ is a module of it (`autotests = false`; one binary links
+//! far faster than one per file). Each test runs its systems under a
+//! prefix of its own, so they run in parallel safely.
+
+mod config_errors;
+mod kin_cli;
+mod recording;
+mod slave_site;
+mod supervisor;
+mod support;
+mod tare;
+
+#[test]
+fn every_test_file_is_a_module_of_this_binary() {
+    reflex_test_kit::suite::assert_every_file_is_a_module(
+        env!("CARGO_MANIFEST_DIR"),
+        include_str!("main.rs"),
+    );
+}
