@@ -50,6 +50,7 @@ impl Payload {
         }
     }
 
+    /// Mass (kg).
     pub fn mass_kg(&self) -> f64 {
         self.mass_kg
     }

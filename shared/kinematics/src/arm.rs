@@ -2,9 +2,12 @@
 //! frames and (for the FreFlex) the cable coupling matrix.
 //!
 //! The parser is pure: callers read the file and pass its text together with
-//! its path (`origin`), which every error message starts with. Values are
-//! converted to SI (m, rad) on load; `ArmSpec::length_scale` converts lengths
-//! back to the file's unit for display.
+//! its path (`origin`), or a `reflex_config::Document`. Every error is a
+//! `ConfigError` naming the file, the key path and the line. Values are
+//! converted to SI (m, rad) on load (the units are the file's own
+//! `length_unit` and `angle_unit`, so the values are read as `Finite` numbers
+//! and scaled here); `ArmSpec::length_scale` converts lengths back to the
+//! file's unit for display.
 
 use std::collections::BTreeMap;
 use std::fmt;
@@ -29,10 +32,13 @@ const MAX_COUPLING_CONDITION: f64 = 1e10;
 /// Length unit declared by `length_unit`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 pub enum LengthUnit {
+    /// `in`: 0.0254 m.
     #[serde(rename = "in")]
     Inch,
+    /// `m`.
     #[serde(rename = "m")]
     Metre,
+    /// `mm`: 0.001 m.
     #[serde(rename = "mm")]
     Millimetre,
 }
@@ -60,8 +66,10 @@ impl LengthUnit {
 /// Angle unit declared by `angle_unit`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
 pub enum AngleUnit {
+    /// `deg`: π/180 rad.
     #[serde(rename = "deg")]
     Degree,
+    /// `rad`.
     #[serde(rename = "rad")]
     Radian,
 }
@@ -87,7 +95,9 @@ impl AngleUnit {
 /// The serial chain of an arm: 6 joints (Merlin) or 7 (FreFlex).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum ArmChain {
+    /// The Merlin.
     Six(Chain<6>),
+    /// The FreFlex.
     Seven(Chain<7>),
 }
 
@@ -100,6 +110,7 @@ impl ArmChain {
         }
     }
 
+    /// The DH rows, joint 1 first.
     pub fn rows(&self) -> &[DhRow] {
         match self {
             ArmChain::Six(c) => &c.rows,
@@ -107,6 +118,7 @@ impl ArmChain {
         }
     }
 
+    /// The joint limits, joint 1 first.
     pub fn limits(&self) -> &[JointLimit] {
         match self {
             ArmChain::Six(c) => &c.limits,
@@ -114,6 +126,7 @@ impl ArmChain {
         }
     }
 
+    /// The chain if it has 6 joints.
     pub fn as_six(&self) -> Option<&Chain<6>> {
         match self {
             ArmChain::Six(c) => Some(c),
@@ -121,6 +134,7 @@ impl ArmChain {
         }
     }
 
+    /// The chain if it has 7 joints.
     pub fn as_seven(&self) -> Option<&Chain<7>> {
         match self {
             ArmChain::Six(_) => None,
@@ -207,16 +221,22 @@ impl Coupling {
 /// A loaded arm file, in SI.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ArmSpec {
+    /// The arm's `name` (e.g. `merlin`).
     pub name: String,
     /// The path the spec was loaded from (as given to the parser).
     pub origin: String,
+    /// The unit lengths are written in.
     pub length_unit: LengthUnit,
+    /// The unit angles are written in.
     pub angle_unit: AngleUnit,
     /// File length units per metre: `si_length * length_scale` is the length
     /// as the file would state it (e.g. 1/0.0254 for inches).
     pub length_scale: f64,
+    /// Joints and limits.
     pub chain: ArmChain,
+    /// The fixed frames the arm file gives.
     pub frames: FixedFrames,
+    /// The FreFlex's motor↔joint coupling, if the file has one.
     pub coupling: Option<Coupling>,
 }
 
