@@ -25,12 +25,14 @@ struct RawHeader {
 }
 
 impl ScenarioHeader {
+    /// Reads the header of the scenario file `path`.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError::read(path, &e))?;
         Self::from_toml_str(path, &text)
     }
 
+    /// The header of `text`, as if read from `path`.
     pub fn from_toml_str(path: &Path, text: &str) -> Result<Self, ConfigError> {
         let raw: RawHeader = Document::new(path, text).parse()?;
         if let Some(d) = raw.duration_s
