@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use reflex_msgs::{Jr3Command, Wrench};
 use reflex_runtime::config::{ServiceKind, SystemConfig};
 use reflex_runtime::{
-    ChannelError, Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode,
+    ChannelError, ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode,
 };
 use reflex_supervisor::control::{request, supervisor_alive};
 use reflex_supervisor::{Command, StatusReport};
@@ -142,8 +142,8 @@ fn reader_running(cfg: &SystemConfig) -> Result<(), Failure> {
 /// created by the running reader, tells which one is in use.
 fn join(cfg: &SystemConfig) -> Result<(SystemNode, Subscriber<Wrench>), Failure> {
     let other = match cfg.clock {
-        Clock::Lockstep => Clock::Realtime,
-        Clock::Realtime => Clock::Lockstep,
+        ClockMode::Lockstep => ClockMode::Realtime,
+        ClockMode::Realtime => ClockMode::Lockstep,
     };
     let mut last = None;
     for clock in [cfg.clock, other] {
@@ -151,7 +151,7 @@ fn join(cfg: &SystemConfig) -> Result<(SystemNode, Subscriber<Wrench>), Failure>
         let node = SystemNode::new(&ctx, NODE).map_err(|e| Failure(e.to_string()))?;
         match Subscriber::<Wrench>::new(&node) {
             Ok(sub) => return Ok((node, sub)),
-            Err(e @ ChannelError::Open { .. }) if e.to_string().contains("overflow") => {
+            Err(e @ ChannelError::IncompatibleOverflow { .. }) => {
                 last = Some(e);
             }
             Err(e) => return Err(e.into()),

@@ -13,7 +13,7 @@ use reflex_runtime::config::Invocation;
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
-use reflex_runtime::{Clock, Publisher, Subscriber};
+use reflex_runtime::{ClockMode, Publisher, Subscriber};
 
 use crate::player::ScriptPlayer;
 use crate::script::CommandScript;
@@ -52,8 +52,8 @@ impl ScriptService {
     ) -> Result<Self, ServiceError> {
         let node = runner.node();
         let trigger = match node.clock() {
-            Clock::Realtime => None,
-            Clock::Lockstep => Some(match trigger {
+            ClockMode::Realtime => None,
+            ClockMode::Lockstep => Some(match trigger {
                 LockstepTrigger::Truth => TriggerInput::Truth(Subscriber::new(node)?),
                 LockstepTrigger::Jr3 => TriggerInput::Jr3(Subscriber::new(node)?),
             }),

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use reflex_msgs::{Health, SimTruth, TeleopCommand, TeleopMode};
 use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_script::{CommandScript, LockstepTrigger, ScriptPlayer, ScriptService};
 
 const SCRIPT: &str = r#"
@@ -44,7 +44,7 @@ fn script() -> CommandScript {
 
 #[test]
 fn each_sim_tick_gives_the_command_of_that_tick() {
-    let ctx = SystemContext::new(unique_prefix("ls"), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix("ls"), ClockMode::Lockstep);
     {
         let thread_ctx = ctx.clone();
         let service = std::thread::spawn(move || {

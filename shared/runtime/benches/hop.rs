@@ -7,10 +7,10 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use iceoryx2::prelude::*;
 use reflex_msgs::{Sample, Wrench};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 fn hop(c: &mut Criterion) {
-    let ctx = SystemContext::new(format!("bench{}", std::process::id()), Clock::Realtime);
+    let ctx = SystemContext::new(format!("bench{}", std::process::id()), ClockMode::Realtime);
     {
         let node = SystemNode::new(&ctx, "bench").unwrap();
         let mut group = c.benchmark_group("hop_wrench");

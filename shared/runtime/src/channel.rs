@@ -23,7 +23,13 @@ use iceoryx2::prelude::{BackpressureStrategy, ServiceName};
 use iceoryx2::service::port_factory::{event, publish_subscribe};
 use reflex_msgs::{Header, Qos, Sample};
 
-use crate::node::{Clock, Ipc, SystemNode};
+mod error;
+
+pub use error::ChannelError;
+use error::{event_is_transient, pubsub_error, pubsub_is_transient};
+
+use crate::config::ClockMode;
+use crate::node::{Ipc, SystemNode};
 use crate::stop;
 
 /// Longest a lockstep publisher waits for one full subscriber before skipping it.
@@ -45,45 +51,6 @@ pub struct Stamp {
     pub source_stamp_ns: u64,
 }
 
-/// A channel operation failed. Hot-path variants carry the iceoryx2 error
-/// itself (no formatting until displayed).
-#[derive(Debug, thiserror::Error)]
-pub enum ChannelError {
-    #[error("channel name: {0}")]
-    Name(#[from] reflex_msgs::RegistryError),
-    #[error("channel `{channel}`: cannot open or create ({what}): {reason}")]
-    Open {
-        channel: String,
-        what: &'static str,
-        reason: String,
-    },
-    #[error("channel `{channel}`: loan failed: {source:?}")]
-    Loan {
-        channel: String,
-        source: iceoryx2::port::LoanError,
-    },
-    #[error("channel `{channel}`: send failed: {source:?}")]
-    Send {
-        channel: String,
-        source: iceoryx2::port::SendError,
-    },
-    #[error("channel `{channel}`: notify failed: {source:?}")]
-    Notify {
-        channel: String,
-        source: iceoryx2::port::notifier::NotifierNotifyError,
-    },
-    #[error("channel `{channel}`: receive failed: {source:?}")]
-    Receive {
-        channel: String,
-        source: iceoryx2::port::ReceiveError,
-    },
-    #[error("channel `{channel}`: wait failed: {source:?}")]
-    Wait {
-        channel: String,
-        source: iceoryx2::port::listener::ListenerWaitError,
-    },
-}
-
 /// The concrete channel name of `T` in this node's system (`service` fills
 /// `{service}` templates, e.g. the health channel).
 pub fn channel_name<T: Sample>(
@@ -94,10 +61,9 @@ pub fn channel_name<T: Sample>(
 }
 
 fn service_name(channel: &str) -> Result<ServiceName, ChannelError> {
-    ServiceName::new(channel).map_err(|e| ChannelError::Open {
+    ServiceName::new(channel).map_err(|source| ChannelError::ServiceName {
         channel: channel.to_owned(),
-        what: "service name",
-        reason: format!("{e:?}"),
+        source,
     })
 }
 
@@ -115,7 +81,7 @@ fn open_services<T: Sample>(
 ) -> Result<ServicePair<T>, ChannelError> {
     let qos: Qos = T::KIND.spec().qos;
     let name = service_name(channel)?;
-    let safe_overflow = qos.safe_overflow && node.clock() == Clock::Realtime;
+    let safe_overflow = qos.safe_overflow && node.clock() == ClockMode::Realtime;
     let mut attempt = 0;
     loop {
         attempt += 1;
@@ -132,17 +98,11 @@ fn open_services<T: Sample>(
             .open_or_create();
         let pubsub = match pubsub {
             Ok(p) => p,
-            Err(e) if attempt < 50 && is_transient(&format!("{e:?}")) => {
+            Err(e) if attempt < 50 && pubsub_is_transient(&e) => {
                 std::thread::sleep(Duration::from_millis(5));
                 continue;
             }
-            Err(e) => {
-                return Err(ChannelError::Open {
-                    channel: channel.to_owned(),
-                    what: "publish-subscribe",
-                    reason: describe_open_error(&format!("{e:?}"), T::TYPE_NAME, safe_overflow),
-                });
-            }
+            Err(e) => return Err(pubsub_error::<T>(channel, e, safe_overflow)),
         };
         let event = node
             .iceoryx()
@@ -154,40 +114,16 @@ fn open_services<T: Sample>(
             .open_or_create();
         match event {
             Ok(ev) => return Ok((pubsub, ev)),
-            Err(e) if attempt < 50 && is_transient(&format!("{e:?}")) => {
+            Err(e) if attempt < 50 && event_is_transient(&e) => {
                 std::thread::sleep(Duration::from_millis(5));
             }
-            Err(e) => {
-                return Err(ChannelError::Open {
+            Err(source) => {
+                return Err(ChannelError::Event {
                     channel: channel.to_owned(),
-                    what: "event",
-                    reason: format!("{e:?}"),
+                    source,
                 });
             }
         }
-    }
-}
-
-fn is_transient(debug: &str) -> bool {
-    debug.contains("IsBeingCreatedByAnotherInstance")
-        || debug.contains("HangsInCreation")
-        || debug.contains("AlreadyExists")
-        || debug.contains("ServiceInCorruptedState")
-}
-
-fn describe_open_error(debug: &str, type_name: &str, safe_overflow: bool) -> String {
-    if debug.contains("IncompatibleTypes") || debug.contains("IncompatiblePayload") {
-        format!(
-            "{debug}: the channel exists with a different payload type or layout than \
-             `{type_name}` (another build of reflex_msgs?)"
-        )
-    } else if debug.contains("IncompatibleOverflowBehavior") {
-        format!(
-            "{debug}: the channel exists with the other overflow setting (this process wants \
-             safe_overflow={safe_overflow}); are two clock modes mixed in one system?"
-        )
-    } else {
-        debug.to_owned()
     }
 }
 
@@ -233,24 +169,26 @@ impl<T: Sample> Publisher<T> {
     /// Publisher on an explicit channel name (must carry `T`).
     pub fn on(node: &SystemNode, channel: &str) -> Result<Self, ChannelError> {
         let (pubsub, event) = open_services::<T>(node, channel)?;
-        let open_err = |what, reason: String| ChannelError::Open {
-            channel: channel.to_owned(),
-            what,
-            reason,
-        };
         let builder = pubsub.publisher_builder();
         let publisher = match node.clock() {
-            Clock::Realtime => builder.backpressure_strategy(BackpressureStrategy::DiscardData),
-            Clock::Lockstep => builder
+            ClockMode::Realtime => builder.backpressure_strategy(BackpressureStrategy::DiscardData),
+            ClockMode::Lockstep => builder
                 .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
                 .set_backpressure_handler(lockstep_backpressure),
         }
         .create()
-        .map_err(|e| open_err("publisher", format!("{e:?}")))?;
-        let notifier = event
-            .notifier_builder()
-            .create()
-            .map_err(|e| open_err("notifier", format!("{e:?}")))?;
+        .map_err(|source| ChannelError::CreatePublisher {
+            channel: channel.to_owned(),
+            source,
+        })?;
+        let notifier =
+            event
+                .notifier_builder()
+                .create()
+                .map_err(|source| ChannelError::CreateNotifier {
+                    channel: channel.to_owned(),
+                    source,
+                })?;
         Ok(Self {
             channel: channel.to_owned(),
             publisher,
@@ -362,20 +300,22 @@ impl<T: Sample> Subscriber<T> {
     /// Subscriber on an explicit channel name (must carry `T`).
     pub fn on(node: &SystemNode, channel: &str) -> Result<Self, ChannelError> {
         let (pubsub, event) = open_services::<T>(node, channel)?;
-        let open_err = |what, reason: String| ChannelError::Open {
-            channel: channel.to_owned(),
-            what,
-            reason,
-        };
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(T::KIND.spec().qos.subscriber_buffer)
             .create()
-            .map_err(|e| open_err("subscriber", format!("{e:?}")))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| open_err("listener", format!("{e:?}")))?;
+            .map_err(|source| ChannelError::CreateSubscriber {
+                channel: channel.to_owned(),
+                source,
+            })?;
+        let listener =
+            event
+                .listener_builder()
+                .create()
+                .map_err(|source| ChannelError::CreateListener {
+                    channel: channel.to_owned(),
+                    source,
+                })?;
         Ok(Self {
             channel: channel.to_owned(),
             subscriber,
@@ -543,5 +483,37 @@ impl<T: Sample> Subscriber<T> {
 
     pub fn channel(&self) -> &str {
         &self.channel
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::node::{SystemContext, remove_system_files};
+    use reflex_msgs::Jr3Raw;
+
+    #[test]
+    fn a_channel_opened_in_the_other_clock_mode_is_an_overflow_mismatch() {
+        let prefix = format!("chmix{}", std::process::id());
+        let realtime = SystemContext::new(prefix.clone(), ClockMode::Realtime);
+        let lockstep = SystemContext::new(prefix, ClockMode::Lockstep);
+        {
+            let a = SystemNode::new(&realtime, "mix-a").unwrap();
+            let _sub = Subscriber::<Jr3Raw>::new(&a).unwrap();
+            let b = SystemNode::new(&lockstep, "mix-b").unwrap();
+            let err = Subscriber::<Jr3Raw>::new(&b).unwrap_err();
+            assert!(
+                matches!(
+                    &err,
+                    ChannelError::IncompatibleOverflow {
+                        safe_overflow: false,
+                        ..
+                    }
+                ),
+                "{err:?}"
+            );
+            assert!(err.to_string().contains("hw/jr3/raw"), "{err}");
+        }
+        remove_system_files(&realtime).unwrap();
     }
 }

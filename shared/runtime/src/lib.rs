@@ -14,5 +14,8 @@ pub mod pooled;
 pub mod stop;
 
 pub use channel::{ChannelError, Publisher, Stamp, Subscriber};
-pub use harness::{HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger};
-pub use node::{Clock, SystemContext, SystemNode};
+pub use config::ClockMode;
+pub use harness::{
+    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger, TriggerInput, TriggerSet,
+};
+pub use node::{SystemContext, SystemNode};

@@ -8,7 +8,7 @@ use iceoryx2::config::Config;
 use iceoryx2::prelude::{FileName, NodeBuilder, NodeName, SemanticString, SignalHandlingMode};
 use reflex_msgs::Instances;
 
-use crate::config::SystemConfig;
+use crate::config::{ClockMode, SystemConfig};
 
 /// The iceoryx2 service type every reflex channel uses (inter-process):
 /// `ipc::Service` with a recycling reference count, so a publish allocates
@@ -17,8 +17,9 @@ pub type Ipc = crate::pooled::PooledIpc;
 /// An iceoryx2 node of a reflex process.
 pub type IoxNode = iceoryx2::node::Node<Ipc>;
 
-/// How time advances (DESIGN §4): the config's clock mode. Realtime channels
-/// are latest-wins; lockstep channels never drop (publishers wait).
+/// Former name of [`ClockMode`], kept only while `services/supervisor` still
+/// names it; everything else uses [`ClockMode`]. Remove with its last use.
+#[doc(hidden)]
 pub use crate::config::ClockMode as Clock;
 
 /// What a process needs to join a system.
@@ -26,7 +27,10 @@ pub use crate::config::ClockMode as Clock;
 pub struct SystemContext {
     /// System prefix (`[a-z0-9-]`, no `_`, so one prefix is never the start of another's).
     pub prefix: String,
-    pub clock: Clock,
+    /// How time advances: realtime channels are latest-wins, lockstep
+    /// channels never drop (publishers wait).
+    pub clock: ClockMode,
+    /// Device instance names used in channel names.
     pub instances: Instances,
     /// Base tick rate, Hz (lockstep stamps are `tick × 1e9 / rate`).
     pub tick_rate_hz: f64,
@@ -36,7 +40,7 @@ pub struct SystemContext {
 
 impl SystemContext {
     /// A context with default instances, 1 kHz ticks and iceoryx2 defaults.
-    pub fn new(prefix: impl Into<String>, clock: Clock) -> Self {
+    pub fn new(prefix: impl Into<String>, clock: ClockMode) -> Self {
         Self {
             prefix: prefix.into(),
             clock,
@@ -48,7 +52,7 @@ impl SystemContext {
 
     /// The context of a loaded system config, with the run's clock (which
     /// may override the config's, e.g. `reflex up --lockstep`).
-    pub fn from_config(config: &SystemConfig, clock: Clock) -> Self {
+    pub fn from_config(config: &SystemConfig, clock: ClockMode) -> Self {
         Self {
             prefix: config.prefix.clone(),
             clock,
@@ -172,7 +176,8 @@ impl SystemNode {
         &self.context
     }
 
-    pub fn clock(&self) -> Clock {
+    /// The system's clock mode.
+    pub fn clock(&self) -> ClockMode {
         self.context.clock
     }
 

@@ -18,7 +18,7 @@ use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 struct Counting;
 
@@ -104,7 +104,7 @@ fn the_counter_sees_allocations() {
 
 #[test]
 fn steady_state_publish_and_receive_allocate_nothing() {
-    for clock in [Clock::Realtime, Clock::Lockstep] {
+    for clock in [ClockMode::Realtime, ClockMode::Lockstep] {
         let ctx = SystemContext::new(unique_prefix("ch"), clock);
         publish_receive_cycles(&ctx);
         remove_system_files(&ctx).unwrap();
@@ -205,7 +205,7 @@ struct Measured {
     allocs: Option<Counted>,
 }
 
-fn run_loopback(clock: Clock, steps: u64) -> Measured {
+fn run_loopback(clock: ClockMode, steps: u64) -> Measured {
     let ctx = SystemContext::new(unique_prefix("h"), clock);
     let measured = run_loopback_in(&ctx, steps);
     remove_system_files(&ctx).unwrap();
@@ -252,7 +252,7 @@ fn check_counted(s: &Measured) {
 
 #[test]
 fn steady_state_harness_cycles_allocate_nothing_lockstep() {
-    let s = run_loopback(Clock::Lockstep, 3000);
+    let s = run_loopback(ClockMode::Lockstep, 3000);
     // Every step after the first read back the previous tick.
     assert_eq!(s.received, 2999);
     check_counted(&s);
@@ -261,6 +261,6 @@ fn steady_state_harness_cycles_allocate_nothing_lockstep() {
 #[test]
 fn steady_state_harness_cycles_allocate_nothing_realtime() {
     // 300 periods at 1 kHz: also covers the absolute timer and ~30 heartbeats.
-    let s = run_loopback(Clock::Realtime, 300);
+    let s = run_loopback(ClockMode::Realtime, 300);
     check_counted(&s);
 }

@@ -5,7 +5,7 @@ use std::time::Duration;
 
 use reflex_msgs::{Jr3Raw, Wrench};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 fn unique_prefix(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
@@ -40,8 +40,8 @@ fn shm_files_of(ctx: &SystemContext) -> usize {
 
 #[test]
 fn cleanup_removes_every_file_of_a_stopped_system_only() {
-    let ctx = SystemContext::new(unique_prefix("clean"), Clock::Realtime);
-    let other = SystemContext::new(unique_prefix("other"), Clock::Realtime);
+    let ctx = SystemContext::new(unique_prefix("clean"), ClockMode::Realtime);
+    let other = SystemContext::new(unique_prefix("other"), ClockMode::Realtime);
     let _other_cleanup = Cleanup(other.clone());
     let other_node = SystemNode::new(&other, "keep").unwrap();
     let _other_pub = Publisher::<Jr3Raw>::new(&other_node).unwrap();
@@ -72,7 +72,7 @@ fn stamp(tick: u64) -> Stamp {
 
 #[test]
 fn publisher_to_subscriber_round_trip_fills_header() {
-    for clock in [Clock::Realtime, Clock::Lockstep] {
+    for clock in [ClockMode::Realtime, ClockMode::Lockstep] {
         let ctx = SystemContext::new(unique_prefix("rt"), clock);
         let _cleanup_ctx = Cleanup(ctx.clone());
         let node = SystemNode::new(&ctx, "roundtrip").unwrap();
@@ -108,9 +108,9 @@ fn publisher_to_subscriber_round_trip_fills_header() {
 
 #[test]
 fn two_prefixes_do_not_see_each_other() {
-    let a = SystemContext::new(unique_prefix("a"), Clock::Realtime);
+    let a = SystemContext::new(unique_prefix("a"), ClockMode::Realtime);
     let _cleanup_a = Cleanup(a.clone());
-    let b = SystemContext::new(unique_prefix("b"), Clock::Realtime);
+    let b = SystemContext::new(unique_prefix("b"), ClockMode::Realtime);
     let _cleanup_b = Cleanup(b.clone());
     let node_a = SystemNode::new(&a, "iso").unwrap();
     let node_b = SystemNode::new(&b, "iso").unwrap();
@@ -131,7 +131,7 @@ fn two_prefixes_do_not_see_each_other() {
 
 #[test]
 fn tick_matched_receive_skips_older_and_keeps_newer() {
-    let ctx = SystemContext::new(unique_prefix("tick"), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix("tick"), ClockMode::Lockstep);
     let _cleanup_ctx = Cleanup(ctx.clone());
     let node = SystemNode::new(&ctx, "ticks").unwrap();
     let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
@@ -150,7 +150,7 @@ fn tick_matched_receive_skips_older_and_keeps_newer() {
 
 #[test]
 fn realtime_overflow_keeps_latest_and_counts_loss() {
-    let ctx = SystemContext::new(unique_prefix("ovf"), Clock::Realtime);
+    let ctx = SystemContext::new(unique_prefix("ovf"), ClockMode::Realtime);
     let _cleanup_ctx = Cleanup(ctx.clone());
     let node = SystemNode::new(&ctx, "ovf").unwrap();
     let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
@@ -175,7 +175,7 @@ fn realtime_overflow_keeps_latest_and_counts_loss() {
 
 #[test]
 fn late_subscriber_gets_history_of_one() {
-    let ctx = SystemContext::new(unique_prefix("hist"), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix("hist"), ClockMode::Lockstep);
     let _cleanup_ctx = Cleanup(ctx.clone());
     let node = SystemNode::new(&ctx, "hist").unwrap();
     let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
@@ -187,7 +187,7 @@ fn late_subscriber_gets_history_of_one() {
 
 #[test]
 fn bad_prefix_is_a_clear_error() {
-    let ctx = SystemContext::new("Bad_Prefix", Clock::Realtime);
+    let ctx = SystemContext::new("Bad_Prefix", ClockMode::Realtime);
     let err = SystemNode::new(&ctx, "x").unwrap_err().to_string();
     assert!(err.contains("Bad_Prefix") && err.contains("a-z"), "{err}");
 }

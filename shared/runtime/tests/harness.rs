@@ -8,7 +8,7 @@ use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 fn unique_prefix(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
@@ -43,7 +43,7 @@ impl Service for Watcher {
 
 #[test]
 fn lockstep_source_sees_system_fault_and_reports_it_in_health() {
-    let ctx = SystemContext::new(unique_prefix("sys"), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix("sys"), ClockMode::Lockstep);
     {
         let mut options = HarnessOptions::new("watcher", ctx.clone(), 250.0);
         options.max_steps = Some(20);
@@ -91,7 +91,7 @@ fn lockstep_source_sees_system_fault_and_reports_it_in_health() {
 
 #[test]
 fn zero_or_negative_rate_is_refused() {
-    let ctx = SystemContext::new(unique_prefix("rate"), Clock::Realtime);
+    let ctx = SystemContext::new(unique_prefix("rate"), ClockMode::Realtime);
     let err = Runner::new(HarnessOptions::new("bad", ctx.clone(), -5.0)).unwrap_err();
     assert!(err.to_string().contains("rate_hz"), "{err}");
     remove_system_files(&ctx).unwrap();

@@ -1,6 +1,6 @@
-//! The service harness (DESIGN §4): runs a [`Service`]'s `step` in either
-//! clock mode, publishes its heartbeat, watches `system/state`, and stops
-//! cleanly on SIGINT/SIGTERM.
+//! The service harness (see `docs/runtime.md`): runs a [`Service`]'s `step`
+//! in either clock mode, publishes its heartbeat, watches `system/state`, and
+//! stops cleanly on SIGINT/SIGTERM.
 //!
 //! Guarantees:
 //! - **Realtime, periodic source**: steps on an absolute `clock_nanosleep`
@@ -20,85 +20,76 @@
 //!   tick k, only once `inputs_ready(k)` holds; `stamp_ns = k × period`,
 //!   `source_stamp_ns` copied from the trigger. Channels never drop (see
 //!   [`crate::channel`]).
-//! - Heartbeat on `system/health/<service>` at [`HEARTBEAT_HZ`] of wall time in
+//! - **Any of several inputs** ([`Trigger::Any`], both modes): steps whenever
+//!   one of them holds a sample (stamped with the first such sample's tick and
+//!   source stamp; lockstep also waits for `inputs_ready` of that tick), skips
+//!   nothing and has no deadline. Between polls realtime sleeps on the input
+//!   that delivered last for at most [`ANY_WAIT_SLICE`]; lockstep only yields.
+//!   After a stop, it steps while samples already delivered remain.
+//! - [`StepContext::now_ns`] is the step's time in both modes: CLOCK_MONOTONIC
+//!   in realtime, `tick × period` in lockstep (the step's `stamp_ns`).
+//! - Heartbeat on `system/health/<service>` at
+//!   [`HEARTBEAT_RATE_HZ`](crate::config::HEARTBEAT_RATE_HZ) of wall time in
 //!   both modes, also while waiting, plus a last one flagged
 //!   `Health::STATUS_STOPPING` on a clean stop.
 //! - `system/state` is drained while waiting and read before every step;
 //!   [`StepContext::system`] gives its latest value.
-//! - A stop request (SIGINT/SIGTERM, [`crate::stop::request`], or `max_ticks`
-//!   reached) ends the loop within one wait slice (≤ 10 ms; a lockstep
-//!   triggered service first steps the trigger samples already delivered
-//!   whose inputs are ready); then
+//! - A stop request (SIGINT/SIGTERM, [`crate::stop::request`], the predicate
+//!   of [`Runner::run_until`], or `max_steps` reached) ends the loop within
+//!   one wait slice (≤ 10 ms; a lockstep triggered service first steps the
+//!   trigger samples already delivered whose inputs are ready); then
 //!   [`Service::shutdown`] runs. Reaching `max_steps` flags the last
-//!   heartbeat `Health::STATUS_FINISHED`: the supervisor then ends the run. An `Err` from `step` ends the run with that error.
+//!   heartbeat `Health::STATUS_FINISHED`: the supervisor then ends the run.
+//!   An `Err` from `step` ends the run with that error; an `Err` from `step`
+//!   or `shutdown` is the last heartbeat's `last_fault`.
 //! - After warm-up, a cycle (wait, receive, step, publish, heartbeat) does no
 //!   heap allocation (tested with a counting allocator).
 
+mod any;
+mod heartbeat;
+mod lockstep;
+mod realtime;
+mod trigger;
+
 use std::time::Duration;
 
-use reflex_msgs::{Header, Health, ReasonText, Sample, SystemMode, SystemState};
+use reflex_msgs::{ReasonText, SystemMode, SystemState};
 
-use crate::channel::{ChannelError, Publisher, Stamp, Subscriber};
-use crate::clock::{monotonic_ns, sleep_until_ns};
-use crate::config::SystemConfig;
-use crate::node::{Clock, NodeError, SystemContext, SystemNode};
+pub use any::ANY_WAIT_SLICE;
+pub use trigger::{Trigger, TriggerInput, TriggerSet};
+
+use crate::channel::{ChannelError, Stamp, Subscriber};
+use crate::clock::monotonic_ns;
+use crate::config::{ClockMode, SystemConfig};
+use crate::node::{NodeError, SystemContext, SystemNode};
 use crate::{pinning, stop};
 
-/// Heartbeat rate on `system/health/<service>`.
-pub const HEARTBEAT_HZ: f64 = 100.0;
+use heartbeat::{Heartbeat, Report};
+
 /// Longest single wait before the loop re-checks stop and heartbeat.
 const WAIT_SLICE: Duration = Duration::from_millis(10);
 
 /// A failure that ends a service.
 #[derive(Debug, thiserror::Error)]
 pub enum ServiceError {
+    /// A channel could not be opened or used.
     #[error(transparent)]
     Channel(#[from] ChannelError),
+    /// The service's node could not be created.
     #[error(transparent)]
     Node(#[from] NodeError),
+    /// A failure described by its message.
     #[error("{0}")]
     Failed(String),
+    /// A failure of the service's own error type, kept as the source.
+    #[error(transparent)]
+    Other(Box<dyn std::error::Error + Send + Sync + 'static>),
 }
 
-/// What paces a service.
-pub enum Trigger<'a> {
-    /// A periodic source: realtime on an absolute timer; in lockstep, the clock.
-    Periodic,
-    /// Steps when this input delivers a sample.
-    Input(&'a mut dyn TriggerInput),
-}
-
-/// The part of a [`Subscriber`] the harness needs to wait on a trigger.
-pub trait TriggerInput {
-    /// Header of the next unconsumed sample, if any.
-    fn next_header(&mut self) -> Result<Option<Header>, ChannelError>;
-    /// Sleeps until notified or `timeout` passes.
-    fn wait_for(&mut self, timeout: Duration) -> Result<bool, ChannelError>;
-    /// Consumes all but the newest available sample; returns how many were dropped.
-    fn skip_to_newest(&mut self) -> Result<u64, ChannelError>;
-    /// Consumes available samples with `tick <= tick`.
-    fn consume_through(&mut self, tick: u64) -> Result<(), ChannelError>;
-}
-
-impl<T: Sample> TriggerInput for Subscriber<T> {
-    fn next_header(&mut self) -> Result<Option<Header>, ChannelError> {
-        Ok(self.peek()?.map(|s| *s.header()))
-    }
-    fn wait_for(&mut self, timeout: Duration) -> Result<bool, ChannelError> {
-        self.wait(timeout)
-    }
-    fn skip_to_newest(&mut self) -> Result<u64, ChannelError> {
-        Subscriber::skip_to_newest(self)
-    }
-    fn consume_through(&mut self, tick: u64) -> Result<(), ChannelError> {
-        while let Some(s) = self.peek()? {
-            if s.header().tick > tick {
-                break;
-            }
-            self.try_recv()?;
-        }
-        Ok(())
-    }
+/// A service whose [`Service::trigger`] changed kind between calls (the
+/// harness picks its loop by the first answer).
+fn trigger_changed() -> ServiceError {
+    ServiceError::Failed("Service::trigger changed kind during the run".into())
 }
 
 /// A service: a pure `step` plus the declarations the harness needs.
@@ -107,7 +98,7 @@ pub trait Service {
     fn init(&mut self, _node: &SystemNode) -> Result<(), ServiceError> {
         Ok(())
     }
-    /// What paces this service.
+    /// What paces this service; the same kind on every call.
     fn trigger(&mut self) -> Trigger<'_>;
     /// Lockstep: true when every input needed to step `tick` has arrived (use
     /// [`Subscriber::has_tick`]). Realtime ignores it.
@@ -117,7 +108,8 @@ pub trait Service {
     /// One cycle. Read inputs, compute, publish with `cx.stamp()`.
     fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError>;
     /// Called repeatedly while the harness waits (lockstep sources refresh
-    /// their publishers' connections here, see [`Publisher::update_connections`]).
+    /// their publishers' connections here, see
+    /// [`Publisher::update_connections`](crate::channel::Publisher::update_connections)).
     fn idle(&mut self) -> Result<(), ServiceError> {
         Ok(())
     }
@@ -125,17 +117,18 @@ pub trait Service {
     fn lost_samples(&self) -> u64 {
         0
     }
-    /// Called once after the loop ends (also after a signal).
+    /// Called once after the loop ends (also after a signal or a failed step).
     fn shutdown(&mut self) -> Result<(), ServiceError> {
         Ok(())
     }
 }
 
-/// Per-step information handed to [`Service::step`].
+/// Per-step information handed to [`Service::step`]: the step's time, tick
+/// and stamp, the clock mode, the system state, and a fault slot.
 #[derive(Debug)]
 pub struct StepContext {
     stamp: Stamp,
-    clock: Clock,
+    clock: ClockMode,
     system: Option<SystemState>,
     fault: Option<ReasonText>,
 }
@@ -145,10 +138,18 @@ impl StepContext {
     pub fn stamp(&self) -> Stamp {
         self.stamp
     }
+    /// The step's tick (base-rate ticks since start, or the trigger's tick).
     pub fn tick(&self) -> u64 {
         self.stamp.tick
     }
-    pub fn clock(&self) -> Clock {
+    /// The step's "now", ns: CLOCK_MONOTONIC in realtime (taken when the
+    /// step was woken), `tick × tick period` in lockstep. Services take their
+    /// time from here, so lockstep runs never read the wall clock.
+    pub fn now_ns(&self) -> u64 {
+        self.stamp.stamp_ns
+    }
+    /// The clock mode of the run.
+    pub fn clock(&self) -> ClockMode {
         self.clock
     }
     /// Latest `system/state`, if the supervisor has published one.
@@ -171,10 +172,12 @@ impl StepContext {
 pub struct HarnessOptions {
     /// Service name: node `reflex-<service>`, heartbeat `system/health/<service>`.
     pub service: String,
+    /// The system the service joins.
     pub context: SystemContext,
     /// Step rate of a periodic source; expected trigger rate of a triggered
     /// service (its deadline is one period).
     pub rate_hz: f64,
+    /// CPU core to pin the service's thread to.
     pub core: Option<usize>,
     /// SCHED_FIFO priority (and mlockall) to attempt; `None`: leave scheduling alone.
     pub sched_fifo_priority: Option<i32>,
@@ -185,6 +188,8 @@ pub struct HarnessOptions {
 }
 
 impl HarnessOptions {
+    /// Options for `service` at `rate_hz`: no pinning, no SCHED_FIFO, no step
+    /// limit, signal handlers installed.
     pub fn new(service: impl Into<String>, context: SystemContext, rate_hz: f64) -> Self {
         Self {
             service: service.into(),
@@ -196,15 +201,13 @@ impl HarnessOptions {
             handle_signals: true,
         }
     }
-}
 
-impl HarnessOptions {
     /// Options for service `name` of a loaded config: its rate, core, and
     /// SCHED_FIFO (priority 80) in realtime mode only; lockstep waits poll,
     /// and a FIFO poller could starve the other processes on a small machine.
     pub fn from_config(
         config: &SystemConfig,
-        clock: Clock,
+        clock: ClockMode,
         name: &str,
     ) -> Result<Self, ServiceError> {
         let service = config.service(name).ok_or_else(|| {
@@ -217,8 +220,8 @@ impl HarnessOptions {
         let mut options = Self::new(name, context, service.rate_hz);
         options.core = service.core;
         options.sched_fifo_priority = match clock {
-            Clock::Realtime => Some(80),
-            Clock::Lockstep => None,
+            ClockMode::Realtime => Some(80),
+            ClockMode::Lockstep => None,
         };
         Ok(options)
     }
@@ -227,13 +230,18 @@ impl HarnessOptions {
 /// Cycle statistics, as reported in the heartbeat.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct CycleStats {
+    /// Steps run.
     pub cycles: u64,
+    /// Deadlines missed (realtime only).
     pub deadline_misses: u64,
+    /// Longest step, ns.
     pub max_cycle_ns: u64,
+    /// Sum of all step durations, ns.
     pub total_cycle_ns: u128,
 }
 
 impl CycleStats {
+    /// Mean step duration, ns (0 before the first step).
     pub fn mean_cycle_ns(&self) -> u64 {
         if self.cycles == 0 {
             0
@@ -253,13 +261,11 @@ impl CycleStats {
 pub struct Runner {
     options: HarnessOptions,
     node: SystemNode,
-    health: Publisher<Health>,
+    heartbeat: Heartbeat,
     system: Subscriber<SystemState>,
     stats: CycleStats,
     last_fault: ReasonText,
     faulted: bool,
-    next_heartbeat_ns: u64,
-    heartbeat_period_ns: u64,
     period_ns: u64,
     tick_period_ns: u64,
     last_stamp: Stamp,
@@ -290,19 +296,17 @@ impl Runner {
             })?;
         }
         let node = SystemNode::new(&options.context, &options.service)?;
-        let health = Publisher::<Health>::new(&node)?;
+        let heartbeat = Heartbeat::new(&node)?;
         let system = Subscriber::<SystemState>::new(&node)?;
         let period_ns = (1e9 / options.rate_hz).round() as u64;
         let tick_period_ns = options.context.tick_period_ns();
         Ok(Self {
             node,
-            health,
+            heartbeat,
             system,
             stats: CycleStats::default(),
             last_fault: ReasonText::new(),
             faulted: false,
-            next_heartbeat_ns: 0,
-            heartbeat_period_ns: (1e9 / HEARTBEAT_HZ) as u64,
             period_ns,
             tick_period_ns,
             last_stamp: Stamp::default(),
@@ -310,40 +314,56 @@ impl Runner {
         })
     }
 
+    /// The service's node (build its channels on it).
     pub fn node(&self) -> &SystemNode {
         &self.node
     }
 
+    /// The options this runner was made with.
     pub fn options(&self) -> &HarnessOptions {
         &self.options
     }
 
+    /// Cycle statistics so far.
     pub fn stats(&self) -> CycleStats {
         self.stats
     }
 
     /// Runs `service` until a stop request, `max_steps`, or a step error.
     pub fn run<S: Service>(&mut self, service: &mut S) -> Result<CycleStats, ServiceError> {
+        self.run_until(service, &|| false)
+    }
+
+    /// [`Runner::run`] that also stops once `stop()` is true (checked where a
+    /// stop request is; for tests that end a run on their own condition).
+    pub fn run_until<S: Service>(
+        &mut self,
+        service: &mut S,
+        stop: &dyn Fn() -> bool,
+    ) -> Result<CycleStats, ServiceError> {
         let applied = pinning::apply(self.options.core, self.options.sched_fifo_priority);
         tracing::info!(
             service = %self.options.service,
-            clock = ?self.node.clock(),
+            clock = %self.node.clock(),
             rate_hz = self.options.rate_hz,
             pinned = applied.pinned,
             sched_fifo = applied.sched_fifo,
             "service starting"
         );
         service.init(&self.node)?;
-        let result = match self.node.clock() {
-            Clock::Realtime => self.run_realtime(service),
-            Clock::Lockstep => self.run_lockstep(service),
+        let any = matches!(service.trigger(), Trigger::Any(_));
+        let result = match (any, self.node.clock()) {
+            (true, _) => self.run_any(service, stop),
+            (false, ClockMode::Realtime) => self.run_realtime(service, stop),
+            (false, ClockMode::Lockstep) => self.run_lockstep(service, stop),
         };
         if let Err(e) = &result {
-            self.last_fault.set(&e.to_string());
-            self.faulted = true;
-            tracing::error!(service = %self.options.service, error = %e, "service failed");
+            self.note_failure(e);
         }
         let shutdown = service.shutdown();
+        if let Err(e) = &shutdown {
+            self.note_failure(e);
+        }
         // The last heartbeat says "stopping" so the supervisor can tell a clean
         // stop from a hang, and "finished" when the run reached its end (a
         // lockstep clock's last tick), which ends the whole run cleanly;
@@ -363,63 +383,53 @@ impl Runner {
         Ok(self.stats)
     }
 
+    fn note_failure(&mut self, e: &ServiceError) {
+        self.last_fault.set(&e.to_string());
+        self.faulted = true;
+        tracing::error!(service = %self.options.service, error = %e, "service failed");
+    }
+
     fn reached_max_steps(&self) -> bool {
         self.options
             .max_steps
             .is_some_and(|m| self.stats.cycles >= m)
     }
 
-    fn done(&self) -> bool {
-        stop::requested() || self.reached_max_steps()
+    fn stop_requested(stop: &dyn Fn() -> bool) -> bool {
+        stop::requested() || stop()
     }
 
-    /// `stopping`: `Some(finished)` for the last heartbeat of the run.
-    fn heartbeat(&mut self, lost: u64, stopping: Option<bool>) -> Result<(), ChannelError> {
+    fn done(&self, stop: &dyn Fn() -> bool) -> bool {
+        Self::stop_requested(stop) || self.reached_max_steps()
+    }
+
+    /// Sends a heartbeat if one is due (or, with `stopping = Some(finished)`,
+    /// the last one of the run).
+    fn heartbeat(&mut self, lost_samples: u64, stopping: Option<bool>) -> Result<(), ChannelError> {
         let now = monotonic_ns();
-        if stopping.is_none() && now < self.next_heartbeat_ns {
+        if stopping.is_none() && !self.heartbeat.due(now) {
             return Ok(());
         }
-        self.next_heartbeat_ns = now + self.heartbeat_period_ns;
         let stamp = match self.node.clock() {
-            Clock::Realtime => Stamp {
+            ClockMode::Realtime => Stamp {
                 tick: self.last_stamp.tick,
                 stamp_ns: now,
                 source_stamp_ns: now,
             },
-            Clock::Lockstep => self.last_stamp,
+            ClockMode::Lockstep => self.last_stamp,
         };
-        let stats = self.stats;
-        let fault = self.last_fault;
-        let mut status = 0;
-        if self.faulted {
-            status |= Health::STATUS_FAULT;
-        }
-        if let Some(finished) = stopping {
-            status |= Health::STATUS_STOPPING;
-            if finished {
-                status |= Health::STATUS_FINISHED;
-            }
-        }
-        if self
-            .system
-            .last()
-            .is_some_and(|s| s.mode() == SystemMode::Fault)
-        {
-            status |= Health::STATUS_SYSTEM_FAULT;
-        }
-        let service = &self.options.service;
-        self.health.publish(stamp, |h| {
-            h.pid = std::process::id();
-            h.status = status;
-            h.cycles = stats.cycles;
-            h.deadline_misses = stats.deadline_misses;
-            h.max_cycle_ns = stats.max_cycle_ns;
-            h.mean_cycle_ns = stats.mean_cycle_ns();
-            h.lost_samples = lost;
-            h.service.set(service);
-            h.last_fault = fault;
-        })?;
-        Ok(())
+        let report = Report {
+            service: &self.options.service,
+            stats: self.stats,
+            lost_samples,
+            fault: self.faulted.then_some(self.last_fault),
+            system_fault: self
+                .system
+                .last()
+                .is_some_and(|s| s.mode() == SystemMode::Fault),
+            stopping,
+        };
+        self.heartbeat.send(now, stamp, &report)
     }
 
     /// Waiting chores: keep `system/state` drained, heartbeat, let the service refresh.
@@ -429,6 +439,7 @@ impl Runner {
         service.idle()
     }
 
+    /// Steps `service` once with `stamp`; returns CLOCK_MONOTONIC at the step's end.
     fn do_step<S: Service>(&mut self, service: &mut S, stamp: Stamp) -> Result<u64, ServiceError> {
         let system = self.system.latest()?.copied();
         let mut cx = StepContext {
@@ -452,104 +463,12 @@ impl Runner {
         Ok(end)
     }
 
-    fn run_realtime<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
-        let periodic = matches!(service.trigger(), Trigger::Periodic);
-        let period = self.period_ns;
-        if periodic {
-            let start = monotonic_ns();
-            let mut deadline = start + period;
-            // Ticks count base-rate periods in both modes (a 250 Hz source on a
-            // 1 kHz system steps ticks 0, 4, 8, …); missed periods are skipped.
-            let step_ticks = self.ticks_per_step();
-            let mut index: u64 = 0;
-            while !self.done() {
-                if !sleep_until_ns(deadline) {
-                    continue; // interrupted: re-check stop, sleep again
-                }
-                let woke = monotonic_ns();
-                let late = woke.saturating_sub(deadline);
-                if late >= period {
-                    let skipped = late / period;
-                    self.stats.deadline_misses += skipped;
-                    deadline += skipped * period;
-                    index += skipped;
-                }
-                let stamp = Stamp {
-                    tick: index * step_ticks,
-                    stamp_ns: woke,
-                    source_stamp_ns: woke,
-                };
-                index += 1;
-                let end = self.do_step(service, stamp)?;
-                if end > deadline + period {
-                    self.stats.deadline_misses += 1;
-                }
-                deadline += period;
-                self.housekeeping(service)?;
-            }
-            return Ok(());
-        }
-        while !self.done() {
-            let header = {
-                let Trigger::Input(trigger) = service.trigger() else {
-                    unreachable!("trigger kind does not change")
-                };
-                match trigger.next_header()? {
-                    Some(_) => {
-                        let skipped = trigger.skip_to_newest()?;
-                        self.stats.deadline_misses += skipped;
-                        trigger.next_header()?
-                    }
-                    None => {
-                        trigger.wait_for(WAIT_SLICE)?;
-                        None
-                    }
-                }
-            };
-            if let Some(h) = header {
-                let stamp = Stamp {
-                    tick: h.tick,
-                    stamp_ns: monotonic_ns(),
-                    source_stamp_ns: h.source_stamp_ns,
-                };
-                let end = self.do_step(service, stamp)?;
-                if end > h.stamp_ns + period {
-                    self.stats.deadline_misses += 1;
-                }
-                if let Trigger::Input(trigger) = service.trigger() {
-                    trigger.consume_through(h.tick)?;
-                }
-            }
-            self.housekeeping(service)?;
-        }
-        Ok(())
-    }
-
-    /// Waits (polling with backoff, chores in between) until `inputs_ready(tick)`.
-    fn wait_ready<S: Service>(&mut self, service: &mut S, tick: u64) -> Result<bool, ServiceError> {
-        let mut polls: u32 = 0;
-        loop {
-            if service.inputs_ready(tick)? {
-                return Ok(true);
-            }
-            if stop::requested() {
-                return Ok(false);
-            }
-            polls = polls.saturating_add(1);
-            if polls < 32 {
-                std::thread::yield_now();
-            } else {
-                std::thread::sleep(Duration::from_micros(if polls < 1000 { 20 } else { 200 }));
-            }
-            self.housekeeping(service)?;
-        }
-    }
-
     /// Base ticks per step of a periodic source (base rate / service rate, ≥ 1).
     fn ticks_per_step(&self) -> u64 {
         crate::clock::ticks_per_step(self.options.context.tick_rate_hz, self.options.rate_hz)
     }
 
+    /// The stamp of a lockstep step of `tick`.
     fn lockstep_stamp(&self, tick: u64, source_stamp_ns: Option<u64>) -> Stamp {
         let stamp_ns = tick.saturating_mul(self.tick_period_ns);
         Stamp {
@@ -557,80 +476,5 @@ impl Runner {
             stamp_ns,
             source_stamp_ns: source_stamp_ns.unwrap_or(stamp_ns),
         }
-    }
-
-    fn run_lockstep<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
-        let periodic = matches!(service.trigger(), Trigger::Periodic);
-        if periodic {
-            let ticks_per_step = self.ticks_per_step();
-            let mut tick = 0u64;
-            while !self.done() {
-                if !self.wait_ready(service, tick)? {
-                    break;
-                }
-                let stamp = self.lockstep_stamp(tick, None);
-                self.do_step(service, stamp)?;
-                self.housekeeping(service)?;
-                tick += ticks_per_step;
-            }
-            return Ok(());
-        }
-        while !self.done() {
-            let header = {
-                let Trigger::Input(trigger) = service.trigger() else {
-                    unreachable!("trigger kind does not change")
-                };
-                match trigger.next_header()? {
-                    Some(h) => Some(h),
-                    None => {
-                        trigger.wait_for(WAIT_SLICE)?;
-                        None
-                    }
-                }
-            };
-            if let Some(h) = header {
-                if !self.wait_ready(service, h.tick)? {
-                    break;
-                }
-                self.step_trigger(service, &h)?;
-            }
-            self.housekeeping(service)?;
-        }
-        self.drain_lockstep(service)
-    }
-
-    /// Lockstep: steps the trigger sample `h` (its inputs are ready) and
-    /// consumes the trigger through its tick.
-    fn step_trigger<S: Service>(
-        &mut self,
-        service: &mut S,
-        h: &Header,
-    ) -> Result<(), ServiceError> {
-        let stamp = self.lockstep_stamp(h.tick, Some(h.source_stamp_ns));
-        self.do_step(service, stamp)?;
-        if let Trigger::Input(trigger) = service.trigger() {
-            trigger.consume_through(h.tick)?;
-        }
-        Ok(())
-    }
-
-    /// After a stop in lockstep: step every trigger sample already delivered
-    /// whose inputs are ready, without waiting for more, so the last ticks
-    /// of a finished run reach the recording.
-    fn drain_lockstep<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
-        while !self.reached_max_steps() {
-            let header = {
-                let Trigger::Input(trigger) = service.trigger() else {
-                    unreachable!("trigger kind does not change")
-                };
-                trigger.next_header()?
-            };
-            let Some(h) = header else { break };
-            if !service.inputs_ready(h.tick)? {
-                break;
-            }
-            self.step_trigger(service, &h)?;
-        }
-        Ok(())
     }
 }
