@@ -10,9 +10,10 @@ use reflex_msgs::{
     FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample,
     SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
 };
+use reflex_runtime::TriggerInput;
 use reflex_runtime::channel::{ChannelError, Subscriber};
 use serde::Serialize;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 /// Topics of the derived views (DESIGN §8 table).
 #[derive(Debug, Clone, Copy)]
@@ -230,12 +231,16 @@ pub enum InputError {
 
 /// A recorded channel, type-erased so the logger can hold them all in one list.
 pub trait Input {
+    /// The channel's name.
     fn channel(&self) -> &str;
     /// Records up to `max` available samples; returns how many.
     fn drain(&mut self, sink: &mut Sink, max: usize) -> Result<usize, InputError>;
-    /// Sleeps until this channel's publisher notifies, or `timeout`.
-    fn wait(&mut self, timeout: Duration) -> Result<bool, ChannelError>;
+    /// The subscriber as one of the harness's trigger inputs (the logger
+    /// steps when any channel holds a sample).
+    fn trigger_input(&mut self) -> &mut dyn TriggerInput;
+    /// Samples lost on this channel so far (seq gaps).
     fn lost_samples(&self) -> u64;
+    /// Samples received so far.
     fn received(&self) -> u64;
 }
 
@@ -282,8 +287,8 @@ where
         Ok(n)
     }
 
-    fn wait(&mut self, timeout: Duration) -> Result<bool, ChannelError> {
-        self.subscriber.wait(timeout)
+    fn trigger_input(&mut self) -> &mut dyn TriggerInput {
+        &mut self.subscriber
     }
 
     fn lost_samples(&self) -> u64 {

@@ -28,7 +28,7 @@ pub use service::{Logger, LoggerError, RecordingPlan, RecordingSummary};
 
 use reflex_kinematics::arm::ArmSpec;
 use reflex_runtime::config::{ClockMode, Invocation, SystemConfig};
-use reflex_runtime::node::{Clock, SystemContext};
+use reflex_runtime::node::SystemContext;
 use std::path::{Path, PathBuf};
 
 /// Command line of `reflex service logger`.
@@ -52,14 +52,6 @@ pub struct LoggerArgs {
     /// `system/health/<name>`).
     #[arg(long, default_value = "logger")]
     pub name: String,
-}
-
-/// The runtime clock of a config clock mode.
-pub fn clock_of(mode: ClockMode) -> Clock {
-    match mode {
-        ClockMode::Lockstep => Clock::Lockstep,
-        ClockMode::Realtime => Clock::Realtime,
-    }
 }
 
 /// Loads `<dir>/<instance>.toml` if it exists.
@@ -92,7 +84,7 @@ pub fn plan_from_args(
 ) -> Result<RecordingPlan, LoggerError> {
     let cfg = SystemConfig::load(&args.config).map_err(|e| LoggerError::Setup(e.to_string()))?;
     let clock = clock.unwrap_or(cfg.clock);
-    let context = SystemContext::from_config(&cfg, clock_of(clock));
+    let context = SystemContext::from_config(&cfg, clock);
     let path = match &args.record {
         Some(p) => p.clone(),
         None => recorder::default_path(&cfg.run_dir, unix_ns()),
@@ -171,9 +163,8 @@ fn record(plan: RecordingPlan) -> Result<RecordingSummary, LoggerError> {
     reflex_runtime::stop::install_signal_handlers()
         .map_err(|e| LoggerError::Setup(format!("cannot install SIGINT/SIGTERM handlers: {e}")))?;
     let mut logger = Logger::new(plan)?;
-    let result = logger.run_until(reflex_runtime::stop::requested);
-    // Finish the file whatever happened: what was recorded stays readable.
-    let summary = logger.finish();
-    result?;
-    summary
+    // The harness stops on SIGINT/SIGTERM and finishes the file whatever
+    // ended the run, so what was recorded stays readable.
+    logger.run_until(|| false)?;
+    logger.finish()
 }

@@ -1,6 +1,8 @@
-//! The logger process: subscribes to every registry channel, records until
-//! asked to stop, then finishes the file; heartbeats on
-//! `system/health/<name>` with the samples it saw lost (seq gaps).
+//! The logger process: subscribes to every registry channel and records,
+//! under the service harness like every other service ([`Trigger::Any`] over
+//! its inputs: a step records what every channel holds), until asked to stop;
+//! then finishes the file. The harness sends its heartbeat on
+//! `system/health/<name>`, with the samples it saw lost (seq gaps).
 
 use crate::events::{self, EventTracker};
 use crate::inputs::{Derive, Input, InputError, Sink, TypedInput, ViewTopics};
@@ -13,45 +15,61 @@ use reflex_kinematics::arm::ArmSpec;
 use reflex_msgs::registry::ChannelSpec;
 use reflex_msgs::{
     ChannelKind, FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand,
-    NameText, ReasonText, SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
+    SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
 };
-use reflex_runtime::channel::{ChannelError, Publisher, Stamp, Subscriber};
-use reflex_runtime::clock::monotonic_ns;
-use reflex_runtime::node::{Clock, NodeError, SystemContext, SystemNode};
+use reflex_runtime::channel::{ChannelError, Subscriber};
+use reflex_runtime::harness::{
+    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger, TriggerInput, TriggerSet,
+};
+use reflex_runtime::node::{NodeError, SystemContext, SystemNode};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// Heartbeat period on `system/health/<name>` (DESIGN §3: 100 Hz).
-const HEARTBEAT_PERIOD: Duration = Duration::from_millis(10);
 /// At most this many samples are taken from one channel before the next
 /// channel's turn, so a busy channel cannot starve (and, in lockstep,
 /// block) the others.
 const BATCH: usize = 64;
-/// Longest idle wait before the next pass. Short, because a subscriber only
-/// connects to a new publisher when it next receives, and iceoryx2 drops
-/// (even in lockstep) what a publisher sends to a not-yet-connected
-/// subscriber once its buffer is full.
-const IDLE_WAIT: Duration = Duration::from_micros(200);
 /// `/tf` spacing in sample time.
 pub const TF_PERIOD_NS: u64 = 10_000_000;
 
+/// Why the logger could not record.
 #[derive(Debug, thiserror::Error)]
 pub enum LoggerError {
+    /// The logger's node could not be created.
     #[error(transparent)]
     Node(#[from] NodeError),
+    /// A channel could not be opened or read.
     #[error(transparent)]
     Channel(#[from] ChannelError),
+    /// The recording could not be written.
     #[error(transparent)]
     Record(#[from] RecordError),
+    /// The `/tf` tree could not be built from the arm files.
     #[error(transparent)]
     Tf(#[from] TfError),
+    /// A message schema could not be generated.
     #[error("schema of {type_name}: {source}")]
     Schema {
+        /// The schema's type.
         type_name: &'static str,
+        /// Why it failed.
         source: crate::msgdef::MsgDefError,
     },
+    /// The harness failed (other than by a channel or node).
+    #[error(transparent)]
+    Harness(ServiceError),
+    /// The recording could not be finished (the reason was reported when
+    /// the harness shut the logger down).
+    #[error("recording {path}: could not be finished: {reason}")]
+    Finish {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// Bad arguments or files, described by the message.
     #[error("{0}")]
     Setup(String),
 }
@@ -65,22 +83,55 @@ impl From<InputError> for LoggerError {
     }
 }
 
+impl From<ServiceError> for LoggerError {
+    /// The logger's own errors come back out of the harness as they went in.
+    fn from(e: ServiceError) -> Self {
+        match e {
+            ServiceError::Channel(c) => LoggerError::Channel(c),
+            ServiceError::Node(n) => LoggerError::Node(n),
+            ServiceError::Other(other) => match other.downcast::<LoggerError>() {
+                Ok(e) => *e,
+                Err(other) => LoggerError::Harness(ServiceError::Other(other)),
+            },
+            e => LoggerError::Harness(e),
+        }
+    }
+}
+
+impl From<LoggerError> for ServiceError {
+    fn from(e: LoggerError) -> Self {
+        match e {
+            LoggerError::Channel(c) => ServiceError::Channel(c),
+            LoggerError::Node(n) => ServiceError::Node(n),
+            LoggerError::Harness(h) => h,
+            e => ServiceError::Other(Box::new(e)),
+        }
+    }
+}
+
 /// What to record and where.
 pub struct RecordingPlan {
+    /// The system to record.
     pub context: SystemContext,
     /// This logger's service name (node `reflex-<name>`, heartbeat channel).
     pub name: String,
     /// Services whose `system/health/<service>` channels are recorded.
     pub services: Vec<String>,
+    /// The slave's arm file, for its `/tf` frames.
     pub slave_arm: Option<ArmSpec>,
+    /// The master's arm file, for its `/tf` frames.
     pub master_arm: Option<ArmSpec>,
+    /// The MCAP file to write.
     pub path: PathBuf,
+    /// Longest a message waits in memory before its chunk is written.
     pub chunk_period: Duration,
     /// Written into the file's `reflex` metadata record.
     pub metadata: BTreeMap<String, String>,
 }
 
 impl RecordingPlan {
+    /// A plan recording every channel of `context` into `path`, no health
+    /// channels, no arms, default chunk period, no metadata.
     pub fn new(context: SystemContext, name: &str, path: PathBuf) -> RecordingPlan {
         RecordingPlan {
             context,
@@ -98,24 +149,37 @@ impl RecordingPlan {
 /// Per-topic message counts of a finished recording.
 #[derive(Debug, Clone, Default)]
 pub struct RecordingSummary {
+    /// The file.
     pub path: PathBuf,
+    /// Messages per topic.
     pub messages: BTreeMap<String, u64>,
+    /// Samples lost on all inputs (seq gaps).
     pub lost_samples: u64,
 }
 
+/// The logger: its harness [`Runner`] and the recording it steps.
 pub struct Logger {
-    node: SystemNode,
-    health: Publisher<Health>,
-    inputs: Vec<Box<dyn Input>>,
+    runner: Runner,
+    recording: Recording,
+}
+
+/// Every recorded channel, as the harness's trigger set.
+struct Inputs(Vec<Box<dyn Input>>);
+
+impl TriggerSet for Inputs {
+    fn get(&mut self, index: usize) -> Option<&mut dyn TriggerInput> {
+        self.0.get_mut(index).map(|i| i.trigger_input())
+    }
+}
+
+/// The logger as a harness service: inputs, the file and its views.
+struct Recording {
+    inputs: Inputs,
     sink: Sink,
-    /// Input that delivered last: the idle wait sleeps on its listener, since
-    /// the channels of one tick arrive together.
-    pacer: Option<usize>,
-    next_heartbeat: Instant,
-    passes: u64,
-    max_pass_ns: u64,
-    total_pass_ns: u128,
-    fault: ReasonText,
+    /// Set once the file is finished.
+    summary: Option<RecordingSummary>,
+    /// Why finishing the file failed, if it did.
+    finish_failed: Option<String>,
 }
 
 fn schema<T: Recordable>() -> Result<String, LoggerError>
@@ -165,9 +229,61 @@ where
 }
 
 impl Logger {
-    /// Creates the node, the file (header, schemas, channels) and every subscriber.
+    /// Creates the harness (node, heartbeat), the file (header, schemas,
+    /// channels) and every subscriber. Installs no signal handlers: [`crate::run`]
+    /// does, tests do not.
     pub fn new(plan: RecordingPlan) -> Result<Logger, LoggerError> {
-        let node = SystemNode::new(&plan.context, &plan.name)?;
+        // A Trigger::Any service has no deadline: the rate only names the
+        // pace its samples come at (the system's base rate).
+        let rate_hz = plan.context.tick_rate_hz;
+        let mut options = HarnessOptions::new(plan.name.clone(), plan.context.clone(), rate_hz);
+        options.handle_signals = false;
+        let runner = Runner::new(options)?;
+        let recording = Recording::new(runner.node(), plan)?;
+        Ok(Logger { runner, recording })
+    }
+
+    /// The file being written.
+    pub fn path(&self) -> &Path {
+        self.recording.sink.recorder.path()
+    }
+
+    /// Samples lost on all inputs so far (seq gaps).
+    pub fn lost_samples(&self) -> u64 {
+        self.recording.lost_samples()
+    }
+
+    /// Records under the harness until a stop request (SIGINT/SIGTERM) or
+    /// `stop()`, then records what was already delivered, finishes the file
+    /// and sends the last heartbeat (flagged stopping).
+    pub fn run_until(&mut self, stop: impl Fn() -> bool) -> Result<(), LoggerError> {
+        self.runner.run_until(&mut self.recording, &stop)?;
+        Ok(())
+    }
+
+    /// The summary of the finished file (finishing it now if
+    /// [`Logger::run_until`] never ran).
+    pub fn finish(mut self) -> Result<RecordingSummary, LoggerError> {
+        self.recording.finish_file()?;
+        if let Some(reason) = self.recording.finish_failed.take() {
+            return Err(LoggerError::Finish {
+                path: self.path().to_path_buf(),
+                reason,
+            });
+        }
+        let summary = self.recording.summary.take().unwrap_or_default();
+        tracing::info!(
+            path = %summary.path.display(),
+            lost_samples = summary.lost_samples,
+            "recording finished"
+        );
+        Ok(summary)
+    }
+}
+
+impl Recording {
+    /// Creates the file (header, schemas, channels) and every subscriber on `node`.
+    fn new(node: &SystemNode, plan: RecordingPlan) -> Result<Recording, LoggerError> {
         let mut recorder = Recorder::create(&plan.path, plan.chunk_period)?;
         if !plan.metadata.is_empty() {
             recorder.write_metadata("reflex", &plan.metadata)?;
@@ -179,20 +295,20 @@ impl Logger {
             let r = &mut recorder;
             let i = &mut inputs;
             match kind {
-                ChannelKind::FreflexIo => add_input::<FreflexIo>(&node, r, i, None, 0)?,
-                ChannelKind::MotorCommand => add_input::<MotorCommand>(&node, r, i, None, 0)?,
-                ChannelKind::Jr3Raw => add_input::<Jr3Raw>(&node, r, i, None, 0)?,
-                ChannelKind::MasterState => add_input::<MasterState>(&node, r, i, None, 0)?,
-                ChannelKind::MasterTorque => add_input::<MasterTorque>(&node, r, i, None, 0)?,
-                ChannelKind::TeleopCommand => add_input::<TeleopCommand>(&node, r, i, None, 0)?,
-                ChannelKind::SlaveWrench => add_input::<Wrench>(&node, r, i, None, 0)?,
-                ChannelKind::SlaveState => add_input::<SlaveState>(&node, r, i, None, 0)?,
-                ChannelKind::SystemState => add_input::<SystemState>(&node, r, i, None, 0)?,
-                ChannelKind::SimTruth => add_input::<SimTruth>(&node, r, i, None, 0)?,
-                ChannelKind::Jr3Command => add_input::<Jr3Command>(&node, r, i, None, 0)?,
+                ChannelKind::FreflexIo => add_input::<FreflexIo>(node, r, i, None, 0)?,
+                ChannelKind::MotorCommand => add_input::<MotorCommand>(node, r, i, None, 0)?,
+                ChannelKind::Jr3Raw => add_input::<Jr3Raw>(node, r, i, None, 0)?,
+                ChannelKind::MasterState => add_input::<MasterState>(node, r, i, None, 0)?,
+                ChannelKind::MasterTorque => add_input::<MasterTorque>(node, r, i, None, 0)?,
+                ChannelKind::TeleopCommand => add_input::<TeleopCommand>(node, r, i, None, 0)?,
+                ChannelKind::SlaveWrench => add_input::<Wrench>(node, r, i, None, 0)?,
+                ChannelKind::SlaveState => add_input::<SlaveState>(node, r, i, None, 0)?,
+                ChannelKind::SystemState => add_input::<SystemState>(node, r, i, None, 0)?,
+                ChannelKind::SimTruth => add_input::<SimTruth>(node, r, i, None, 0)?,
+                ChannelKind::Jr3Command => add_input::<Jr3Command>(node, r, i, None, 0)?,
                 ChannelKind::Health => {
                     for (index, service) in plan.services.iter().enumerate() {
-                        add_input::<Health>(&node, r, i, Some(service), index)?;
+                        add_input::<Health>(node, r, i, Some(service), index)?;
                     }
                 }
             }
@@ -206,16 +322,13 @@ impl Logger {
         // Channel and schema records go out at once, so even a logger killed
         // before its first sample leaves a file that lists every topic.
         recorder.flush()?;
-        let health = Publisher::<Health>::new(&node)?;
         tracing::info!(
             path = %plan.path.display(),
             channels = inputs.len(),
             "recording"
         );
-        Ok(Logger {
-            node,
-            health,
-            inputs,
+        Ok(Recording {
+            inputs: Inputs(inputs),
             sink: Sink {
                 recorder,
                 topics,
@@ -226,146 +339,74 @@ impl Logger {
                 log_time: 0,
                 now: Instant::now(),
             },
-            pacer: None,
-            next_heartbeat: Instant::now(),
-            passes: 0,
-            max_pass_ns: 0,
-            total_pass_ns: 0,
-            fault: ReasonText::new(),
+            summary: None,
+            finish_failed: None,
         })
     }
 
-    pub fn path(&self) -> &Path {
-        self.sink.recorder.path()
+    fn lost_samples(&self) -> u64 {
+        self.inputs.0.iter().map(|i| i.lost_samples()).sum()
     }
 
-    /// Samples lost on all inputs so far (seq gaps).
-    pub fn lost_samples(&self) -> u64 {
-        self.inputs.iter().map(|i| i.lost_samples()).sum()
+    /// One pass over every input (at most [`BATCH`] samples each), then the
+    /// chunk is written if due.
+    fn record_pass(&mut self) -> Result<(), LoggerError> {
+        self.sink.now = Instant::now();
+        for input in &mut self.inputs.0 {
+            input.drain(&mut self.sink, BATCH)?;
+        }
+        self.sink.recorder.flush_if_due(Instant::now())?;
+        Ok(())
     }
 
-    /// One pass over every input; returns the samples recorded.
-    pub fn poll(&mut self) -> Result<usize, LoggerError> {
-        let start = Instant::now();
-        self.sink.now = start;
-        let mut total = 0;
-        for (i, input) in self.inputs.iter_mut().enumerate() {
-            let n = input.drain(&mut self.sink, BATCH)?;
-            if n > 0 {
-                self.pacer = Some(i);
-                total += n;
-            }
-        }
-        let now = Instant::now();
-        self.sink.recorder.flush_if_due(now)?;
-        if total > 0 {
-            let ns = now.duration_since(start).as_nanos() as u64;
-            self.passes += 1;
-            self.max_pass_ns = self.max_pass_ns.max(ns);
-            self.total_pass_ns += ns as u128;
-        }
-        if now >= self.next_heartbeat {
-            self.heartbeat(false)?;
-            self.next_heartbeat = now + HEARTBEAT_PERIOD;
-        }
-        Ok(total)
-    }
-
-    /// Sleeps until a sample is likely there (the last active channel
-    /// notifies) or the next heartbeat/flush is due, at most [`IDLE_WAIT`].
-    ///
-    /// In lockstep the logger never sleeps, it only yields: a publisher that
-    /// appears mid-run (a service starting) sends its first ticks within
-    /// microseconds, and iceoryx2 drops what exceeds the buffer of a
-    /// subscriber that has not yet connected (it connects on its next
-    /// receive). Lockstep runs are batch runs, so the spent CPU only slows
-    /// them; realtime keeps the short sleep.
-    pub fn wait(&mut self) -> Result<(), LoggerError> {
-        if self.node.clock() == Clock::Lockstep {
-            std::thread::yield_now();
+    /// Writes the summary and index once; later calls do nothing.
+    fn finish_file(&mut self) -> Result<(), LoggerError> {
+        if self.summary.is_some() {
             return Ok(());
         }
-        let now = Instant::now();
-        let mut timeout = IDLE_WAIT.min(self.next_heartbeat.saturating_duration_since(now));
-        if let Some(t) = self.sink.recorder.time_to_flush(now) {
-            timeout = timeout.min(t);
-        }
-        match self.pacer.and_then(|i| self.inputs.get_mut(i)) {
-            Some(input) => {
-                input.wait(timeout)?;
-            }
-            None => std::thread::sleep(timeout),
-        }
-        Ok(())
-    }
-
-    /// Records until `stop()` is true, then drains what is left.
-    pub fn run_until(&mut self, stop: impl Fn() -> bool) -> Result<(), LoggerError> {
-        while !stop() {
-            if self.poll()? == 0 {
-                self.wait()?;
-            }
-        }
-        // Samples published before the stop request are still recorded.
-        while self.poll()? > 0 {}
-        Ok(())
-    }
-
-    fn heartbeat(&mut self, stopping: bool) -> Result<(), LoggerError> {
-        let lost = self.lost_samples();
-        let (passes, max, total) = (self.passes, self.max_pass_ns, self.total_pass_ns);
-        let mean = if passes == 0 {
-            0
-        } else {
-            (total / passes as u128) as u64
-        };
-        let fault = self.fault;
-        let stamp = Stamp {
-            tick: passes,
-            stamp_ns: monotonic_ns(),
-            source_stamp_ns: 0,
-        };
-        self.health.publish(stamp, |h| {
-            h.pid = std::process::id();
-            h.status = if stopping { Health::STATUS_STOPPING } else { 0 }
-                | if fault.is_empty() {
-                    0
-                } else {
-                    Health::STATUS_FAULT
-                };
-            h.cycles = passes;
-            h.max_cycle_ns = max;
-            h.mean_cycle_ns = mean;
-            h.lost_samples = lost;
-            h.service = NameText::from_str_truncating(self.node.service());
-            h.last_fault = fault;
-        })?;
-        Ok(())
-    }
-
-    /// Writes the summary and index, sends a last "stopping" heartbeat.
-    pub fn finish(mut self) -> Result<RecordingSummary, LoggerError> {
-        let lost = self.lost_samples();
-        let summary = RecordingSummary {
-            path: self.path().to_path_buf(),
+        self.summary = Some(RecordingSummary {
+            path: self.sink.recorder.path().to_path_buf(),
             messages: self
                 .sink
                 .recorder
                 .counts()
                 .map(|(t, n)| (t.to_string(), n))
                 .collect(),
-            lost_samples: lost,
-        };
-        let result = self.sink.recorder.finish();
-        if let Err(e) = &result {
-            self.fault.set(&e.to_string());
+            lost_samples: self.lost_samples(),
+        });
+        if let Err(e) = self.sink.recorder.finish() {
+            self.finish_failed = Some(e.to_string());
+            return Err(e.into());
         }
-        // The supervisor tells a clean stop from a hang by this flag; failing
-        // to send it changes nothing for the file.
-        let _ = self.heartbeat(true);
-        result?;
-        tracing::info!(path = %summary.path.display(), lost_samples = lost, "recording finished");
-        Ok(summary)
+        Ok(())
+    }
+}
+
+impl Service for Recording {
+    fn trigger(&mut self) -> Trigger<'_> {
+        Trigger::Any(&mut self.inputs)
+    }
+
+    fn step(&mut self, _cx: &mut StepContext) -> Result<(), ServiceError> {
+        Ok(self.record_pass()?)
+    }
+
+    /// Chunks are written on time also while no sample arrives.
+    fn idle(&mut self) -> Result<(), ServiceError> {
+        self.sink
+            .recorder
+            .flush_if_due(Instant::now())
+            .map_err(LoggerError::from)?;
+        Ok(())
+    }
+
+    fn lost_samples(&self) -> u64 {
+        Recording::lost_samples(self)
+    }
+
+    /// Finishes the file whatever ended the run: what was recorded stays readable.
+    fn shutdown(&mut self) -> Result<(), ServiceError> {
+        Ok(self.finish_file()?)
     }
 }
 

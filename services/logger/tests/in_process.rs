@@ -11,8 +11,9 @@ use reflex_msgs::{
     FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample,
     SimTruth, SlaveState, SystemMode, SystemState, TeleopCommand, Wrench,
 };
+use reflex_runtime::ClockMode;
 use reflex_runtime::channel::{Publisher, Stamp};
-use reflex_runtime::node::{Clock, SystemContext, SystemNode};
+use reflex_runtime::node::{SystemContext, SystemNode};
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -53,7 +54,7 @@ fn publish_n<T: Sample>(node: &SystemNode, n: u64, fill: impl Fn(u64, &mut T)) {
 #[test]
 fn publisher_threads_are_recorded_completely() {
     let prefix = format!("logtest{}", std::process::id());
-    let context = SystemContext::new(prefix, Clock::Lockstep);
+    let context = SystemContext::new(prefix, ClockMode::Lockstep);
     let dir = std::env::temp_dir().join(format!("reflex-logger-inproc-{}", std::process::id()));
     let path = dir.join("run.mcap");
     let mut plan = RecordingPlan::new(context.clone(), "logger", path.clone());
