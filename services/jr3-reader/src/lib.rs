@@ -6,8 +6,8 @@
 //! - [`reader`]: the pure per-sample step ([`Jr3Reader::step`]): tare on
 //!   command (`slave/<slave>/jr3_command`, [`Jr3Reader::command`]) or at
 //!   configured ticks, sample age → stale, fault verdict;
-//! - [`pose`]: where ᶜT_M comes from (slave state, else FK of sim truth,
-//!   else the initial pose);
+//! - [`pose`]: where ᶜT_M comes from (`slave/<slave>/state`, else the
+//!   initial pose; never `sim/*`);
 //! - [`service`]: the harness shell and the entry point [`run`].
 
 pub mod pose;

@@ -2,23 +2,24 @@
 //! the direction of the payload's weight.
 //!
 //! In order of preference:
-//! 1. `slave/<slave>/state` (merlin-link's measured MRF pose), latest value,
-//!    if it is at most [`PoseSource::max_age_ticks`] older than the raw sample
-//!    and finite (a non-unit quaternion falls back to the FK of its `q`);
-//! 2. FK of the true joint angles on `sim/truth`, under the same age bound
-//!    (sim runs without merlin-link);
-//! 3. FK of the initial joint angles (the scenario's
-//!    `world.merlin.initial_q_deg`), e.g. while taring at start-up before
-//!    any state arrived.
+//! 1. `slave/<slave>/state` (merlin-link's measured MRF pose in CRF), latest
+//!    value, if it is at most [`PoseSource::max_age_ticks`] older than the raw
+//!    sample and finite (a non-unit quaternion falls back to the FK of its `q`);
+//! 2. FK of the initial joint angles (the scenario's
+//!    `world.merlin.initial_q_deg`): before the first state arrives (taring
+//!    at start-up) or while the link is silent.
+//!
+//! Never `sim/*`: a device service runs the same on real hardware, where the
+//! simulator does not exist.
 //!
 //! The arm moves little in the few ticks between a state and the sample
-//! (in lockstep the state of the previous servo step is used, since
+//! (in lockstep the state of an earlier link step is used, since
 //! merlin-link itself waits for this tick's wrench), so the error is
 //! second order in the tool's angular rate × lag.
 
 use nalgebra::{Isometry3, IsometryMatrix3, Quaternion, SVector, Translation3, UnitQuaternion};
 use reflex_kinematics::{ArmSpec, PreparedChain};
-use reflex_msgs::{Pose, SimTruth, SlaveState};
+use reflex_msgs::{Pose, SlaveState};
 
 /// The start pose the sim uses when a scenario gives none (deg; the sim's
 /// `DEFAULT_INITIAL_Q_DEG`, away from θ5 = 0 and inside every limit).
@@ -27,8 +28,9 @@ pub const DEFAULT_INITIAL_Q_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 /// Which input gave the pose of a step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PoseOrigin {
+    /// A fresh `slave/<slave>/state`.
     SlaveState,
-    SimTruth,
+    /// The initial pose (no fresh state).
     Initial,
 }
 
@@ -48,7 +50,7 @@ pub struct PoseSource {
     mrf_in_wrist: IsometryMatrix3<f64>,
     crf_from_0: Isometry3<f64>,
     initial: Isometry3<f64>,
-    /// A state or truth older than this many ticks (vs the raw sample) is not used.
+    /// A state older than this many ticks (vs the raw sample) is not used.
     pub max_age_ticks: u64,
 }
 
@@ -118,13 +120,8 @@ impl PoseSource {
         sample_tick.saturating_sub(input_tick) <= self.max_age_ticks
     }
 
-    /// ᶜT_M for a raw sample of `tick`, given the latest state and truth.
-    pub fn select(
-        &self,
-        tick: u64,
-        state: Option<&SlaveState>,
-        truth: Option<&SimTruth>,
-    ) -> (Isometry3<f64>, PoseOrigin) {
+    /// ᶜT_M for a raw sample of `tick`, given the latest slave state.
+    pub fn select(&self, tick: u64, state: Option<&SlaveState>) -> (Isometry3<f64>, PoseOrigin) {
         if let Some(s) = state.filter(|s| self.fresh(s.header.tick, tick)) {
             if let Some(p) = pose_is_usable(&s.mrf_pose) {
                 return (p, PoseOrigin::SlaveState);
@@ -132,11 +129,6 @@ impl PoseSource {
             if s.q.iter().all(|v| v.is_finite()) {
                 return (self.fk(&s.q), PoseOrigin::SlaveState);
             }
-        }
-        if let Some(t) = truth.filter(|t| self.fresh(t.header.tick, tick))
-            && t.merlin_q.iter().all(|v| v.is_finite())
-        {
-            return (self.fk(&t.merlin_q), PoseOrigin::SimTruth);
         }
         (self.initial, PoseOrigin::Initial)
     }

@@ -1,6 +1,9 @@
 //! The process shell: [`Jr3Reader`] under the harness. Triggered by the
-//! sensor (the sim's `hw/jr3/raw`), reads `slave/<slave>/state` and
-//! `sim/truth` as latest values for ᶜT_M, obeys `slave/<slave>/jr3_command`
+//! sensor (the sim's `hw/jr3/raw`), reads `slave/<slave>/state` as a latest
+//! value for ᶜT_M (never as an input of the tick: merlin-link, stepping at a
+//! divided rate, itself waits for this reader's wrench in lockstep; a device
+//! service never reads `sim/*`, which real hardware lacks), obeys
+//! `slave/<slave>/jr3_command`
 //! (`reflex tare`: a tare starts at the tick the command is seen), publishes
 //! `slave/<slave>/wrench` with `tick` and `source_stamp_ns` of the raw
 //! sample, and reports a fault
@@ -12,19 +15,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow};
 use reflex_jr3::{Jr3Config, Jr3Frames, Jr3Pipeline};
 use reflex_kinematics::ArmSpec;
-use reflex_msgs::{Jr3Command, SimTruth, SlaveState, Wrench};
-use reflex_runtime::clock::monotonic_ns;
+use reflex_msgs::{Jr3Command, SlaveState, Wrench};
 use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
+use reflex_runtime::{Publisher, Stamp, Subscriber, SystemNode};
 
 use crate::pose::{DEFAULT_INITIAL_Q_DEG, PoseOrigin, PoseSource};
 use crate::reader::{CommandOutcome, Jr3Reader, ReaderFault};
 use crate::sensor::{ForceSensor, SensorError, SimJr3};
 
-/// A state or truth this much older than the raw sample is not used for ᶜT_M, s.
+/// A slave state this much older than the raw sample is not used for ᶜT_M, s.
 pub const MAX_POSE_AGE_S: f64 = 0.05;
 
 /// The reader's own arguments (after the supervisor's):
@@ -127,7 +129,6 @@ pub struct Jr3ReaderService<S: ForceSensor> {
     reader: Jr3Reader,
     pose: PoseSource,
     state: Subscriber<SlaveState>,
-    truth: Subscriber<SimTruth>,
     commands: Subscriber<Jr3Command>,
     out: Publisher<Wrench>,
     last_fault: Option<ReaderFault>,
@@ -136,6 +137,7 @@ pub struct Jr3ReaderService<S: ForceSensor> {
 }
 
 impl<S: ForceSensor> Jr3ReaderService<S> {
+    /// Its ports on `node` (`slave/<slave>/state`, `…/jr3_command`, `…/wrench`).
     pub fn new(
         node: &SystemNode,
         sensor: S,
@@ -147,7 +149,6 @@ impl<S: ForceSensor> Jr3ReaderService<S> {
             reader,
             pose,
             state: Subscriber::new(node)?,
-            truth: Subscriber::new(node)?,
             commands: Subscriber::new(node)?,
             out: Publisher::new(node)?,
             last_fault: None,
@@ -156,10 +157,12 @@ impl<S: ForceSensor> Jr3ReaderService<S> {
         })
     }
 
+    /// The pure reader, to adjust it (tests).
     pub fn reader_mut(&mut self) -> &mut Jr3Reader {
         &mut self.reader
     }
 
+    /// The pure reader (its tare and command counts).
     pub fn reader(&self) -> &Jr3Reader {
         &self.reader
     }
@@ -206,10 +209,9 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
 
     fn idle(&mut self) -> Result<(), ServiceError> {
         self.out.update_connections();
-        // Keep the pose inputs drained while waiting (lockstep publishers
-        // wait for full subscribers).
+        // Keep the state drained while waiting (lockstep publishers wait for
+        // full subscribers).
         self.state.latest()?;
-        self.truth.latest()?;
         Ok(())
     }
 
@@ -225,18 +227,15 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
             }
         };
         obey_commands(&mut self.commands, &mut self.reader, raw.tick)?;
+        // Latest value only: waiting for a state of this tick would deadlock
+        // lockstep (merlin-link waits for this tick's wrench).
         let state = self.state.latest()?.copied();
-        let truth = self.truth.latest()?.copied();
-        let (crf_from_mrf, origin) = self.pose.select(raw.tick, state.as_ref(), truth.as_ref());
+        let (crf_from_mrf, origin) = self.pose.select(raw.tick, state.as_ref());
         if self.last_origin != Some(origin) {
             tracing::info!(tick = raw.tick, ?origin, "MRF pose source");
             self.last_origin = Some(origin);
         }
-        let now_ns = match cx.clock() {
-            Clock::Realtime => monotonic_ns(),
-            Clock::Lockstep => cx.stamp().stamp_ns,
-        };
-        let out = self.reader.step(&raw, now_ns, &crf_from_mrf);
+        let out = self.reader.step(&raw, cx.now_ns(), &crf_from_mrf);
         if let Some(f) = out.fault {
             cx.report_fault(f.reason());
             if self.last_fault != Some(f) {

@@ -9,7 +9,7 @@ use reflex_jr3_reader::{
     Jr3Reader, PoseOrigin, PoseSource, RawSample, ReaderFault, ReaderOutput, build_reader,
 };
 use reflex_kinematics::pose::{rotate_6, transform_wrench};
-use reflex_msgs::{SimTruth, SlaveState};
+use reflex_msgs::SlaveState;
 
 const PERIOD_NS: u64 = 1_000_000;
 const Q0_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
@@ -198,45 +198,34 @@ fn counts_beyond_the_rail_give_zero_and_a_fault() {
 }
 
 #[test]
-fn pose_source_prefers_fresh_slave_state_then_truth_then_initial() {
+fn pose_source_prefers_fresh_slave_state_then_initial() {
     let (_, pose) = reader(vec![]);
     // FK of the initial angles (values from an independent DH evaluation).
     let p = pose.initial().translation.vector;
     for (got, want) in p.iter().zip([0.86727, 0.30226, 0.34927]) {
         assert!((got - want).abs() < 1e-4, "{p:?}");
     }
-    let (x, o) = pose.select(100, None, None);
+    let (x, o) = pose.select(100, None);
     assert_eq!(o, PoseOrigin::Initial);
     assert_eq!(x, *pose.initial());
 
     let q1 = [10.0, -40.0, 25.0, 5.0, 50.0, -5.0].map(f64::to_radians);
-    let mut truth = SimTruth::default();
-    truth.header.tick = 95;
-    truth.merlin_q = q1;
-    let (x, o) = pose.select(100, None, Some(&truth));
-    assert_eq!(o, PoseOrigin::SimTruth);
-    assert!((x.translation.vector - pose.fk(&q1).translation.vector).norm() < 1e-12);
-
     let mut state = SlaveState::default();
     state.header.tick = 96;
     state.mrf_pose.position = [0.5, 0.1, 0.2];
     state.mrf_pose.orientation = [0.0, 0.0, 0.0, 1.0];
-    let (x, o) = pose.select(100, Some(&state), Some(&truth));
+    let (x, o) = pose.select(100, Some(&state));
     assert_eq!(o, PoseOrigin::SlaveState);
     assert_eq!(x.translation.vector.as_slice(), &[0.5, 0.1, 0.2]);
     // An unset (zero) quaternion: FK of the state's q instead.
     state.mrf_pose.orientation = [0.0; 4];
     state.q = q1;
-    let (x, o) = pose.select(100, Some(&state), None);
+    let (x, o) = pose.select(100, Some(&state));
     assert_eq!(o, PoseOrigin::SlaveState);
     assert!((x.translation.vector - pose.fk(&q1).translation.vector).norm() < 1e-12);
     // Too old (> 50 ms at 1 kHz): not used.
     state.header.tick = 10;
-    truth.header.tick = 10;
-    assert_eq!(
-        pose.select(100, Some(&state), Some(&truth)).1,
-        PoseOrigin::Initial
-    );
+    assert_eq!(pose.select(100, Some(&state)).1, PoseOrigin::Initial);
 }
 
 #[test]

@@ -14,7 +14,7 @@ use nalgebra::Vector6;
 use reflex_jr3_reader::{CommandOutcome, Jr3Reader, RawSample};
 use reflex_msgs::{Health, Jr3Command, Jr3Raw, Wrench};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 
 const PERIOD_NS: u64 = 1_000_000;
 /// `tare.samples` in config/jr3.toml.
@@ -62,7 +62,7 @@ fn assert_reads(w: &Wrench, expected: &Vector6<f64>, what: &str) {
 
 #[test]
 fn a_tare_command_takes_a_constant_load_into_the_bias() {
-    let ctx = SystemContext::new(unique_prefix("tare"), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix("tare"), ClockMode::Lockstep);
     {
         let reader = spawn_reader(&ctx, TICKS);
 
