@@ -10,14 +10,14 @@
 //! - [`port`]: the `MerlinPort` device trait and its serial implementation;
 //! - [`service`]: the process shell ([`run`], builtin `merlin-link`).
 
-mod core;
 mod fault;
 pub mod host;
+mod link_core;
 pub mod port;
 pub mod service;
 pub mod setup;
 
-pub use crate::core::{LinkCore, LinkOutputs};
+pub use crate::link_core::{LinkCore, LinkOutputs};
 pub use host::{HostEvents, HostLink, LinkFault, LinkPhase, Measurement, TX_CAPACITY};
 pub use port::{MerlinPort, SerialMerlinPort};
 pub use service::{MerlinLinkService, run};

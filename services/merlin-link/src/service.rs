@@ -22,15 +22,14 @@ use anyhow::{Context, anyhow};
 use nalgebra::{Quaternion, Vector3, Vector6};
 use reflex_control::{OperatorCommand, SlaveInputs};
 use reflex_msgs::{ReasonText, SimTruth, SlaveState, TeleopCommand, TeleopMode, Wrench};
-use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::config::Invocation;
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
-use reflex_runtime::{Clock, Publisher, Subscriber, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Subscriber, SystemNode};
 
-use crate::core::{LinkCore, LinkOutputs};
 use crate::fault::LinkFault;
+use crate::link_core::{LinkCore, LinkOutputs};
 use crate::port::{MerlinPort, SerialMerlinPort, device_path, wait_for_path};
 use crate::setup::{LinkArgs, load};
 
@@ -71,12 +70,12 @@ pub struct MerlinLinkService {
     /// Lockstep, after a reopen: take the sim's count as ours on the next
     /// read (the sim counts since it started, the port since it opened).
     rebase_rx: bool,
-    clock: Clock,
+    clock: ClockMode,
     truth: Option<Subscriber<SimTruth>>,
     command: Subscriber<TeleopCommand>,
     wrench: Subscriber<Wrench>,
     state: Publisher<SlaveState>,
-    ticks_per_cycle: u64,
+    ticks_per_step: u64,
     tick_period_ns: u64,
     guard_warned_at: Option<Instant>,
 }
@@ -95,7 +94,7 @@ impl MerlinLinkService {
         rate_hz: f64,
     ) -> Result<Self, ServiceError> {
         let context = node.context();
-        let ticks_per_cycle = reflex_runtime::clock::ticks_per_step(context.tick_rate_hz, rate_hz);
+        let ticks_per_step = reflex_runtime::clock::ticks_per_step(context.tick_rate_hz, rate_hz);
         let clock = node.clock();
         Ok(Self {
             core,
@@ -111,13 +110,13 @@ impl MerlinLinkService {
             rebase_rx: false,
             clock,
             truth: match clock {
-                Clock::Lockstep => Some(Subscriber::new(node)?),
-                Clock::Realtime => None,
+                ClockMode::Lockstep => Some(Subscriber::new(node)?),
+                ClockMode::Realtime => None,
             },
             command: Subscriber::new(node)?,
             wrench: Subscriber::new(node)?,
             state: Publisher::new(node)?,
-            ticks_per_cycle,
+            ticks_per_step,
             tick_period_ns: context.tick_period_ns(),
             guard_warned_at: None,
         })
@@ -204,7 +203,7 @@ impl MerlinLinkService {
     }
 
     fn inputs(&mut self, now_ns: u64, system_fault: bool) -> Result<SlaveInputs, ServiceError> {
-        let lockstep = self.clock == Clock::Lockstep;
+        let lockstep = self.clock == ClockMode::Lockstep;
         let tick_s = self.tick_period_ns as f64 * 1e-9;
         let age = |tick: u64, stamp_ns: u64, now_tick: u64| {
             if lockstep {
@@ -316,7 +315,7 @@ impl Service for MerlinLinkService {
     }
 
     fn inputs_ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
-        if !tick.is_multiple_of(self.ticks_per_cycle) {
+        if !tick.is_multiple_of(self.ticks_per_step) {
             return Ok(true);
         }
         Ok(self.command.has_tick(tick)? && self.wrench.has_tick(tick)?)
@@ -329,10 +328,11 @@ impl Service for MerlinLinkService {
 
     fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
         let tick = cx.tick();
+        let now_ns = cx.now_ns();
         match self.clock {
-            Clock::Realtime => self.cycle(cx, monotonic_ns(), None),
-            Clock::Lockstep => {
-                if !tick.is_multiple_of(self.ticks_per_cycle) {
+            ClockMode::Realtime => self.cycle(cx, now_ns, None),
+            ClockMode::Lockstep => {
+                if !tick.is_multiple_of(self.ticks_per_step) {
                     // Not a link tick: only let go of inputs older than it.
                     self.command.has_tick(tick)?;
                     self.wrench.has_tick(tick)?;
@@ -344,7 +344,6 @@ impl Service for MerlinLinkService {
                     .map(|t| t.peek().map(|s| s.map(|s| s.servo_tx_bytes)))
                     .transpose()?
                     .flatten();
-                let now_ns = tick.saturating_mul(self.tick_period_ns);
                 self.cycle(cx, now_ns, target)
             }
         }

@@ -19,7 +19,7 @@ use reflex_merlin_proto::EncoderScale;
 use reflex_msgs::{Health, SimTruth, SlaveState, TeleopCommand, Twist, Wrench};
 use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_sim::SlaveOutputs;
 use serialport::{SerialPort, TTYPort};
 use support::*;
@@ -64,7 +64,7 @@ struct Run {
 /// One lockstep run; with `hang_up_at`, the sim stub closes its end of the
 /// pty at that tick and steps on without the host.
 fn run_once(hang_up_at: Option<u64>) -> Run {
-    let ctx = SystemContext::new(unique_prefix("ls"), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix("ls"), ClockMode::Lockstep);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let mut master = Some(master);
     let path = PathBuf::from(slave.name().expect("pty name"));
