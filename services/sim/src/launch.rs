@@ -8,7 +8,7 @@ use anyhow::{Context, anyhow};
 use reflex_jr3::Jr3Config;
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_proto::{LinkConfig, PortDevice};
-use reflex_runtime::Clock;
+use reflex_runtime::ClockMode;
 use reflex_runtime::config::{Invocation, ScenarioHeader, SystemConfig};
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner};
@@ -123,7 +123,7 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     // In lockstep the sim is the clock: the scenario's duration_s is
     // simulated time, and the run ends when the sim has stepped it (its last
     // heartbeat then says FINISHED and the supervisor ends the run).
-    if clock == Clock::Lockstep
+    if clock == ClockMode::Lockstep
         && let Some(path) = &inv.scenario
         && let Some(d) = ScenarioHeader::load(path)?.duration_s
     {
@@ -147,7 +147,7 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
             "the link config names a real port; the sim serves its pty all the same"
         );
     }
-    let ticks_per_link = config
+    let ticks_per_step = config
         .service(LINK_SERVICE)
         .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz));
     let mut runner = Runner::new(options)?;
@@ -158,7 +158,7 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
         faults: cfg.faults.clone(),
         seed: cfg.seed,
         pty,
-        ticks_per_link,
+        ticks_per_step,
         origin,
     };
     let mut service = SimService::new(runner.node(), setup)?;

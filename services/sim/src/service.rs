@@ -18,9 +18,8 @@
 use std::time::{Duration, Instant};
 
 use reflex_msgs::{Jr3Raw, Pose, SimTruth, SlaveState, Wrench6};
-use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{Service, ServiceError, StepContext, Trigger};
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemNode};
 
 use crate::config::FaultConfig;
 use crate::inject::FaultPlan;
@@ -40,15 +39,15 @@ pub const RX_BUFFER_BYTES: usize = 4096;
 /// Repeated warnings of one kind are logged at most this often.
 const WARN_INTERVAL_NS: u64 = 5_000_000_000;
 
-/// Logs at most once per [`WARN_INTERVAL_NS`].
+/// Logs at most once per [`WARN_INTERVAL_NS`] of the step's time (simulated
+/// time in lockstep, so a run's log does not depend on the machine's speed).
 #[derive(Debug, Default)]
 struct Throttle {
     next_ns: u64,
 }
 
 impl Throttle {
-    fn ready(&mut self) -> bool {
-        let now = monotonic_ns();
+    fn ready(&mut self, now: u64) -> bool {
         if now < self.next_ns {
             return false;
         }
@@ -66,9 +65,9 @@ pub struct SimSetup {
     /// Seed of the garbage stream (the world's `seed`).
     pub seed: u64,
     pub pty: SimPty,
-    /// Lockstep: base ticks per link tick when a link service paces the sim
+    /// Lockstep: base ticks per step of the link service that paces the sim
     /// (`round(system rate / merlin-link rate)`); `None`: nothing to wait for.
-    pub ticks_per_link: Option<u64>,
+    pub ticks_per_step: Option<u64>,
     /// The scenario file (for errors), or a description of the default world.
     pub origin: String,
 }
@@ -91,9 +90,9 @@ pub struct SimService {
     pty: SimPty,
     jr3: Publisher<Jr3Raw>,
     truth: Publisher<SimTruth>,
-    /// Lockstep with a link service: its state and the ticks per link tick.
+    /// Lockstep with a link service: its state and its ticks per step.
     link: Option<(Subscriber<SlaveState>, u64)>,
-    clock: Clock,
+    clock: ClockMode,
     rx: [u8; RX_BUFFER_BYTES],
     peer: Peer,
     /// Bytes written to the pty since start (`SimTruth::servo_tx_bytes`).
@@ -128,8 +127,8 @@ impl SimService {
                 node.context().tick_rate_hz
             )));
         }
-        let link = match (node.clock(), setup.ticks_per_link) {
-            (Clock::Lockstep, Some(n)) => Some((Subscriber::new(node)?, n.max(1))),
+        let link = match (node.clock(), setup.ticks_per_step) {
+            (ClockMode::Lockstep, Some(n)) => Some((Subscriber::new(node)?, n.max(1))),
             _ => None,
         };
         Ok(Self {
@@ -208,7 +207,7 @@ impl SimService {
 
     /// Lockstep: reads until `peer.read` reaches the newest state's count
     /// (or the buffer is full, or the guard expires); returns bytes read.
-    fn read_counted(&mut self) -> usize {
+    fn read_counted(&mut self, now_ns: u64) -> usize {
         let target = self.peer.newest.map_or(0, |(_, _, tx)| tx);
         let start = Instant::now();
         let mut got = 0;
@@ -223,14 +222,14 @@ impl SimService {
                     self.peer.read += n as u64;
                 }
                 Err(e) => {
-                    if self.warn_io.ready() {
+                    if self.warn_io.ready(now_ns) {
                         tracing::warn!(error = %e, "reading the pty failed");
                     }
                     break;
                 }
             }
             if self.peer.read < target && start.elapsed() > BYTE_GUARD {
-                if self.warn_guard.ready() {
+                if self.warn_guard.ready(now_ns) {
                     tracing::warn!(
                         read = self.peer.read,
                         expected = target,
@@ -245,7 +244,7 @@ impl SimService {
     }
 
     /// Reads what the host has sent, without waiting.
-    fn read_now(&mut self) -> usize {
+    fn read_now(&mut self, now_ns: u64) -> usize {
         if !self.pty.is_open() {
             return 0;
         }
@@ -255,7 +254,7 @@ impl SimService {
                 n
             }
             Err(e) => {
-                if self.warn_io.ready() {
+                if self.warn_io.ready(now_ns) {
                     tracing::warn!(error = %e, "reading the pty failed");
                 }
                 0
@@ -266,12 +265,13 @@ impl SimService {
     /// One world tick: faults due, host bytes in, step, servo bytes out,
     /// close the port if asked, publish with `stamp`.
     fn tick(&mut self, stamp: Stamp) -> Result<(), ServiceError> {
+        let now_ns = stamp.stamp_ns;
         self.faults.apply_due(&mut self.world, |tick, kind| {
             tracing::warn!(tick, fault = kind.name(), ?kind, "serial fault injected");
         });
         let n = match (self.clock, &self.link) {
-            (Clock::Lockstep, Some(_)) => self.read_counted(),
-            _ => self.read_now(),
+            (ClockMode::Lockstep, Some(_)) => self.read_counted(now_ns),
+            _ => self.read_now(now_ns),
         };
         self.world.step(&self.rx[..n], &mut self.out);
 
@@ -279,13 +279,13 @@ impl SimService {
         if !tx.is_empty() {
             let written = if self.pty.is_open() {
                 let wait = match self.clock {
-                    Clock::Lockstep => BYTE_GUARD,
-                    Clock::Realtime => Duration::ZERO,
+                    ClockMode::Lockstep => BYTE_GUARD,
+                    ClockMode::Realtime => Duration::ZERO,
                 };
                 match self.pty.write_within(tx, wait) {
                     Ok(w) => w,
                     Err(e) => {
-                        if self.warn_io.ready() {
+                        if self.warn_io.ready(now_ns) {
                             tracing::warn!(error = %e, "writing the pty failed");
                         }
                         0
@@ -298,7 +298,7 @@ impl SimService {
             let lost = (tx.len() - written) as u64;
             if lost > 0 {
                 self.tx_lost += lost;
-                if self.pty.is_open() && self.warn_tx.ready() {
+                if self.pty.is_open() && self.warn_tx.ready(now_ns) {
                     tracing::warn!(
                         lost_total = self.tx_lost,
                         "the pty did not take every servo byte (nobody reading it?)"
@@ -346,7 +346,7 @@ impl Service for SimService {
             baud = self.pty.baud(),
             surfaces = self.world.contact().surfaces().len(),
             faults = self.faults.pending(),
-            lockstep_link_ticks = self.link.as_ref().map(|(_, n)| *n),
+            link_ticks_per_step = self.link.as_ref().map(|(_, n)| *n),
             world = %self.origin,
             "sim serving the Merlin servo link"
         );
@@ -378,8 +378,8 @@ impl Service for SimService {
     fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
         match self.clock {
             // inputs_ready has just taken in the link's states of this tick.
-            Clock::Lockstep => self.tick(cx.stamp()),
-            Clock::Realtime => {
+            ClockMode::Lockstep => self.tick(cx.stamp()),
+            ClockMode::Realtime => {
                 let target = cx.tick();
                 if target < self.next_tick {
                     return Ok(());
@@ -389,7 +389,7 @@ impl Service for SimService {
                     let skip = behind - MAX_CATCH_UP_STEPS;
                     self.skipped_ticks += skip;
                     self.next_tick += skip;
-                    if self.warn_skip.ready() {
+                    if self.warn_skip.ready(cx.now_ns()) {
                         tracing::warn!(
                             skipped_total = self.skipped_ticks,
                             "the sim fell behind wall time: world ticks skipped"

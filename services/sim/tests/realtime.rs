@@ -17,7 +17,7 @@ use reflex_msgs::SimTruth;
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner, Service};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Subscriber, SystemContext, SystemNode};
 use reflex_sim::{SimPty, SimService, SimSetup};
 
 const STEPS: u64 = 300;
@@ -33,7 +33,7 @@ fn unique_prefix(tag: &str) -> String {
 
 #[test]
 fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
-    let ctx = SystemContext::new(unique_prefix("rt"), Clock::Realtime);
+    let ctx = SystemContext::new(unique_prefix("rt"), ClockMode::Realtime);
     let link = sim_device_path(&ctx.prefix, "merlin");
     let _cleanup = Cleanup(ctx.clone(), link.clone());
     {
@@ -46,7 +46,7 @@ fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
             faults: cfg.faults.clone(),
             seed: cfg.seed,
             pty: SimPty::open(&link, common::BAUD).unwrap(),
-            ticks_per_link: Some(4), // ignored in realtime: nothing waits
+            ticks_per_step: Some(4), // ignored in realtime: nothing waits
             origin: "test.toml".into(),
         };
         let mut port = serialport::new(link.to_string_lossy(), common::BAUD)

@@ -23,7 +23,7 @@ use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_sim::{SimPty, SimService, SimSetup};
 
 struct Counting;
@@ -245,7 +245,7 @@ fn run_link(
     ticks: u64,
     mut check: impl FnMut(&SimTruth, &LinkHost, &Path),
 ) -> (Vec<SimTruth>, LinkHost, SimSummary) {
-    let ctx = SystemContext::new(unique_prefix(tag), Clock::Lockstep);
+    let ctx = SystemContext::new(unique_prefix(tag), ClockMode::Lockstep);
     let link: PathBuf = sim_device_path(&ctx.prefix, "merlin");
     let _cleanup = Cleanup(ctx.clone(), link.clone());
     {
@@ -260,7 +260,7 @@ fn run_link(
             faults: cfg.faults.clone(),
             seed: cfg.seed,
             pty: SimPty::open(&link, common::BAUD).unwrap(),
-            ticks_per_link: Some(N),
+            ticks_per_step: Some(N),
             origin: "test.toml".into(),
         };
         let mut host = LinkHost::open(&link);
