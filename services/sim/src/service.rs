@@ -59,11 +59,13 @@ impl Throttle {
 /// Everything the shell runs, built by [`run`] from files or by a test.
 #[derive(Debug)]
 pub struct SimSetup {
+    /// The simulated arm and its environment.
     pub world: SlaveWorld,
     /// `[[world.faults]]`.
     pub faults: Vec<FaultConfig>,
     /// Seed of the garbage stream (the world's `seed`).
     pub seed: u64,
+    /// The pseudo-terminal the servo end of the link is served on.
     pub pty: SimPty,
     /// Lockstep: base ticks per step of the link service that paces the sim
     /// (`round(system rate / merlin-link rate)`); `None`: nothing to wait for.

@@ -46,8 +46,11 @@ pub fn backpressure_discards() -> u64 {
 /// What the publisher fills into a sample's header besides `seq`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Stamp {
+    /// Base-rate tick the sample belongs to.
     pub tick: u64,
+    /// When it was made, ns (CLOCK_MONOTONIC in realtime, `tick × period` in lockstep).
     pub stamp_ns: u64,
+    /// `stamp_ns` of the sample it derives from (the trigger's), ns.
     pub source_stamp_ns: u64,
 }
 
@@ -253,6 +256,7 @@ impl<T: Sample> Publisher<T> {
         );
     }
 
+    /// The channel's name.
     pub fn channel(&self) -> &str {
         &self.channel
     }
@@ -481,6 +485,7 @@ impl<T: Sample> Subscriber<T> {
         self.received
     }
 
+    /// The channel's name.
     pub fn channel(&self) -> &str {
         &self.channel
     }
