@@ -16,7 +16,7 @@ use reflex_msgs::SimTruth;
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner, Service};
 use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{Clock, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{ClockMode, Subscriber, SystemContext, SystemNode};
 use reflex_sim::{SimPty, SimService, SimSetup};
 use reflex_test_kit::iox::unique_prefix;
 
@@ -24,7 +24,7 @@ const STEPS: u64 = 300;
 
 #[test]
 fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
-    let ctx = SystemContext::new(unique_prefix("rt"), Clock::Realtime);
+    let ctx = SystemContext::new(unique_prefix("rt"), ClockMode::Realtime);
     let link = sim_device_path(&ctx.prefix, "merlin");
     let _cleanup = Cleanup(ctx.clone(), link.clone());
     {
@@ -37,7 +37,7 @@ fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
             faults: cfg.faults.clone(),
             seed: cfg.seed,
             pty: SimPty::open(&link, common::BAUD).unwrap(),
-            ticks_per_link: Some(4), // ignored in realtime: nothing waits
+            ticks_per_step: Some(4), // ignored in realtime: nothing waits
             origin: "test.toml".into(),
         };
         let mut port = serialport::new(link.to_string_lossy(), common::BAUD)
