@@ -83,6 +83,44 @@ fn newtype_checks_carry_the_parsers_location() {
 }
 
 #[test]
+fn an_array_elements_error_names_the_element() {
+    let e = parse("[world]\nq_deg = [0.0,\n  nan]\n").unwrap_err();
+    assert_eq!(e.key, "world.q_deg[1]");
+    assert_eq!(e.line, Some(3));
+    assert!(e.message.contains("finite number of degrees"), "{e}");
+    let e = parse("[world]\nq_deg = [0.0, \"x\"]\n").unwrap_err();
+    assert_eq!(e.key, "world.q_deg[1]");
+    assert!(e.message.contains("expected a number"), "{e}");
+    // A crate's own checked number gets the same location.
+    #[derive(Debug, Deserialize)]
+    struct Gains {
+        k: [Small; 3],
+    }
+    #[derive(Debug)]
+    struct Small(f64);
+    impl<'de> Deserialize<'de> for Small {
+        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+            crate::units::checked_number(d, |v| {
+                if v.abs() < 1.0 {
+                    Ok(Small(v))
+                } else {
+                    Err(format!("expected |k| < 1, got {v}"))
+                }
+            })
+        }
+    }
+    let e = Document::new("g.toml", "k = [0.5, 0, 2]\n")
+        .parse::<Gains>()
+        .unwrap_err();
+    assert_eq!(e.key, "k[2]");
+    assert_eq!(e.message, "expected |k| < 1, got 2");
+    let g: Gains = Document::new("g.toml", "k = [0.5, 0, -0.25]\n")
+        .parse()
+        .unwrap();
+    assert_eq!(g.k.map(|s| s.0), [0.5, 0.0, -0.25]);
+}
+
+#[test]
 fn wrong_type_reads_in_toml_terms() {
     let e = parse("duration_s = \"long\"\n").unwrap_err();
     assert_eq!(e.key, "duration_s");

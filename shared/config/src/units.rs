@@ -6,16 +6,62 @@
 //! and say in their name which unit the file uses: `Deg` is written in degrees
 //! and read with [`Deg::rad`].
 
+use std::fmt;
+use std::marker::PhantomData;
 use std::time::Duration;
 
 use serde::Deserialize;
+use serde::de::{self, Deserializer, Visitor};
+
+/// Deserializes a TOML number (an integer or a float) and checks it with
+/// `check`, inside the value's own deserializer: the parser then locates an
+/// error at the value itself, also when it is one element of an array
+/// (`k_force[3]`, not `k_force`). The basis of every type of this module;
+/// for crates' own checked numbers.
+pub fn checked_number<'de, D, T>(
+    deserializer: D,
+    check: impl FnOnce(f64) -> Result<T, String>,
+) -> Result<T, D::Error>
+where
+    D: Deserializer<'de>,
+{
+    struct Number<F, T>(F, PhantomData<T>);
+
+    impl<'de, F: FnOnce(f64) -> Result<T, String>, T> Visitor<'de> for Number<F, T> {
+        type Value = T;
+
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a number")
+        }
+
+        fn visit_f64<E: de::Error>(self, v: f64) -> Result<T, E> {
+            (self.0)(v).map_err(E::custom)
+        }
+
+        fn visit_i64<E: de::Error>(self, v: i64) -> Result<T, E> {
+            // Integers are accepted where a number is expected.
+            self.visit_f64(v as f64)
+        }
+
+        fn visit_u64<E: de::Error>(self, v: u64) -> Result<T, E> {
+            self.visit_f64(v as f64)
+        }
+    }
+
+    deserializer.deserialize_f64(Number(check, PhantomData))
+}
 
 macro_rules! checked_number {
     ($(#[$doc:meta])* $name:ident, $expected:literal, |$v:ident| $valid:expr) => {
         $(#[$doc])*
-        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
-        #[serde(try_from = "f64")]
+        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
         pub struct $name(f64);
+
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                checked_number(d, Self::new)
+            }
+        }
 
         impl $name {
             /// The value, if it is valid for this type.
@@ -86,9 +132,14 @@ impl Hz {
 macro_rules! unit {
     ($(#[$doc:meta])* $name:ident, $unit:literal, $to_si:expr, $si:ident, $file:ident) => {
         $(#[$doc])*
-        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd, Deserialize)]
-        #[serde(try_from = "f64")]
+        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
         pub struct $name(f64);
+
+        impl<'de> Deserialize<'de> for $name {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                checked_number(d, Self::new)
+            }
+        }
 
         impl $name {
             /// From a value in the file's unit.
