@@ -38,13 +38,18 @@ pub struct ResolvedRateConfig<const N: usize> {
     pub joint_rate_limits: [f64; N],
 }
 
-/// The configuration field a [`ConfigError`] refers to.
+/// The configuration field a [`SolverConfigError`] refers to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum ConfigField {
+    /// [`ResolvedRateConfig::length_scale`].
     LengthScale,
+    /// [`ResolvedRateConfig::cond_threshold`].
     CondThreshold,
+    /// [`ResolvedRateConfig::max_damping`].
     MaxDamping,
+    /// [`ResolvedRateConfig::singular_speed_floor`].
     SingularSpeedFloor,
+    /// One of [`ResolvedRateConfig::joint_rate_limits`].
     JointRateLimit(usize),
 }
 
@@ -60,12 +65,16 @@ impl fmt::Display for ConfigField {
     }
 }
 
-/// A configuration value outside its valid range.
+/// A solver setting outside its valid range (a value in code, not a file:
+/// the file parsers turn it into a `reflex_config::ConfigError` at its key).
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 #[error("resolved-rate config: `{field}` = {value} is invalid, expected {expected}")]
-pub struct ConfigError {
+pub struct SolverConfigError {
+    /// Which setting.
     pub field: ConfigField,
+    /// Its value.
     pub value: f64,
+    /// The valid range, in words.
     pub expected: &'static str,
 }
 
@@ -74,13 +83,13 @@ fn check(
     value: f64,
     valid: bool,
     expected: &'static str,
-) -> Result<(), ConfigError> {
+) -> Result<(), SolverConfigError> {
     // `valid` is computed by comparisons that are all false for NaN, so a NaN
     // value is rejected by every rule below.
     if valid && value.is_finite() {
         Ok(())
     } else {
-        Err(ConfigError {
+        Err(SolverConfigError {
             field,
             value,
             expected,
@@ -90,7 +99,7 @@ fn check(
 
 impl<const N: usize> ResolvedRateConfig<N> {
     /// Checks every field; the error names the first offending one.
-    pub fn validate(&self) -> Result<(), ConfigError> {
+    pub fn validate(&self) -> Result<(), SolverConfigError> {
         check(
             ConfigField::LengthScale,
             self.length_scale,

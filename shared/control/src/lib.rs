@@ -10,11 +10,11 @@ pub mod resolved_rate;
 pub mod slave;
 pub mod slave_config;
 
-pub use config::{ConfigError, ConfigField, MAX_COND_THRESHOLD, ResolvedRateConfig};
+pub use config::{ConfigField, MAX_COND_THRESHOLD, ResolvedRateConfig, SolverConfigError};
 pub use linalg::{SingularPivot, lu_solve};
 pub use resolved_rate::{RateSolution, ResolvedRate, SolveError, SolvePath};
 pub use slave::{
     NonFiniteInput, OperatorCommand, QUATERNION_NORM_TOLERANCE, REPORTED_COND_MAX, SlaveController,
     SlaveFault, SlaveInputs, SlaveOutputs, SlaveSetupError, status,
 };
-pub use slave_config::{SlaveConfig, SlaveConfigError, SlaveOverrides, SolverSettings};
+pub use slave_config::{SlaveConfig, SlaveOverrides, SolverSettings};

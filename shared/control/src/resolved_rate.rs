@@ -36,7 +36,7 @@
 
 use nalgebra::{SMatrix, SVector, Vector6};
 
-use crate::config::{ConfigError, ResolvedRateConfig};
+use crate::config::{ResolvedRateConfig, SolverConfigError};
 use crate::linalg::{Cholesky6, Mat6, gram, lu_solve_rows, symmetric_eigenvalues};
 
 /// Which computation produced [`RateSolution::qdot`].
@@ -110,7 +110,7 @@ pub struct ResolvedRate<const N: usize> {
 
 impl<const N: usize> ResolvedRate<N> {
     /// Validates `config`; the error names the offending field.
-    pub fn new(config: ResolvedRateConfig<N>) -> Result<Self, ConfigError> {
+    pub fn new(config: ResolvedRateConfig<N>) -> Result<Self, SolverConfigError> {
         const {
             assert!(
                 N >= 6,

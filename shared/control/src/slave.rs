@@ -33,9 +33,9 @@ use nalgebra::{
 };
 use reflex_kinematics::{ArmSpec, PreparedChain, pose_difference, rotate_jacobian};
 
-use crate::config::ConfigError;
+use crate::config::SolverConfigError;
 use crate::resolved_rate::{ResolvedRate, SolveError, SolvePath};
-use crate::slave_config::{SlaveConfig, SlaveConfigError};
+use crate::slave_config::SlaveConfig;
 
 /// Bits of [`SlaveOutputs::status`]. The first six have the values of
 /// `reflex_msgs::SlaveState::STATUS_*` so the service can copy the word
@@ -208,10 +208,12 @@ pub enum SlaveSetupError {
     },
     #[error("initial joint angle {joint} is not finite: {value}")]
     InitialAngles { joint: usize, value: f64 },
+    /// The slave config is invalid (file, key and what was expected).
     #[error(transparent)]
-    Config(#[from] SlaveConfigError),
+    Config(#[from] reflex_config::ConfigError),
+    /// The solver's settings are invalid.
     #[error(transparent)]
-    Solver(#[from] ConfigError),
+    Solver(#[from] SolverConfigError),
 }
 
 /// The Fig. 7 slave controller for a 6-joint arm (the Merlin). `step` does

@@ -3,13 +3,35 @@
 
 mod slave_common;
 
-use reflex_control::{SlaveConfig, SlaveConfigError, SlaveOverrides};
+use reflex_config::{ConfigError, Document};
+use reflex_control::{SlaveConfig, SlaveOverrides};
+use serde::Deserialize;
 use slave_common::*;
 
 const SHIPPED: &str = include_str!("../../../config/control.toml");
 
-fn parse(text: &str) -> Result<SlaveConfig, SlaveConfigError> {
+fn parse(text: &str) -> Result<SlaveConfig, ConfigError> {
     SlaveConfig::from_toml_str(text, "config/control.toml")
+}
+
+/// A scenario's `[control.slave]`, as the scenario's parser deserializes it
+/// in place (the other tables are reflex-scenario's, not looked at here).
+#[derive(Deserialize)]
+struct ScenarioControl {
+    #[serde(default)]
+    control: Control,
+}
+
+#[derive(Deserialize, Default)]
+struct Control {
+    #[serde(default)]
+    slave: SlaveOverrides,
+}
+
+fn overrides(text: &str, origin: &str) -> Result<(SlaveOverrides, Document), ConfigError> {
+    let doc = Document::new(origin, text);
+    let parsed: ScenarioControl = doc.parse()?;
+    Ok((parsed.control.slave, doc))
 }
 
 #[test]
@@ -45,9 +67,9 @@ wrench_cmd = [0.0, 0.0, -5.0, 0.0, 0.0, 0.0]
 cond_threshold = 80.0
 "#;
     let base = parse(SHIPPED).unwrap();
-    let o = SlaveOverrides::from_scenario_str(scenario, "config/scenarios/x.toml").unwrap();
+    let (o, doc) = overrides(scenario, "config/scenarios/x.toml").unwrap();
     assert!(!o.is_empty());
-    let c = base.with_overrides(&o).unwrap();
+    let c = base.with_overrides(&o, &doc).unwrap();
     assert_eq!(c.k_force[0], 0.001);
     assert_eq!(c.k_pose[3], 0.0);
     assert_eq!(c.wrench_cmd[2], -5.0);
@@ -57,20 +79,21 @@ cond_threshold = 80.0
     assert_eq!(c.joint_rate_limits, base.joint_rate_limits);
 
     // No [control.slave]: nothing changes.
-    let none = SlaveOverrides::from_scenario_str("duration_s = 1.0\n", "s.toml").unwrap();
+    let (none, doc) = overrides("duration_s = 1.0\n", "s.toml").unwrap();
     assert!(none.is_empty());
-    assert_eq!(base.with_overrides(&none).unwrap(), base);
+    assert_eq!(base.with_overrides(&none, &doc).unwrap(), base);
 
-    // The same from an already-parsed table.
+    // The same from the table alone (the keys are relative to it).
     let table: toml::Table = toml::from_str(scenario).unwrap();
-    let slave = table["control"]["slave"].as_table().unwrap();
-    let o2 = SlaveOverrides::from_table(slave, "config/scenarios/x.toml").unwrap();
-    assert_eq!(base.with_overrides(&o2).unwrap(), c);
+    let slave = toml::to_string(table["control"]["slave"].as_table().unwrap()).unwrap();
+    let doc = Document::new("config/scenarios/x.toml", slave);
+    let o2: SlaveOverrides = doc.parse().unwrap();
+    assert_eq!(base.with_overrides(&o2, &doc).unwrap(), c);
 }
 
-fn expect_err(result: Result<SlaveConfig, SlaveConfigError>, origin: &str, key: &str) -> String {
+fn expect_err(result: Result<SlaveConfig, ConfigError>, origin: &str, key: &str) -> String {
     let e = result.expect_err("must be rejected");
-    assert_eq!(e.origin, origin, "{e}");
+    assert_eq!(e.file, std::path::Path::new(origin), "{e}");
     assert_eq!(e.key, key, "{e}");
     let text = e.to_string();
     assert!(text.starts_with(&format!("{origin}: {key}: ")), "{text}");
@@ -131,21 +154,30 @@ fn errors_name_file_and_key() {
         "slave.force_path",
     );
     expect_err(parse("[master]\nx = 1\n"), f, "slave");
-    expect_err(parse("[slave\n"), f, "(syntax)");
+    // A syntax error is about the whole file: no key, but its line.
+    let e = parse("[slave\n").expect_err("syntax");
+    assert_eq!(e.file, std::path::Path::new(f), "{e}");
+    assert_eq!((e.key.as_str(), e.line), ("", Some(1)), "{e}");
 
-    // Overrides: the scenario file and its own key path.
+    // Overrides: the scenario file and its own key path. A gain is checked
+    // by its type while the scenario is parsed, so the parse refuses it.
     let base = parse(SHIPPED).unwrap();
     let s = "config/scenarios/bad.toml";
-    let bad =
-        SlaveOverrides::from_scenario_str("[control.slave]\nk_rate = [1, 1, 1, 1, 1, -1]\n", s)
-            .unwrap();
-    expect_err(base.with_overrides(&bad), s, "control.slave.k_rate[5]");
-    let unknown = SlaveOverrides::from_scenario_str("[control.slave]\nk_rat = [1]\n", s);
+    let bad = overrides("[control.slave]\nk_rate = [1, 1, 1, 1, 1, -1]\n", s).map(|_| base);
+    expect_err(bad, s, "control.slave.k_rate[5]");
+    let (range, doc) = overrides("[control.slave.solver]\ncond_threshold = 0.5\n", s).unwrap();
+    expect_err(
+        base.with_overrides(&range, &doc),
+        s,
+        "control.slave.solver.cond_threshold",
+    );
+    let unknown = overrides("[control.slave]\nk_rat = [1]\n", s).map(|_| ());
     let e = unknown.expect_err("unknown key");
-    assert_eq!(e.origin, s);
+    assert_eq!(e.file, std::path::Path::new(s));
     assert_eq!(e.key, "control.slave.k_rat", "{e}");
     assert!(e.message.contains("k_rat"), "{e}");
-    let table: toml::Table = toml::from_str("wrench_stale_s = \"soon\"").unwrap();
-    let e = SlaveOverrides::from_table(&table, s).expect_err("wrong type");
+    let e = overrides("[control.slave]\nwrench_stale_s = \"soon\"", s)
+        .map(|_| ())
+        .expect_err("wrong type");
     assert_eq!(e.key, "control.slave.wrench_stale_s", "{e}");
 }
