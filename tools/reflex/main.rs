@@ -11,6 +11,7 @@ mod builtin;
 mod ctl;
 mod exit;
 mod kin;
+mod preflight;
 mod service;
 mod tare;
 mod up;

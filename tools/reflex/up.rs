@@ -8,8 +8,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use reflex_runtime::config::{
-    ClockMode, RestartMode, RestartPolicy, ScenarioHeader, ServiceConfig, ServiceKind,
-    SystemConfig, WatchdogBounds,
+    ClockMode, RestartMode, RestartPolicy, ServiceConfig, ServiceKind, SystemConfig, WatchdogBounds,
 };
 use reflex_supervisor::{RunError, RunOptions, RunOutcome};
 
@@ -72,23 +71,32 @@ pub fn run(args: UpArgs) -> ExitCode {
     if args.scenario.is_none() {
         args.scenario = cfg.scenario.clone();
     }
-    let scenario = match &args.scenario {
-        Some(p) => match ScenarioHeader::load(p) {
-            Ok(h) => h,
-            Err(e) => return exit::config_error(&e),
-        },
-        None => ScenarioHeader::default(),
+    // Every file the run will read, before anything is created: a mistake
+    // is an error here (exit 2), not a service crash-looping after start.
+    let checked = match crate::preflight::check(&cfg, args.scenario.as_deref(), !args.no_record) {
+        Ok(c) => c,
+        Err(msg) => {
+            eprintln!("error: {msg}");
+            return ExitCode::from(exit::USAGE);
+        }
     };
+    crate::preflight::print_warnings(&checked.warnings);
+    let scenario = checked.scenario.as_ref();
     let clock = if args.lockstep {
         ClockMode::Lockstep
     } else if args.realtime {
         ClockMode::Realtime
     } else {
-        scenario.clock.unwrap_or(cfg.clock)
+        scenario
+            .and_then(|s| s.clock)
+            .map_or(cfg.clock, |c| match c {
+                reflex_config::ClockMode::Lockstep => ClockMode::Lockstep,
+                reflex_config::ClockMode::Realtime => ClockMode::Realtime,
+            })
     };
     // In lockstep the scenario's duration is simulated time, kept by the sim.
     let scenario_wall_duration = match clock {
-        ClockMode::Realtime => scenario.duration_s,
+        ClockMode::Realtime => scenario.and_then(|s| s.duration_s),
         ClockMode::Lockstep => None,
     };
     let duration = match args.duration.or(scenario_wall_duration) {

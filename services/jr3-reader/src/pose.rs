@@ -20,10 +20,6 @@ use nalgebra::{Isometry3, IsometryMatrix3, Quaternion, SVector, Translation3, Un
 use reflex_kinematics::{ArmSpec, PreparedChain};
 use reflex_msgs::{Pose, SimTruth, SlaveState};
 
-/// The start pose the sim uses when a scenario gives none (deg; the sim's
-/// `DEFAULT_INITIAL_Q_DEG`, away from θ5 = 0 and inside every limit).
-pub const DEFAULT_INITIAL_Q_DEG: [f64; 6] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
-
 /// Which input gave the pose of a step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PoseOrigin {

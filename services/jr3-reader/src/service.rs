@@ -20,7 +20,7 @@ use reflex_runtime::harness::{
 };
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
 
-use crate::pose::{DEFAULT_INITIAL_Q_DEG, PoseOrigin, PoseSource};
+use crate::pose::{PoseOrigin, PoseSource};
 use crate::reader::{CommandOutcome, Jr3Reader, ReaderFault};
 use crate::sensor::{ForceSensor, SensorError, SimJr3};
 
@@ -55,39 +55,14 @@ impl ReaderArgs {
 }
 
 /// The initial joint angles (rad): the scenario's `world.merlin.initial_q_deg`,
-/// else [`DEFAULT_INITIAL_Q_DEG`]. Only that key is read (the sim validates
-/// the rest of `[world]`).
+/// else `reflex_scenario::DEFAULT_INITIAL_Q_DEG`, from the same typed parse
+/// of the whole scenario as every other service.
 pub fn initial_q_from_scenario(path: Option<&Path>) -> anyhow::Result<[f64; 6]> {
-    let default = DEFAULT_INITIAL_Q_DEG.map(f64::to_radians);
-    let Some(path) = path else {
-        return Ok(default);
+    let world = match path {
+        Some(p) => reflex_scenario::Scenario::load(p)?.world,
+        None => reflex_scenario::WorldConfig::default(),
     };
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read the scenario", path.display()))?;
-    let doc: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| anyhow!("{}: {}", path.display(), e.message()))?;
-    let q = doc
-        .get("world")
-        .and_then(|w| w.get("merlin"))
-        .and_then(|m| m.get("initial_q_deg"));
-    let Some(q) = q else {
-        return Ok(default);
-    };
-    let key = "world.merlin.initial_q_deg";
-    let bad = || {
-        anyhow!(
-            "{}: {key}: expected an array of 6 numbers (deg)",
-            path.display()
-        )
-    };
-    let a = q.as_array().filter(|a| a.len() == 6).ok_or_else(bad)?;
-    let mut out = [0.0; 6];
-    for (o, v) in out.iter_mut().zip(a) {
-        let deg = v.as_float().or_else(|| v.as_integer().map(|i| i as f64));
-        *o = deg.filter(|d| d.is_finite()).ok_or_else(bad)?.to_radians();
-    }
-    Ok(out)
+    Ok(world.merlin.initial_q_rad)
 }
 
 /// Loads `jr3.toml` and the arm file and builds the reader and its pose

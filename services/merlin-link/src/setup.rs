@@ -7,9 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, anyhow};
 use nalgebra::Vector6;
-use reflex_control::{SlaveConfig, SlaveController, SlaveOverrides};
+use reflex_control::{SlaveConfig, SlaveController};
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_proto::{LinkBudget, LinkConfig, check_link_rate};
+use reflex_scenario::Scenario;
 
 /// The service's own arguments (after the supervisor's):
 /// `[--link FILE] [--control FILE] [--arm FILE]`.
@@ -95,13 +96,9 @@ pub fn load(files: &LinkFiles, scenario: Option<&Path>, rate_hz: f64) -> anyhow:
     let link = LinkConfig::from_toml_str(&read(&files.link, "Merlin link config")?, &link_origin)?;
     let budget = check_rate(link.baud, rate_hz, &link_origin)?;
 
-    let control_origin = files.control.display().to_string();
-    let mut config =
-        SlaveConfig::from_toml_str(&read(&files.control, "control config")?, &control_origin)?;
+    let mut config = SlaveConfig::load(&files.control)?;
     if let Some(path) = scenario {
-        let origin = path.display().to_string();
-        let overrides = SlaveOverrides::from_scenario_str(&read(path, "scenario")?, &origin)?;
-        config = config.with_overrides(&overrides)?;
+        config = Scenario::load(path)?.slave_config(&config)?;
     }
 
     let arm_origin = files.arm.display().to_string();

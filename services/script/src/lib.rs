@@ -2,14 +2,15 @@
 //! from the scenario's `[command]` table so the slave site runs without the
 //! master site (issue #4, item 5).
 //!
-//! - [`script`]: the `[command]` table parser ([`CommandScript`]);
+//! The `[command]` table ([`CommandScript`]) is parsed with the rest of the
+//! scenario by `reflex_scenario::Scenario`.
+//!
 //! - [`player`]: the pure playback, [`ScriptPlayer::command_at`];
 //! - [`service`]: the harness shell and the entry point [`run`].
 
 pub mod player;
-pub mod script;
 pub mod service;
 
 pub use player::{ScriptCommand, ScriptPlayer};
-pub use script::{CommandScript, ScriptError, Segment, SegmentCommand};
+pub use reflex_scenario::command::{CommandScript, Segment, SegmentCommand};
 pub use service::{LockstepTrigger, ScriptService, run};

@@ -8,7 +8,7 @@
 
 use reflex_msgs::{Pose, TeleopCommand, TeleopMode, Twist};
 
-use crate::script::{CommandScript, SegmentCommand};
+use reflex_scenario::command::{CommandScript, SegmentCommand};
 
 /// What [`ScriptPlayer::command_at`] produces: the payload fields of a
 /// `TeleopCommand`.

@@ -14,9 +14,9 @@ use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
 use reflex_runtime::{Clock, Publisher, Subscriber};
+use reflex_scenario::Scenario;
 
 use crate::player::ScriptPlayer;
-use crate::script::CommandScript;
 
 /// Which sim channel paces the script in lockstep.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -134,7 +134,7 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
         .scenario
         .as_ref()
         .ok_or_else(|| anyhow!("reflex-script: needs --scenario FILE (its [command] table)"))?;
-    let script = CommandScript::load(scenario)?;
+    let script = Scenario::load(scenario)?.script()?.clone();
     let trigger = parse_trigger(&inv.rest)?;
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;

@@ -1,14 +1,13 @@
-//! Every shipped scenario (config/scenarios/*.toml) parses through each
-//! parser that reads it — the runtime's header, the sim's `[world]`, the
-//! controller's `[control.slave]` overrides and this crate's `[command]` —
-//! and does what its comments claim under ideal resolved-rate kinematics.
+//! Every shipped scenario (config/scenarios/*.toml) parses through the one
+//! scenario schema every service reads — its header, `[world]`,
+//! `[control.slave]` and `[command]` — and does what its comments claim
+//! under ideal resolved-rate kinematics.
 
 use std::path::PathBuf;
 
 use nalgebra::{IsometryMatrix3, Matrix6, SVector, Vector6};
-use reflex_control::SlaveOverrides;
 use reflex_kinematics::{ArmSpec, PreparedChain, rotate_jacobian};
-use reflex_runtime::config::ScenarioHeader;
+use reflex_scenario::Scenario;
 use reflex_script::{CommandScript, ScriptPlayer};
 use reflex_sim::{PlanePlacement, SurfaceShape, WorldConfig};
 
@@ -34,17 +33,15 @@ struct Loaded {
 
 fn load(name: &str) -> Loaded {
     let path = repo(&format!("config/scenarios/{name}.toml"));
-    let origin = path.display().to_string();
-    let text = std::fs::read_to_string(&path).unwrap();
-    let header = ScenarioHeader::from_toml_str(&path, &text).unwrap();
-    let world = WorldConfig::from_scenario_str(&text, &origin).unwrap();
-    let overrides = SlaveOverrides::from_scenario_str(&text, &origin).unwrap();
-    assert!(!overrides.is_empty(), "{name}: [control.slave] expected");
-    let script = CommandScript::from_scenario_str(&text, &origin).unwrap();
+    let scenario = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
+    assert!(
+        !scenario.control.slave.is_empty(),
+        "{name}: [control.slave] expected"
+    );
     Loaded {
-        world,
-        script,
-        duration_s: header.duration_s.unwrap(),
+        script: scenario.script().unwrap().clone(),
+        world: scenario.world,
+        duration_s: scenario.duration_s.unwrap(),
     }
 }
 

@@ -133,7 +133,7 @@ fn errors_name_the_file_and_key() {
     .unwrap_err();
     assert_eq!(
         e,
-        "config/scenarios/x.toml: command.segment[1].mode: expected \"rate\" or \"pose\", got \"speed\""
+        "config/scenarios/x.toml: command.segment[1].mode: expected \"rate\" or \"pose\", got \"speed\" (line 9)"
     );
     let e = parse(&with_segment(
         "duration_s = 1.0\nmode = \"rate\"\ntwist = [0,0,0]",
@@ -141,14 +141,14 @@ fn errors_name_the_file_and_key() {
     .unwrap_err();
     assert_eq!(
         e,
-        "config/scenarios/x.toml: command.segment[1].twist: expected an array of 6 numbers"
+        "config/scenarios/x.toml: command.segment[1].twist: expected an array of 6 numbers (line 10)"
     );
     let e = parse(&with_segment(
         "duration_s = 1.0\nmode = \"rate\"\ntwist = [0,0,0,0,0,0]\nspeed = 2",
     ))
     .unwrap_err();
     assert!(
-        e.starts_with("config/scenarios/x.toml: command.segment[1].speed: unknown key"),
+        e.starts_with("config/scenarios/x.toml: command.segment[1].speed: unknown field `speed`"),
         "{e}"
     );
     let e = parse(&with_segment(
@@ -169,7 +169,9 @@ fn errors_name_the_file_and_key() {
     ))
     .unwrap_err();
     assert!(
-        e.starts_with("config/scenarios/x.toml: command.segment[1].pose.euler_zyx: unknown key"),
+        e.starts_with(
+            "config/scenarios/x.toml: command.segment[1].pose.euler_zyx: unknown field `euler_zyx`"
+        ),
         "{e}"
     );
     let e = parse(&with_segment(
@@ -177,9 +179,8 @@ fn errors_name_the_file_and_key() {
     ))
     .unwrap_err();
     assert!(
-        e.starts_with(
-            "config/scenarios/x.toml: command.segment[1].deadman: expected true or false"
-        ),
+        e.starts_with("config/scenarios/x.toml: command.segment[1].deadman: ")
+            && e.contains("expected true or false"),
         "{e}"
     );
     let e = parse("[command]\nsource = \"master\"\n").unwrap_err();
@@ -194,7 +195,7 @@ fn errors_name_the_file_and_key() {
     );
     let e = parse("[command]\nsource = \"script\"\nsegments = []\n").unwrap_err();
     assert!(
-        e.starts_with("config/scenarios/x.toml: command.segments: unknown key"),
+        e.starts_with("config/scenarios/x.toml: command.segments: unknown field `segments`"),
         "{e}"
     );
 }

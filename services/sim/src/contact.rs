@@ -20,7 +20,7 @@
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use reflex_kinematics::rotation_from_euler_zyx;
 
-use crate::config::{PlanePlacement, SurfaceConfig, SurfaceShape};
+use reflex_scenario::world::{PlanePlacement, SurfaceConfig, SurfaceShape};
 
 /// A face of a box: axis 0..3 of the box frame and side (+1 or −1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

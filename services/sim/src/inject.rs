@@ -3,10 +3,10 @@
 //! [`FaultPlan::apply_due`] before every step, and closes the port when the
 //! step reports `close_port`.
 
-use crate::config::{FaultConfig, FaultKind};
 use crate::line::LINE_QUEUE_BYTES;
 use crate::rng::NoiseRng;
 use crate::world::SlaveWorld;
+use reflex_scenario::world::{FaultConfig, FaultKind};
 
 /// Mixed into the world seed so the garbage stream differs from the JR3 noise.
 const GARBAGE_STREAM: u64 = 0x6761_7262_6167_6521;

@@ -9,7 +9,7 @@
 
 use reflex_kinematics::JointLimit;
 
-use crate::config::{JOINTS, JointsConfig, ServoConfig};
+use reflex_scenario::world::{JOINTS, JointsConfig, ServoConfig};
 
 /// True state of the six joints.
 #[derive(Clone, Copy, Debug, PartialEq)]

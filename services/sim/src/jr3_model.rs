@@ -16,8 +16,8 @@ use nalgebra::{Isometry3, UnitQuaternion, Vector3, Vector6};
 use reflex_jr3::{Jr3Calibration, Payload};
 use reflex_kinematics::{rotate_6, transform_wrench};
 
-use crate::config::Jr3SimConfig;
 use crate::rng::NoiseRng;
+use reflex_scenario::world::Jr3SimConfig;
 
 /// `Jr3Raw::STATUS_SATURATED` of reflex-msgs (same bit).
 pub const JR3_STATUS_SATURATED: u32 = 1 << 0;

@@ -9,14 +9,15 @@ use reflex_jr3::Jr3Config;
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_proto::{LinkConfig, PortDevice};
 use reflex_runtime::Clock;
-use reflex_runtime::config::{Invocation, ScenarioHeader, SystemConfig};
+use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner};
 
-use crate::config::WorldConfig;
 use crate::pty::SimPty;
 use crate::service::{LINK_SERVICE, SimService, SimSetup};
 use crate::world::SlaveWorld;
+use reflex_scenario::Scenario;
+use reflex_scenario::world::WorldConfig;
 
 /// The sim's own arguments (after the supervisor's):
 /// `[--link FILE] [--arm FILE] [--jr3 FILE]`.
@@ -53,30 +54,15 @@ fn read(path: &Path, what: &str) -> anyhow::Result<String> {
     std::fs::read_to_string(path).with_context(|| format!("{}: cannot read {what}", path.display()))
 }
 
-/// The scenario's `[world]` (the default world without a scenario) and the
-/// origin its errors name.
-pub fn load_world_config(scenario: Option<&Path>) -> anyhow::Result<(WorldConfig, String)> {
-    match scenario {
-        None => Ok((
-            WorldConfig::default(),
-            "(default world: no scenario)".into(),
-        )),
-        Some(p) => {
-            let origin = p.display().to_string();
-            let text = read(p, "the scenario")?;
-            Ok((WorldConfig::from_scenario_str(&text, &origin)?, origin))
-        }
-    }
-}
-
-/// Builds the world from the scenario, the arm file, the JR3 calibration
-/// and the link config's baud; returns it with the parsed configs.
+/// Builds the world from the scenario's `[world]` (the default world without
+/// a scenario), the arm file, the JR3 calibration and the link config's baud;
+/// returns it with the link config and the name the world's errors start with.
 pub fn build_world(
-    scenario: Option<&Path>,
+    scenario: Option<&Scenario>,
     arm_path: &Path,
     jr3_path: &Path,
     link_path: &Path,
-) -> anyhow::Result<(SlaveWorld, WorldConfig, LinkConfig, String)> {
+) -> anyhow::Result<(SlaveWorld, LinkConfig, String)> {
     let link = LinkConfig::from_toml_str(
         &read(link_path, "the link config")?,
         &link_path.display().to_string(),
@@ -85,8 +71,12 @@ pub fn build_world(
     let arm = ArmSpec::from_toml_str(&read(arm_path, "the arm file")?, &arm_origin)?;
     let jr3_origin = jr3_path.display().to_string();
     let jr3 = Jr3Config::from_toml_str(&read(jr3_path, "the JR3 config")?, &jr3_origin)?;
-    let (cfg, origin) = load_world_config(scenario)?;
-    let world = SlaveWorld::new(&cfg, &arm, jr3.calibration, link.baud, &origin)?;
+    let default_world = WorldConfig::default();
+    let (cfg, origin) = match scenario {
+        Some(s) => (&s.world, s.file().display().to_string()),
+        None => (&default_world, "(default world: no scenario)".to_owned()),
+    };
+    let world = SlaveWorld::new(cfg, &arm, jr3.calibration, link.baud, &origin)?;
     if cfg.merlin.servo.scale != link.scale {
         tracing::warn!(
             world = %origin,
@@ -95,7 +85,7 @@ pub fn build_world(
              config: the handshake will refuse the scale"
         );
     }
-    Ok((world, cfg, link, origin))
+    Ok((world, link, origin))
 }
 
 /// Ticks of a lockstep run of `duration_s` simulated seconds at `rate_hz`
@@ -120,12 +110,12 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
             config.rate_hz
         ));
     }
+    let scenario = inv.scenario.as_deref().map(Scenario::load).transpose()?;
     // In lockstep the sim is the clock: the scenario's duration_s is
     // simulated time, and the run ends when the sim has stepped it (its last
     // heartbeat then says FINISHED and the supervisor ends the run).
     if clock == Clock::Lockstep
-        && let Some(path) = &inv.scenario
-        && let Some(d) = ScenarioHeader::load(path)?.duration_s
+        && let Some(d) = scenario.as_ref().and_then(|s| s.duration_s)
     {
         options.max_steps = Some(lockstep_steps(d, config.rate_hz));
     }
@@ -138,8 +128,10 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let jr3_path = args
         .jr3
         .unwrap_or_else(|| beside_config(&config, "jr3.toml"));
-    let (world, cfg, link, origin) =
-        build_world(inv.scenario.as_deref(), &arm_path, &jr3_path, &link_path)?;
+    let (world, link, origin) = build_world(scenario.as_ref(), &arm_path, &jr3_path, &link_path)?;
+    let (faults, seed) = scenario
+        .as_ref()
+        .map_or((Vec::new(), 0), |s| (s.world.faults.clone(), s.world.seed));
     if let PortDevice::Path(p) = &link.device {
         tracing::warn!(
             link = %link_path.display(),
@@ -155,8 +147,8 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let pty = SimPty::open(&device, link.baud)?;
     let setup = SimSetup {
         world,
-        faults: cfg.faults.clone(),
-        seed: cfg.seed,
+        faults,
+        seed,
         pty,
         ticks_per_link,
         origin,

@@ -8,8 +8,10 @@
 //! publishing, the pseudo-terminal, the lockstep clock across the serial
 //! link, pacing in realtime mode) wraps it; `reflex service sim` is [`run`].
 //!
+//! The scenario's `[world]` table (the types below from `reflex_scenario`)
+//! is parsed with the rest of the scenario by `reflex_scenario::Scenario`.
+//!
 //! Modules:
-//! - [`config`]: the scenario's `[world]` table;
 //! - [`joints`]: joint dynamics and the PID loops;
 //! - [`servo_cpu`]: the servo end of `docs/merlin-link.md`;
 //! - [`line`]: byte-time pacing of one direction of the serial line;
@@ -21,7 +23,6 @@
 //! - [`service`]: the process shell under the harness;
 //! - [`launch`]: `reflex service sim` (arguments, files, start-up).
 
-pub mod config;
 pub mod contact;
 pub mod inject;
 pub mod joints;
@@ -34,17 +35,17 @@ pub mod service;
 pub mod servo_cpu;
 pub mod world;
 
-pub use config::{
-    FaultConfig, FaultKind, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
-    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig, WorldError,
-};
 pub use contact::{BoxFace, ContactSample, ContactWorld, Surface};
 pub use inject::FaultPlan;
 pub use joints::{ArmDynamics, JointServos};
 pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Sample};
-pub use launch::{SimArgs, build_world, load_world_config, run};
+pub use launch::{SimArgs, build_world, run};
 pub use line::{LINE_QUEUE_BYTES, SerialLine};
 pub use pty::{PtyError, SimPty};
+pub use reflex_scenario::world::{
+    FaultConfig, FaultKind, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
+    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
+};
 pub use rng::NoiseRng;
 pub use service::{SimService, SimSetup};
 pub use servo_cpu::{ServoCpu, ServoCpuConfig, ServoCpuStats, ServoMode};

@@ -12,6 +12,9 @@ use reflex_merlin_proto::BITS_PER_BYTE_8N1;
 /// and counted as overflow.
 pub const LINE_QUEUE_BYTES: usize = 2048;
 
+// A scenario's largest `garbage` fault must fit the servo's output queue.
+const _: () = assert!(reflex_scenario::world::MAX_GARBAGE_BYTES <= LINE_QUEUE_BYTES);
+
 /// One direction of the line.
 #[derive(Clone, Debug)]
 pub struct SerialLine {

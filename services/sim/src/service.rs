@@ -22,10 +22,10 @@ use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{Service, ServiceError, StepContext, Trigger};
 use reflex_runtime::{Clock, Publisher, Stamp, Subscriber, SystemNode};
 
-use crate::config::FaultConfig;
 use crate::inject::FaultPlan;
 use crate::pty::SimPty;
 use crate::world::{SlaveOutputs, SlaveWorld};
+use reflex_scenario::world::FaultConfig;
 
 /// The link service whose state paces the sim in lockstep.
 pub const LINK_SERVICE: &str = "merlin-link";

@@ -31,9 +31,9 @@ use reflex_merlin_proto::{
     SERVO_COMMAND_TIMEOUT_MS, SeqCheck, ServoStatus,
 };
 
-use crate::config::{JOINTS, JointsConfig, ServoConfig};
 use crate::joints::JointServos;
 use crate::line::SerialLine;
+use reflex_scenario::world::{JOINTS, JointsConfig, ServoConfig};
 
 /// Operating mode of the servo CPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

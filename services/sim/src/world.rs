@@ -14,11 +14,12 @@ use reflex_jr3::Jr3Calibration;
 use reflex_kinematics::{ArmSpec, JointLimit, PreparedChain};
 use reflex_merlin_proto::ServoStatus;
 
-use crate::config::{JOINTS, WorldConfig, WorldError, world_err};
 use crate::contact::{ContactSample, ContactWorld};
 use crate::joints::ArmDynamics;
 use crate::jr3_model::{Jr3Model, Jr3Sample};
 use crate::servo_cpu::{ServoCpu, ServoCpuConfig};
+use reflex_config::ConfigError;
+use reflex_scenario::world::{JOINTS, WorldConfig};
 
 /// Largest number of servo bytes handed out per tick (921 600 baud carries
 /// 93 bytes per ms; injected garbage may add a burst; the rest waits).
@@ -137,8 +138,8 @@ impl SlaveWorld {
         calibration: Jr3Calibration,
         baud: u32,
         origin: &str,
-    ) -> Result<Self, WorldError> {
-        let arm_err = |key: &str, msg: &str| world_err(&arm.origin, key, msg);
+    ) -> Result<Self, ConfigError> {
+        let arm_err = |key: &str, msg: &str| ConfigError::new(&arm.origin, key, msg);
         let chain = *arm
             .chain
             .as_six()
@@ -154,26 +155,19 @@ impl SlaveWorld {
             .crf_in_world
             .ok_or_else(|| arm_err("frames.crf_in_world", "required by the sim"))?;
         if baud == 0 {
-            return Err(world_err(origin, "baud", "expected a baud rate > 0"));
+            return Err(ConfigError::new(origin, "baud", "expected a baud rate > 0"));
         }
         let limits: [JointLimit; JOINTS] = chain.limits;
-        let q0 = cfg.merlin.initial_q_rad;
-        for j in 0..JOINTS {
-            if !limits[j].contains(q0[j]) {
-                return Err(world_err(
-                    origin,
-                    format!("world.merlin.initial_q_deg[{j}]"),
-                    format!(
-                        "θ{} = {:.3}° is outside the joint's limits [{:.1}°, {:.1}°] ({})",
-                        j + 1,
-                        q0[j].to_degrees(),
-                        limits[j].min.to_degrees(),
-                        limits[j].max.to_degrees(),
-                        arm.origin
-                    ),
-                ));
-            }
+        // `reflex up` checked this already (with the line); a world built
+        // from code or another arm file must not start outside a limit either.
+        if let Some((j, message)) = cfg.merlin.outside_limits(&limits, &arm.origin) {
+            return Err(ConfigError::new(
+                origin,
+                format!("world.merlin.initial_q_deg[{j}]"),
+                message,
+            ));
         }
+        let q0 = cfg.merlin.initial_q_rad;
         let world_from_0 = f.frame0_in_world();
         let crf_from_0 = crf.inverse() * world_from_0;
         let jr3 = Jr3Model::new(
@@ -183,7 +177,7 @@ impl SlaveWorld {
             cfg.seed,
             origin,
         )
-        .map_err(|e| world_err(origin, "world.jr3", e.to_string()))?;
+        .map_err(|e| ConfigError::new(origin, "world.jr3", e.to_string()))?;
         let joints = cfg.merlin.joints;
         let cpu = ServoCpu::new(
             ServoCpuConfig {

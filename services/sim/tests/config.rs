@@ -5,7 +5,8 @@
 
 mod common;
 
-use reflex_sim::{PlanePlacement, SlaveWorld, SurfaceShape, WorldConfig, WorldError};
+use reflex_config::ConfigError;
+use reflex_sim::{PlanePlacement, SlaveWorld, SurfaceShape, WorldConfig};
 
 const ISSUE_EXAMPLE: &str = r#"
 duration_s = 10.0
@@ -33,11 +34,11 @@ k_pose  = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
 wrench_cmd = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]            # F_C
 "#;
 
-fn parse_err(text: &str) -> WorldError {
+fn parse_err(text: &str) -> ConfigError {
     WorldConfig::from_scenario_str(text, "config/scenarios/bad.toml").expect_err("must be refused")
 }
 
-fn assert_key(e: &WorldError, key: &str) {
+fn assert_key(e: &ConfigError, key: &str) {
     let shown = e.to_string();
     assert!(shown.starts_with("config/scenarios/bad.toml: "), "{shown}");
     assert!(e.key.contains(key), "error should name `{key}`: {shown}");
@@ -179,11 +180,12 @@ fn wrong_types_and_lengths_are_named() {
         "stiffness_n_per_m = \"stiff\"",
     ));
     assert_key(&e, "world.surfaces[0].stiffness_n_per_m");
-    assert!(e.message.contains("line"), "{e}");
+    assert!(e.to_string().contains("(line "), "{e}");
     let e = parse_err(&ISSUE_EXAMPLE.replace("kind = \"plane\"", "kind = \"sphere\""));
     assert_key(&e, "world.surfaces[0].kind");
+    // A syntax error is about the whole file: no key, but its line.
     let e = parse_err("world = [\n");
-    assert_eq!(e.key, "(syntax)");
+    assert_eq!((e.key.as_str(), e.line), ("", Some(1)), "{e}");
 }
 
 #[test]

@@ -4,8 +4,9 @@
 mod common;
 
 use common::Host;
+use reflex_config::ConfigError;
 use reflex_merlin_proto::FaultCode;
-use reflex_sim::{FaultKind, FaultPlan, SlaveOutputs, WorldConfig, WorldError};
+use reflex_sim::{FaultKind, FaultPlan, SlaveOutputs, WorldConfig};
 
 const GOOD: &str = r#"
 [world]
@@ -33,12 +34,12 @@ at_s = 2.0004
 kind = "close_port"
 "#;
 
-fn err(faults: &str) -> WorldError {
+fn err(faults: &str) -> ConfigError {
     let text = format!("[world]\n{faults}");
     WorldConfig::from_scenario_str(&text, "config/scenarios/bad.toml").expect_err("must be refused")
 }
 
-fn assert_names(e: &WorldError, key: &str) {
+fn assert_names(e: &ConfigError, key: &str) {
     let shown = e.to_string();
     assert!(shown.starts_with("config/scenarios/bad.toml: "), "{shown}");
     assert_eq!(e.key, key, "{shown}");

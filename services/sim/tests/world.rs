@@ -19,8 +19,7 @@ fn scenario(servo: &str, joints: &str) -> String {
          [world.merlin]\ninitial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]\n\
          [world.merlin.servo]\n{servo}\n[world.merlin.joints]\n{joints}\n\
          [[world.surfaces]]\nkind = \"plane\"\nnormal = [0.0, 0.0, 1.0]\ngap_m = 0.0\n\
-         stiffness_n_per_m = {K_WALL}\ndamping_ns_per_m = 50.0\nfriction = 0.0\n\
-         [command]\nsource = \"script\"\n"
+         stiffness_n_per_m = {K_WALL}\ndamping_ns_per_m = 50.0\nfriction = 0.0\n"
     )
 }
 

@@ -8,12 +8,10 @@
 
 mod invocation;
 mod render;
-mod scenario;
 #[cfg(test)]
 mod tests;
 
 pub use invocation::Invocation;
-pub use scenario::ScenarioHeader;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};

@@ -19,13 +19,14 @@
 //!
 //! Dev-dependencies this module needs in services/merlin-link/Cargo.toml:
 //! reflex-sim, reflex-jr3, reflex-script, reflex-kinematics, toml, nalgebra
-//! (plus the crate's own reflex-control, reflex-merlin-proto, reflex-msgs).
+//! (plus the crate's own reflex-control, reflex-merlin-proto, reflex-msgs,
+//! reflex-scenario).
 #![allow(dead_code)]
 
 use std::path::PathBuf;
 
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3, Vector6};
-use reflex_control::{OperatorCommand, SlaveConfig, SlaveController, SlaveInputs, SlaveOverrides};
+use reflex_control::{OperatorCommand, SlaveConfig, SlaveController, SlaveInputs};
 use reflex_jr3::{Jr3Config, Jr3Frames, Jr3Pipeline, Jr3Sample};
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_link::{LinkCore, LinkFault, LinkOutputs, LinkPhase};
@@ -238,8 +239,10 @@ impl Rig {
         let text = scenario.text();
         let origin = scenario.origin.as_str();
         let arm = merlin();
-        let world_config =
-            WorldConfig::from_scenario_str(&text, origin).unwrap_or_else(|e| panic!("world: {e}"));
+        // One typed parse of the whole file, as every service does.
+        let parsed = reflex_scenario::Scenario::from_toml_str(&text, origin)
+            .unwrap_or_else(|e| panic!("scenario: {e}"));
+        let world_config = parsed.world.clone();
         let (link_text, link_origin) = read("config/merlin-link.toml");
         let link_config = LinkConfig::from_toml_str(&link_text, &link_origin)
             .unwrap_or_else(|e| panic!("link config: {e}"));
@@ -260,17 +263,12 @@ impl Rig {
         let (control_text, control_origin) = read("config/control.toml");
         let base = SlaveConfig::from_toml_str(&control_text, &control_origin)
             .unwrap_or_else(|e| panic!("{e}"));
-        let overrides =
-            SlaveOverrides::from_scenario_str(&text, origin).unwrap_or_else(|e| panic!("{e}"));
-        let config = base
-            .with_overrides(&overrides)
-            .unwrap_or_else(|e| panic!("{e}"));
+        let config = parsed.slave_config(&base).unwrap_or_else(|e| panic!("{e}"));
         let q0 = nalgebra::Vector6::from(world_config.merlin.initial_q_rad);
         let controller = SlaveController::new(config, &arm, LINK_DT, q0)
             .unwrap_or_else(|e| panic!("controller: {e}"));
         let link = LinkCore::new(controller, link_config.scale, LINK_PERIOD_NS);
-        let script =
-            CommandScript::from_scenario_str(&text, origin).unwrap_or_else(|e| panic!("{e}"));
+        let script = parsed.script().unwrap_or_else(|e| panic!("{e}")).clone();
         Self {
             world,
             wout: SlaveOutputs::default(),

@@ -40,8 +40,7 @@ pub fn scenario(servo_extra: &str) -> String {
     format!(
         "duration_s = 3.0\nclock = \"lockstep\"\n\
          [world.merlin]\ninitial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]\n\
-         [world.merlin.servo]\n{servo_extra}\n\
-         [command]\nsource = \"script\"\n"
+         [world.merlin.servo]\n{servo_extra}\n"
     )
 }
 

@@ -343,28 +343,6 @@ fn missing_file_is_a_read_error() {
 }
 
 #[test]
-fn scenario_header_reads_duration_and_clock_and_ignores_the_rest() {
-    let h = ScenarioHeader::from_toml_str(
-        Path::new("s.toml"),
-        "duration_s = 10\nclock = \"lockstep\"\n[world]\nwall_stiffness = 5000.0\n",
-    )
-    .unwrap();
-    assert_eq!(h.duration_s, Some(10.0));
-    assert_eq!(h.clock, Some(ClockMode::Lockstep));
-    let e = ScenarioHeader::from_toml_str(Path::new("s.toml"), "duration_s = -1\n")
-        .unwrap_err()
-        .to_string();
-    assert_eq!(
-        e,
-        "s.toml: duration_s: expected a positive number of seconds, got -1"
-    );
-    let e = ScenarioHeader::from_toml_str(Path::new("s.toml"), "clock = 3\n")
-        .unwrap_err()
-        .to_string();
-    assert!(e.starts_with("s.toml: clock: "), "{e}");
-}
-
-#[test]
 fn repository_config_files_are_valid() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/system.toml");
     let c = SystemConfig::load(&root).unwrap_or_else(|e| panic!("{e}"));
