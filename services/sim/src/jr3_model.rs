@@ -17,8 +17,8 @@ use reflex_jr3::{Jr3Calibration, Payload};
 use reflex_kinematics::{rotate_6, transform_wrench};
 use reflex_msgs::Jr3RawStatus;
 
-use crate::config::Jr3SimConfig;
 use crate::rng::NoiseRng;
+use reflex_scenario::world::Jr3SimConfig;
 
 /// [`Jr3RawStatus::SATURATED`] as a raw word.
 pub const JR3_STATUS_SATURATED: u32 = Jr3RawStatus::SATURATED.bits();

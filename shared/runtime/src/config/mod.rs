@@ -12,7 +12,6 @@
 
 mod invocation;
 mod raw;
-mod scenario;
 #[cfg(test)]
 mod tests;
 mod validate;
@@ -22,7 +21,6 @@ pub use invocation::Invocation;
 pub use reflex_config::ClockMode;
 /// The error of every configuration file: file, key path, line, message.
 pub use reflex_config::ConfigError;
-pub use scenario::ScenarioHeader;
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;

@@ -1,10 +1,10 @@
 //! The scenario's `[world]` table: the simulated Merlin, its servo CPU, the
-//! contact surfaces and the JR3 model.
+//! contact surfaces, the JR3 model and the serial fault script.
 //!
-//! Only `world` is read; every other table of a scenario file belongs to
-//! another service and is ignored here (but must still be valid TOML).
-//! Unknown keys inside `world` are refused. Every error names the file, the
-//! dotted key and what was expected.
+//! Unknown keys are refused at every level; every value is checked while it
+//! is parsed (the error names the file, the key path and the line), and the
+//! checks that need several values (a plane's placement, a fault's `bytes`)
+//! follow through [`reflex_config::Document::error`]. All values here are SI.
 //!
 //! ```toml
 //! [world]
@@ -44,31 +44,7 @@
 use reflex_merlin_proto::{DEFAULT_SERVO_PERIOD_US, EncoderScale};
 
 /// Joints of the Merlin.
-pub const JOINTS: usize = 6;
-
-/// A malformed `[world]` table. Display: `<file>: <key>: <what was expected>`.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{origin}: {key}: {message}")]
-pub struct WorldError {
-    /// The file the table came from (as given to the parser).
-    pub origin: String,
-    /// Dotted key, e.g. `world.surfaces[1].stiffness_n_per_m`.
-    pub key: String,
-    /// What was wrong and what was expected.
-    pub message: String,
-}
-
-pub(crate) fn world_err(
-    origin: &str,
-    key: impl Into<String>,
-    message: impl Into<String>,
-) -> WorldError {
-    WorldError {
-        origin: origin.to_owned(),
-        key: key.into(),
-        message: message.into(),
-    }
-}
+pub use reflex_merlin_proto::JOINTS;
 
 /// Joint dynamics of the simulated Merlin (per joint 1…6, SI). The inertia is
 /// the constant reflected inertia each joint's motor sees (the gear ratio makes
@@ -179,12 +155,15 @@ pub struct MerlinConfig {
     pub initial_q_rad: [f64; JOINTS],
     /// Dynamics steps per servo tick (the contact is stiff).
     pub physics_substeps: u32,
+    /// Joint dynamics.
     pub joints: JointsConfig,
+    /// The servo CPU.
     pub servo: ServoConfig,
 }
 
-/// Default start pose, deg (the issue's example scenario: away from the
-/// wrist singularity θ5 = 0 and inside every limit).
+/// Default start pose of the Merlin, deg: away from the wrist singularity
+/// θ5 = 0 and inside every limit. The one definition; the JR3 reader's
+/// initial pose and the sim's both come from here.
 pub const DEFAULT_INITIAL_Q_DEG: [f64; JOINTS] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 
 impl Default for MerlinConfig {
@@ -212,14 +191,19 @@ pub enum PlanePlacement {
 pub enum SurfaceShape {
     /// A half-space bounded by a plane; `normal` (CRF, unit) points out of it.
     Plane {
+        /// Unit normal, CRF.
         normal: [f64; 3],
+        /// Where the plane lies.
         placement: PlanePlacement,
     },
     /// A solid box: centre (CRF, m), half-extents (m, > 0) and orientation
     /// (Z-Y-X Euler angles `[γ, β, α]`, rad, of the box axes in CRF).
     Box {
+        /// Centre, CRF, m.
         centre_m: [f64; 3],
+        /// Half-extents along the box axes, m, each > 0.
         half_extents_m: [f64; 3],
+        /// Orientation of the box axes in CRF, Z-Y-X Euler angles, rad.
         euler_zyx_rad: [f64; 3],
     },
 }
@@ -227,6 +211,7 @@ pub enum SurfaceShape {
 /// One contact surface.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SurfaceConfig {
+    /// Its geometry.
     pub shape: SurfaceShape,
     /// N/m, > 0.
     pub stiffness_n_per_m: f64,
@@ -241,6 +226,7 @@ pub struct SurfaceConfig {
 /// The payload hanging on the JR3 (its weight loads the sensor).
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct PayloadConfig {
+    /// Mass, kg, ≥ 0.
     pub mass_kg: f64,
     /// Centre of mass in S, m.
     pub com_m: [f64; 3],
@@ -251,6 +237,7 @@ pub struct PayloadConfig {
 pub struct Jr3SimConfig {
     /// Gaussian noise σ per axis (N, N, N, N·m, N·m, N·m), added to the load in S.
     pub noise_sigma: [f64; 6],
+    /// The payload on the sensor.
     pub payload: PayloadConfig,
 }
 
@@ -259,8 +246,11 @@ pub struct Jr3SimConfig {
 pub struct WorldConfig {
     /// Seed of every random stream (JR3 noise).
     pub seed: u64,
+    /// The simulated Merlin.
     pub merlin: MerlinConfig,
+    /// Contact surfaces, in file order.
     pub surfaces: Vec<SurfaceConfig>,
+    /// The simulated JR3.
     pub jr3: Jr3SimConfig,
     /// The serial fault script, in file order (`[[world.faults]]`).
     pub faults: Vec<FaultConfig>,
@@ -272,4 +262,5 @@ pub const DEFAULT_FRICTION_VELOCITY_M_S: f64 = 0.001;
 mod faults;
 mod parse;
 
-pub use faults::{FaultConfig, FaultKind, MAX_DROP_BYTES};
+pub use faults::{FaultConfig, FaultKind, MAX_DROP_BYTES, MAX_GARBAGE_BYTES};
+pub(crate) use parse::RawWorld;

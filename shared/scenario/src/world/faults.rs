@@ -14,24 +14,34 @@
 //! - `close_port`: the sim closes the pseudo-terminal (the host must fault);
 //! - `estop` / `estop_release`: the emergency-stop input is pressed / released.
 
+use reflex_config::{ConfigError, Document};
 use serde::Deserialize;
-
-use crate::line::LINE_QUEUE_BYTES;
-
-use super::{WorldError, world_err};
 
 /// Largest `bytes` of a `drop_tx` / `drop_rx` fault (a minute at 921 600 baud).
 pub const MAX_DROP_BYTES: u64 = 10_000_000;
+
+/// Largest `bytes` of a `garbage` fault: the sim's servo output queue holds
+/// this many bytes (the sim checks at compile time that its queue does).
+pub const MAX_GARBAGE_BYTES: usize = 2048;
 
 /// What a scripted fault does.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FaultKind {
     /// Seeded random bytes onto the servo's output.
-    Garbage { bytes: usize },
+    Garbage {
+        /// How many, 1..=[`MAX_GARBAGE_BYTES`].
+        bytes: usize,
+    },
     /// The next `bytes` servo → host bytes are lost.
-    DropTx { bytes: usize },
+    DropTx {
+        /// How many, 1..=[`MAX_DROP_BYTES`].
+        bytes: usize,
+    },
     /// The next `bytes` host → servo bytes are lost.
-    DropRx { bytes: usize },
+    DropRx {
+        /// How many, 1..=[`MAX_DROP_BYTES`].
+        bytes: usize,
+    },
     /// The sim closes the port.
     ClosePort,
     /// Emergency stop pressed.
@@ -59,6 +69,7 @@ impl FaultKind {
 pub struct FaultConfig {
     /// Simulated time of injection, s; applied at tick `round(at_s / period)`.
     pub at_s: f64,
+    /// What happens then.
     pub kind: FaultKind,
 }
 
@@ -72,7 +83,7 @@ impl FaultConfig {
 
 #[derive(Deserialize, Clone, Copy, PartialEq, Eq, Debug)]
 #[serde(rename_all = "snake_case")]
-pub(super) enum RawFaultKind {
+enum RawFaultKind {
     Garbage,
     DropTx,
     DropRx,
@@ -94,53 +105,56 @@ impl RawFaultKind {
     }
 }
 
+/// A simulated time ≥ 0, s (0 is the first tick, unlike a duration).
+#[derive(Deserialize, Clone, Copy, Debug, PartialEq)]
+#[serde(try_from = "f64")]
+struct SimTime(f64);
+
+impl TryFrom<f64> for SimTime {
+    type Error = String;
+    fn try_from(v: f64) -> Result<Self, String> {
+        if v.is_finite() && v >= 0.0 {
+            Ok(Self(v))
+        } else {
+            Err(format!("expected a finite simulated time ≥ 0 (s), got {v}"))
+        }
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(super) struct RawFault {
-    at_s: f64,
+    at_s: SimTime,
     kind: RawFaultKind,
     bytes: Option<u64>,
 }
 
 /// Validates `world.faults[i]`.
-pub(super) fn fault(origin: &str, i: usize, r: &RawFault) -> Result<FaultConfig, WorldError> {
+pub(super) fn fault(doc: &Document, i: usize, r: &RawFault) -> Result<FaultConfig, ConfigError> {
     let key = |f: &str| format!("world.faults[{i}].{f}");
-    if !(r.at_s.is_finite() && r.at_s >= 0.0) {
-        return Err(world_err(
-            origin,
-            key("at_s"),
-            format!("expected a finite simulated time ≥ 0 (s), got {}", r.at_s),
-        ));
-    }
-    let count = |max: u64| -> Result<usize, WorldError> {
+    let count = |max: u64| -> Result<usize, ConfigError> {
         match r.bytes {
-            None => Err(world_err(
-                origin,
-                key("bytes"),
+            None => Err(doc.error(
+                &key("bytes"),
                 format!("required for a `{}` fault", r.kind.name()),
             )),
+            // max ≤ MAX_DROP_BYTES, so the count fits a usize.
             Some(n) if (1..=max).contains(&n) => Ok(n as usize),
-            Some(n) => Err(world_err(
-                origin,
-                key("bytes"),
-                format!("expected 1..={max} bytes, got {n}"),
-            )),
+            Some(n) => Err(doc.error(&key("bytes"), format!("expected 1..={max} bytes, got {n}"))),
         }
     };
-    let none = |kind: &str| -> Result<(), WorldError> {
+    let none = || -> Result<(), ConfigError> {
         match r.bytes {
             None => Ok(()),
-            Some(_) => Err(world_err(
-                origin,
-                key("bytes"),
-                format!("not a key of a `{kind}` fault"),
+            Some(_) => Err(doc.error(
+                &key("bytes"),
+                format!("not a key of a `{}` fault", r.kind.name()),
             )),
         }
     };
     let kind = match r.kind {
-        // The servo's output queue holds LINE_QUEUE_BYTES; more would overflow it.
         RawFaultKind::Garbage => FaultKind::Garbage {
-            bytes: count(LINE_QUEUE_BYTES as u64)?,
+            bytes: count(MAX_GARBAGE_BYTES as u64)?,
         },
         RawFaultKind::DropTx => FaultKind::DropTx {
             bytes: count(MAX_DROP_BYTES)?,
@@ -149,17 +163,20 @@ pub(super) fn fault(origin: &str, i: usize, r: &RawFault) -> Result<FaultConfig,
             bytes: count(MAX_DROP_BYTES)?,
         },
         RawFaultKind::ClosePort => {
-            none("close_port")?;
+            none()?;
             FaultKind::ClosePort
         }
         RawFaultKind::Estop => {
-            none("estop")?;
+            none()?;
             FaultKind::Estop
         }
         RawFaultKind::EstopRelease => {
-            none("estop_release")?;
+            none()?;
             FaultKind::EstopRelease
         }
     };
-    Ok(FaultConfig { at_s: r.at_s, kind })
+    Ok(FaultConfig {
+        at_s: r.at_s.0,
+        kind,
+    })
 }
