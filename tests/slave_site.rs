@@ -3,7 +3,7 @@
 //! JR3 reader, the scripted operator and the Merlin link as separate
 //! processes over iceoryx2, the arm reached through the sim's pseudo-terminal.
 //! Lockstep runs; the assertions are on the physics read back from the MCAP
-//! recording (DESIGN §4, §8), never on wall-clock time.
+//! recording (docs/architecture.md §4, §8), never on wall-clock time.
 
 use crate::support;
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Independent check of a reflex MCAP recording (DESIGN §8).
+"""Independent check of a reflex MCAP recording (docs/architecture.md §8).
 
 Reads the file with PyPI `mcap` + `mcap-ros2-support` (no reflex code) and
 exits non-zero on any problem:
@@ -11,7 +11,7 @@ exits non-zero on any problem:
   --min-events events, and each one is well-formed;
 - every standard view present (JointState, PoseStamped, WrenchStamped,
   TwistStamped, TFMessage) decodes, with its frame ids and array lengths
-  as DESIGN §8 says; the views named with --view must hold messages.
+  as docs/architecture.md §8 says; the views named with --view must hold messages.
 
 Usage:
     python3 tests/python/check_mcap.py FILE [--view TOPIC]... [--min-events N]

@@ -1,5 +1,5 @@
 //! `reflex service NAME`: run one built-in service in this process (the
-//! supervisor starts each service this way; DESIGN §1).
+//! supervisor starts each service this way; docs/architecture.md §1).
 
 use std::path::Path;
 use std::process::ExitCode;

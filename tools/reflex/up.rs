@@ -20,9 +20,9 @@ Exit codes:
   1  a fault was latched during the run (even if reset later)
   2  usage or configuration error (the message names the file and key)
   3  another supervisor is already running on this system prefix
-  4  start-up failed: a service ended before its first heartbeat (its error is
-     printed), or services did not all become healthy within
-     supervisor.startup_timeout_s
+  4  services did not all become healthy: one ended before its first
+     heartbeat (its error is printed, nothing is restarted), or not all sent
+     one within supervisor.startup_timeout_s
   5  internal error (iceoryx2 or the operating system refused something)";
 
 /// Start the system: the supervisor and every configured service.

@@ -1,4 +1,4 @@
-//! reflex-jr3-reader: the JR3 board's service (DESIGN §1, §7; issue #4
+//! reflex-jr3-reader: the JR3 board's service (docs/architecture.md §1, §7; issue #4
 //! item 4). Raw counts → `reflex_jr3::Jr3Pipeline` → `slave/<slave>/wrench`.
 //!
 //! - [`sensor`]: the [`ForceSensor`] device trait and the sim backend

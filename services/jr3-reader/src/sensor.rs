@@ -1,4 +1,4 @@
-//! The device interface of the JR3 (DESIGN §1: one trait per device, the
+//! The device interface of the JR3 (docs/architecture.md §1: one trait per device, the
 //! simulated one the default) and its sim backend on `hw/jr3/raw`.
 
 use reflex_msgs::Jr3Raw;

@@ -1,5 +1,5 @@
 //! Write path of the logger: CDR encoding + MCAP chunk write (zstd, chunks
-//! ended every 50 ms) per message. DESIGN §10 measured ~1.6 µs per message.
+//! ended every 50 ms) per message. The design budget was ~1.6 µs per message.
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use reflex_logger::recorder::Recorder;

@@ -15,7 +15,7 @@ use reflex_runtime::channel::{ChannelError, Subscriber};
 use serde::Serialize;
 use std::time::Instant;
 
-/// Topics of the derived views (DESIGN §8 table).
+/// Topics of the derived views (docs/architecture.md §8 table).
 #[derive(Debug, Clone, Copy)]
 pub struct ViewTopics {
     pub slave_joint_states: TopicId,

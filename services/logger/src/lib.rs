@@ -1,4 +1,4 @@
-//! reflex-logger: the flight recorder of DESIGN §8.
+//! reflex-logger: the flight recorder of docs/architecture.md §8.
 //!
 //! Every registry channel is written to one MCAP file per run with a
 //! `reflex_msgs/msg/<Type>` schema (topic `/a/b/c` for channel `a/b/c`),

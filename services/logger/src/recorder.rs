@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 /// The longest a received message waits in memory before its chunk is ended
-/// and written out (DESIGN §8: at least every 100 ms; half that leaves room
+/// and written out (docs/architecture.md §8: at least every 100 ms; half that leaves room
 /// for a late wake-up of the logger loop).
 pub const DEFAULT_CHUNK_PERIOD: Duration = Duration::from_millis(50);
 

@@ -1,4 +1,4 @@
-//! The standard ROS 2 message types the logger writes as views (DESIGN §8).
+//! The standard ROS 2 message types the logger writes as views (docs/architecture.md §8).
 //!
 //! Each struct is named with its ROS package through `serde(rename)`, so
 //! [`crate::msgdef::definition_text`] produces the standard `.msg` text with

@@ -1,4 +1,4 @@
-//! Standard ROS 2 views of the samples (DESIGN §8 table), built in place in
+//! Standard ROS 2 views of the samples (docs/architecture.md §8 table), built in place in
 //! messages that are kept between samples, so a view costs no allocation.
 
 use crate::ros2::{

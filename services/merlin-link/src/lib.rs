@@ -1,6 +1,6 @@
 //! reflex-merlin-link: the host end of the Merlin serial link
 //! (docs/merlin-link.md) with the slave Cartesian controller of paper
-//! Fig. 7 (DESIGN §5–§7).
+//! Fig. 7 (docs/architecture.md §5–§7).
 //!
 //! - [`HostLink`]: the protocol state machine (handshake, anchoring,
 //!   streaming, timeouts, fault latch and reset), pure;

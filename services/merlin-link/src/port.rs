@@ -1,4 +1,4 @@
-//! The Merlin serial port (DESIGN §1: one trait per device). The real one
+//! The Merlin serial port (docs/architecture.md §1: one trait per device). The real one
 //! is a `serialport` TTY at the configured baud, 8N1, no flow control; the
 //! simulator's is the same code on its pseudo-terminal.
 

@@ -1,7 +1,7 @@
 //! The process shell: [`LinkCore`] under the harness, owning the Merlin
 //! serial port, publishing `slave/<slave>/state` every link cycle.
 //!
-//! - **lockstep** (link contract §3): triggered by `sim/truth`; on link
+//! - **lockstep** (link contract, docs/architecture.md §4): triggered by `sim/truth`; on link
 //!   ticks only (k % n == 0, n = system rate / link rate), once the command
 //!   and the wrench of tick k are in, it reads from the port until its total
 //!   since opening reaches `truth(k).servo_tx_bytes` (0.5 s wall guard),

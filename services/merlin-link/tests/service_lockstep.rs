@@ -19,7 +19,7 @@ use reflex_msgs::{Health, SimTruth, SlaveState, TeleopCommand, Twist, Wrench};
 use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
-use reflex_sim::SlaveOutputs;
+use reflex_sim::WorldOutputs;
 use reflex_test_kit::iox::unique_prefix;
 use serialport::{SerialPort, TTYPort};
 use support::*;
@@ -113,7 +113,7 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
         wrench.update_connections();
 
         let mut world = world("");
-        let mut out = SlaveOutputs::default();
+        let mut out = WorldOutputs::default();
         let mut states: Vec<SlaveState> = Vec::new();
         let mut read_total = 0u64;
         let mut servo_total = 0u64;

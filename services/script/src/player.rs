@@ -4,7 +4,7 @@
 //! `t = tick × period`; boundaries are compared in integer nanoseconds so
 //! that a boundary falls on exactly one tick. A segment with `deadman =
 //! false`, and everything after the last segment, is the released-deadman
-//! command: zero rate, not valid (DESIGN §6).
+//! command: zero rate, not valid (docs/architecture.md §6).
 
 use reflex_msgs::{Pose, TeleopCommand, TeleopMode, Twist};
 

@@ -9,7 +9,7 @@ use reflex_kinematics::ArmSpec;
 use reflex_merlin_proto::{
     Direction, EncoderScale, FrameWriter, JointTargets, MAX_FRAME_WIRE_BYTES, Message, TargetFlags,
 };
-use reflex_sim::{SlaveOutputs, SlaveWorld, WorldConfig};
+use reflex_sim::{SlaveWorld, WorldConfig, WorldOutputs};
 
 const MERLIN: &str = include_str!("../../../config/arms/merlin.toml");
 
@@ -29,7 +29,7 @@ fn world(scenario: &str) -> SlaveWorld {
 
 fn bench(c: &mut Criterion) {
     let mut free = world("");
-    let mut out = SlaveOutputs::default();
+    let mut out = WorldOutputs::default();
     c.bench_function("slave_world_step_free", |b| {
         b.iter(|| free.step(&[], &mut out))
     });

@@ -27,7 +27,7 @@ pub const JR3_STATUS_SENSOR_ERROR: u32 = Jr3RawStatus::SENSOR_ERROR.bits();
 
 /// One JR3 sample.
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
-pub struct Jr3Sample {
+pub struct Jr3Reading {
     /// Raw counts Fx, Fy, Fz, Mx, My, Mz.
     pub counts: [i32; 6],
     /// Bit set of [`Jr3RawStatus`].
@@ -102,7 +102,7 @@ impl Jr3Model {
         contact_on_tool_crf: &Vector6<f64>,
         crf_from_mrf: &UnitQuaternion<f64>,
         world_from_s: &UnitQuaternion<f64>,
-    ) -> Jr3Sample {
+    ) -> Jr3Reading {
         let in_mrf = rotate_6(&crf_from_mrf.inverse(), contact_on_tool_crf);
         let load = self.load_in_s(&in_mrf, world_from_s);
         let mut noisy = load;
@@ -112,7 +112,7 @@ impl Jr3Model {
             }
         }
         let (counts, saturated) = self.calibration.wrench_to_counts(&noisy);
-        Jr3Sample {
+        Jr3Reading {
             counts,
             status: if saturated { JR3_STATUS_SATURATED } else { 0 },
             load_in_s: load,

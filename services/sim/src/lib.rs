@@ -1,4 +1,4 @@
-//! reflex-sim: the simulated world (DESIGN §7), slave half — the Merlin's
+//! reflex-sim: the simulated world (docs/architecture.md §7), slave half — the Merlin's
 //! servo CPU and joint dynamics, the contact surfaces and the JR3.
 //!
 //! Everything here is pure: [`SlaveWorld::step`] advances one servo period
@@ -38,7 +38,7 @@ pub mod world;
 pub use contact::{BoxFace, ContactSample, ContactWorld, Surface};
 pub use inject::FaultPlan;
 pub use joints::{ArmDynamics, JointServos};
-pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Sample};
+pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Reading};
 pub use launch::{SimArgs, build_world, run};
 pub use line::{LINE_QUEUE_BYTES, SerialLine};
 pub use pty::{PtyError, SimPty};
@@ -49,4 +49,4 @@ pub use reflex_scenario::world::{
 pub use rng::NoiseRng;
 pub use service::{SimService, SimSetup};
 pub use servo_cpu::{ServoCpu, ServoCpuConfig, ServoCpuStats, ServoMode};
-pub use world::{MAX_TX_BYTES_PER_TICK, SlaveOutputs, SlaveTruth, SlaveWorld};
+pub use world::{MAX_TX_BYTES_PER_TICK, SlaveTruth, SlaveWorld, WorldOutputs};

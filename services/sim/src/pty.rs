@@ -1,5 +1,5 @@
 //! The sim's end of the Merlin serial line: a pseudo-terminal through the
-//! `serialport` crate, published at a stable symlink (DESIGN §7, the
+//! `serialport` crate, published at a stable symlink (docs/architecture.md §7, the
 //! link contract).
 //!
 //! The sim keeps the master for its I/O and also holds the slave open, so

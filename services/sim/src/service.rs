@@ -2,7 +2,7 @@
 //! (in lockstep, the system's clock), serving the servo end of the Merlin
 //! link on a pseudo-terminal and publishing `hw/jr3/raw` and `sim/truth`.
 //!
-//! - **lockstep** (link contract, `/work/briefs/link-contract.md`): step k ≥ 1
+//! - **lockstep** (link contract, docs/architecture.md §4): step k ≥ 1
 //!   waits until the newest `slave/<slave>/state` has tick ≥ m (the last link
 //!   tick ≤ k − 1), reads from the pty until it has read, in total, that
 //!   state's `host_tx_bytes` (0.5 s guard), steps, writes every servo byte,
@@ -23,7 +23,7 @@ use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemNode};
 
 use crate::inject::FaultPlan;
 use crate::pty::SimPty;
-use crate::world::{SlaveOutputs, SlaveWorld};
+use crate::world::{SlaveWorld, WorldOutputs};
 use reflex_scenario::world::FaultConfig;
 
 /// The link service whose state paces the sim in lockstep.
@@ -87,7 +87,7 @@ struct Peer {
 /// The sim service.
 pub struct SimService {
     world: SlaveWorld,
-    out: SlaveOutputs,
+    out: WorldOutputs,
     faults: FaultPlan,
     pty: SimPty,
     jr3: Publisher<Jr3Raw>,
@@ -136,7 +136,7 @@ impl SimService {
         Ok(Self {
             faults: FaultPlan::new(&setup.faults, world_ns, setup.seed),
             world: setup.world,
-            out: SlaveOutputs::default(),
+            out: WorldOutputs::default(),
             pty: setup.pty,
             jr3: Publisher::new(node)?,
             truth: Publisher::new(node)?,

@@ -3,7 +3,7 @@
 //!
 //! [`SlaveWorld::step`] advances one servo period (the 1 kHz tick by
 //! default). The shell passes the bytes the host wrote since the last call
-//! and gets back, in [`SlaveOutputs`], the bytes that finished crossing the
+//! and gets back, in [`WorldOutputs`], the bytes that finished crossing the
 //! line towards the host during this tick, the JR3 sample (`hw/jr3/raw`) and
 //! the truth (`sim/truth`). Nothing is allocated per step.
 
@@ -16,7 +16,7 @@ use reflex_merlin_proto::ServoStatus;
 
 use crate::contact::{ContactSample, ContactWorld};
 use crate::joints::ArmDynamics;
-use crate::jr3_model::{Jr3Model, Jr3Sample};
+use crate::jr3_model::{Jr3Model, Jr3Reading};
 use crate::servo_cpu::{ServoCpu, ServoCpuConfig};
 use reflex_config::ConfigError;
 use reflex_scenario::world::{JOINTS, WorldConfig};
@@ -61,11 +61,11 @@ pub struct SlaveTruth {
 
 /// What one step produces.
 #[derive(Clone, Debug, PartialEq)]
-pub struct SlaveOutputs {
+pub struct WorldOutputs {
     tx: [u8; MAX_TX_BYTES_PER_TICK],
     tx_len: usize,
     /// The JR3 sample for `hw/jr3/raw`.
-    pub jr3: Jr3Sample,
+    pub jr3: Jr3Reading,
     /// The truth for `sim/truth`.
     pub truth: SlaveTruth,
     /// The servo status word at the end of the tick.
@@ -75,12 +75,12 @@ pub struct SlaveOutputs {
     pub close_port: bool,
 }
 
-impl Default for SlaveOutputs {
+impl Default for WorldOutputs {
     fn default() -> Self {
         Self {
             tx: [0; MAX_TX_BYTES_PER_TICK],
             tx_len: 0,
-            jr3: Jr3Sample::default(),
+            jr3: Jr3Reading::default(),
             truth: SlaveTruth::default(),
             servo_status: ServoStatus::default(),
             close_port: false,
@@ -88,7 +88,7 @@ impl Default for SlaveOutputs {
     }
 }
 
-impl SlaveOutputs {
+impl WorldOutputs {
     /// Bytes for the host: write them to the port now.
     pub fn tx_bytes(&self) -> &[u8] {
         &self.tx[..self.tx_len]
@@ -236,7 +236,7 @@ impl SlaveWorld {
 
     /// One servo period. `host_bytes`: what the host wrote since the last
     /// call (may be empty). Fills `out` completely.
-    pub fn step(&mut self, host_bytes: &[u8], out: &mut SlaveOutputs) {
+    pub fn step(&mut self, host_bytes: &[u8], out: &mut WorldOutputs) {
         let tick = self.cpu.tick_count();
         let t0 = self.cpu.now_ns();
         let period_ns = self.cpu.period_ns();

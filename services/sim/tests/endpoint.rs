@@ -7,7 +7,7 @@ use crate::common;
 
 use common::Host;
 use reflex_merlin_proto::{EncoderScale, FaultCode, IDLE_PERIOD_MS, TargetFlags};
-use reflex_sim::{ServoMode, SlaveOutputs, SlaveWorld};
+use reflex_sim::{ServoMode, SlaveWorld, WorldOutputs};
 
 const FREE: &str = "[world.merlin]\ninitial_q_deg = [10.0, -45.0, 30.0, 5.0, 45.0, -5.0]\n";
 const ENABLE: u8 = TargetFlags::ENABLE;
@@ -16,7 +16,7 @@ const RESET: u8 = TargetFlags::RESET_FAULTS;
 struct Rig {
     world: SlaveWorld,
     host: Host,
-    out: SlaveOutputs,
+    out: WorldOutputs,
     tick: u64,
 }
 
@@ -25,7 +25,7 @@ impl Rig {
         Self {
             world: common::world(FREE),
             host: Host::new(),
-            out: SlaveOutputs::default(),
+            out: WorldOutputs::default(),
             tick: 0,
         }
     }

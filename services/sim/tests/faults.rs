@@ -6,7 +6,7 @@ use crate::common;
 use common::Host;
 use reflex_config::ConfigError;
 use reflex_merlin_proto::FaultCode;
-use reflex_sim::{FaultKind, FaultPlan, SlaveOutputs, WorldConfig};
+use reflex_sim::{FaultKind, FaultPlan, WorldConfig, WorldOutputs};
 
 const GOOD: &str = r#"
 [world]
@@ -122,7 +122,7 @@ fn bytes_are_required_bounded_or_forbidden_by_kind() {
 fn run(
     world: &mut reflex_sim::SlaveWorld,
     plan: &mut FaultPlan,
-    out: &mut SlaveOutputs,
+    out: &mut WorldOutputs,
     host: &mut Host,
     ticks: u64,
     applied: &mut Vec<(u64, u64, FaultKind)>,
@@ -142,7 +142,7 @@ fn the_plan_applies_each_fault_at_its_tick_through_the_servo_cpu() {
     let mut plan = FaultPlan::new(&cfg.faults, world.tick_period_ns(), cfg.seed);
     let order: Vec<u64> = plan.schedule().iter().map(|&(t, _)| t).collect();
     assert_eq!(order, [200, 200, 500, 1000, 1500, 2000]);
-    let mut out = SlaveOutputs::default();
+    let mut out = WorldOutputs::default();
     let mut host = Host::new();
     let mut applied = Vec::new();
 
@@ -194,7 +194,7 @@ fn garbage_is_seeded_and_contains_zeros() {
         let cfg = WorldConfig::from_scenario_str(text, "g.toml").unwrap();
         let mut world = common::world(text);
         let mut plan = FaultPlan::new(&cfg.faults, world.tick_period_ns(), cfg.seed);
-        let mut out = SlaveOutputs::default();
+        let mut out = WorldOutputs::default();
         let mut bytes = Vec::new();
         for _ in 0..100 {
             plan.apply_due(&mut world, |_, _| {});

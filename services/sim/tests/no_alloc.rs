@@ -6,7 +6,7 @@ use crate::common;
 
 use common::Host;
 use reflex_merlin_proto::{EncoderScale, TargetFlags};
-use reflex_sim::SlaveOutputs;
+use reflex_sim::WorldOutputs;
 use reflex_test_kit::alloc::allocations as allocs;
 
 #[test]
@@ -17,7 +17,7 @@ fn steady_state_steps_do_not_allocate() {
                     [[world.surfaces]]\nkind = \"box\"\ncentre_m = [0.0, 0.0, 5.0]\nhalf_extents_m = [0.1, 0.1, 0.1]\nstiffness_n_per_m = 1e4\n";
     let mut world = common::world(scenario);
     let mut host = Host::new();
-    let mut out = SlaveOutputs::default();
+    let mut out = WorldOutputs::default();
     let q0 = world.arm().q;
     // Host frames prepared up front (the host side is not under test).
     let frames: Vec<Vec<u8>> = (0..500)

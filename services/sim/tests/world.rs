@@ -9,7 +9,7 @@ use crate::common;
 use common::Host;
 use nalgebra::{Matrix3, SMatrix, Vector3, Vector6};
 use reflex_merlin_proto::{EncoderScale, TargetFlags};
-use reflex_sim::{SlaveOutputs, SlaveWorld};
+use reflex_sim::{SlaveWorld, WorldOutputs};
 
 const K_WALL: f64 = 2.0e4;
 
@@ -48,9 +48,9 @@ fn press_targets(world: &SlaveWorld, depth: f64) -> [f64; 6] {
 /// Streams a 0.5 s ramp to `goal` at 250 Hz, then holds it, for `seconds`;
 /// returns the outputs of the last tick and the mean contact force of the
 /// last 0.5 s.
-fn drive(world: &mut SlaveWorld, goal: [f64; 6], seconds: f64) -> (SlaveOutputs, Vector3<f64>) {
+fn drive(world: &mut SlaveWorld, goal: [f64; 6], seconds: f64) -> (WorldOutputs, Vector3<f64>) {
     let mut host = Host::new();
-    let mut out = SlaveOutputs::default();
+    let mut out = WorldOutputs::default();
     let scale = EncoderScale::DEFAULT;
     let q0 = world.arm().q;
     let hb = host.heartbeat(4000);
@@ -159,7 +159,7 @@ fn runs_are_bit_identical_for_a_seed_and_differ_across_seeds() {
     let run = |seed: u64| {
         let mut world = common::world(&text(seed));
         let mut host = Host::new();
-        let mut out = SlaveOutputs::default();
+        let mut out = WorldOutputs::default();
         let mut trace = Vec::new();
         let q0 = world.arm().q;
         for k in 0..400u32 {
@@ -207,7 +207,7 @@ fn a_stiff_frictional_wall_stays_stable_and_friction_opposes_the_slide() {
         .solve(&Vector6::new(0.02, 0.0, 0.0, 0.0, 0.0, 0.0))
         .expect("not singular");
     let mut host = Host::new();
-    let mut out = SlaveOutputs::default();
+    let mut out = WorldOutputs::default();
     let hb = host.heartbeat(4000);
     world.step(&hb, &mut out);
     let start = world.arm().q;

@@ -1,4 +1,4 @@
-//! reflex-supervisor: the safety authority (DESIGN §1, §6). It spawns every
+//! reflex-supervisor: the safety authority (docs/architecture.md §1, §6). It spawns every
 //! service in dependency order, watches them (child exit via `waitpid`, dead
 //! iceoryx2 nodes, late heartbeats, late trigger inputs), restarts them by
 //! policy, owns the system state (disabled / engaged / fault, latched) on

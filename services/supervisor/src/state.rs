@@ -1,4 +1,4 @@
-//! The system state machine of DESIGN §6: Disabled → Engaged on a deadman press
+//! The system state machine of docs/architecture.md §6: Disabled → Engaged on a deadman press
 //! with a near-zero command; Engaged → Disabled on release; any watchdog trip →
 //! Fault, latched with its reason until a `reset` while the deadman is released.
 
@@ -106,7 +106,7 @@ impl SystemStateMachine {
     /// Feed the latest teleop command; returns true when the state changed.
     pub fn on_teleop(&mut self, t: TeleopInput) -> bool {
         if !(t.linear_rate.is_finite() && t.angular_rate.is_finite()) {
-            // Non-finite numbers are a fault, never propagated (DESIGN §6).
+            // Non-finite numbers are a fault, never propagated (docs/architecture.md §6).
             self.deadman = t.deadman;
             return self.trip("teleop command is not finite");
         }
@@ -145,7 +145,7 @@ impl SystemStateMachine {
             return Err(ResetRefused::StillFaulty(c.to_string()));
         }
         self.fault = None;
-        // Back to Disabled: motion needs a fresh deadman press (DESIGN §6).
+        // Back to Disabled: motion needs a fresh deadman press (docs/architecture.md §6).
         Ok(self.set(SystemMode::Disabled))
     }
 }

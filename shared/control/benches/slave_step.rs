@@ -1,4 +1,4 @@
-//! One full slave control step (DESIGN §9: ≤ 1 µs on the LU path, ≤ 5 µs
+//! One full slave control step (docs/architecture.md §9: ≤ 1 µs on the LU path, ≤ 5 µs
 //! with the damped/SVD path): FK + Jacobian of the MRF, the three paths,
 //! the resolved-rate solve, acceleration/velocity/position limits and the
 //! integration. Each bench asserts its solver path before timing.

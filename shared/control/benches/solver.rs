@@ -1,4 +1,4 @@
-//! Resolved-rate solver timings (DESIGN §9: a full slave step incl. LU
+//! Resolved-rate solver timings (docs/architecture.md §9: a full slave step incl. LU
 //! ≤ 1 µs, with the SVD path ≤ 5 µs, so the solver must be well below).
 //!
 //! Jacobians are synthetic with chosen scaled singular values, so each bench

@@ -1,4 +1,4 @@
-//! Control laws of the reflex teleoperation runtime (DESIGN §5). Pure math
+//! Control laws of the reflex teleoperation runtime (docs/architecture.md §5). Pure math
 //! over nalgebra fixed-size types: no I/O, no heap in any per-cycle path.
 //!
 //! The resolved-rate solver ([`ResolvedRate`]) and the slave Cartesian

@@ -1,4 +1,4 @@
-//! The slave Cartesian controller of paper Fig. 7 (DESIGN §5–§6): the pure
+//! The slave Cartesian controller of paper Fig. 7 (docs/architecture.md §5–§6): the pure
 //! control law `reflex-merlin-link` runs once per link cycle.
 //!
 //! Every path is a Cartesian rate of the MRF relative to the CRF, in CRF
@@ -19,7 +19,7 @@
 //! Hybrid position/force control is zeros in K_R/K_P on the force axes and in
 //! K_F on the motion axes.
 //!
-//! Safety (DESIGN §6): the arm decelerates within the acceleration limits and
+//! Safety (docs/architecture.md §6): the arm decelerates within the acceleration limits and
 //! then holds its commanded angles exactly while the deadman is released, the
 //! command is invalid or stale, the wrench is stale (when the wrench path is
 //! on), the system reports a fault, or this controller has latched one (a

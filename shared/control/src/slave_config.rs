@@ -63,7 +63,7 @@ pub struct SlaveConfig {
     /// A wrench older than this (s) is stale: hold (when the wrench path is on).
     pub wrench_stale_s: f64,
     /// Engage only while the operator paths (K_R Ẋ_HC + Ẋ_P) ask for at most
-    /// this linear rate (m/s) — DESIGN §6.
+    /// this linear rate (m/s) — docs/architecture.md §6.
     pub engage_max_linear_rate: f64,
     /// … and at most this angular rate (rad/s).
     pub engage_max_angular_rate: f64,

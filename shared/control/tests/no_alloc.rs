@@ -1,4 +1,4 @@
-//! solve() allocates nothing, on every path, for 6×6 and 6×7 (DESIGN §9).
+//! solve() allocates nothing, on every path, for 6×6 and 6×7 (docs/architecture.md §9).
 //! The kit's counting allocator counts per thread, so the other tests of
 //! this binary, on threads of their own, do not disturb the count.
 

@@ -1,4 +1,4 @@
-//! `SlaveController::step` allocates nothing (DESIGN §9), on the LU and
+//! `SlaveController::step` allocates nothing (docs/architecture.md §9), on the LU and
 //! damped paths, in pose mode, while holding and on a fault. Counted per
 //! thread by the kit's allocator, so other tests running beside it in this
 //! binary do not disturb the count.

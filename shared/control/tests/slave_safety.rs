@@ -1,4 +1,4 @@
-//! Hold, engage and fault behaviour of the slave controller (DESIGN §6):
+//! Hold, engage and fault behaviour of the slave controller (docs/architecture.md §6):
 //! deadman release mid-motion, stale / invalid / faulted inputs, non-finite
 //! inputs, the engage rule.
 

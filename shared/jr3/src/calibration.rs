@@ -1,4 +1,4 @@
-//! Raw JR3 counts ↔ the load on the sensor, in S (DESIGN §7: decoupling
+//! Raw JR3 counts ↔ the load on the sensor, in S (docs/architecture.md §7: decoupling
 //! matrix → full-scale scaling).
 //!
 //! # Convention (exact)

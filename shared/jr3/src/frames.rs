@@ -10,7 +10,7 @@
 //!
 //! where `exerted` is the wrench the slave (its tool) exerts ON the
 //! environment and `gravity_load` the payload's weight (both in S about the
-//! S origin). Every wrench this crate reports is `exerted` (DESIGN §8): the
+//! S origin). Every wrench this crate reports is `exerted` (docs/architecture.md §8): the
 //! opposite sign of the sensor's measured reaction, payload removed. Pushing
 //! down on a table thus reports a force along −z of the world.
 //!

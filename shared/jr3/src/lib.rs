@@ -1,4 +1,4 @@
-//! JR3 wrist force/torque sensor model (DESIGN §7): raw counts → decoupling
+//! JR3 wrist force/torque sensor model (docs/architecture.md §7): raw counts → decoupling
 //! matrix → full-scale scaling → bias (tare) → low-pass filter → wrench in S,
 //! transformed to MRF and CRF, with payload gravity compensation and
 //! saturation / stale flags.

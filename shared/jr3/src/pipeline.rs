@@ -1,4 +1,4 @@
-//! The per-sample chain of the JR3 reader (DESIGN §7).
+//! The per-sample chain of the JR3 reader (docs/architecture.md §7).
 //!
 //! ```text
 //! counts ─ calibration ─► load_s ─ − payload weight (current pose) ─► c

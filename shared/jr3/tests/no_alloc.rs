@@ -1,5 +1,5 @@
 //! `Jr3Pipeline::process` allocates nothing: a counting global allocator
-//! proves it (DESIGN §9). It counts per thread, so the other tests of this
+//! proves it (docs/architecture.md §9). It counts per thread, so the other tests of this
 //! binary, on threads of their own, do not disturb the count.
 
 use crate::common;

@@ -1,4 +1,4 @@
-//! FK and fused FK + Jacobian of both arms (DESIGN §9: Merlin FK+J ≤ 150 ns,
+//! FK and fused FK + Jacobian of both arms (docs/architecture.md §9: Merlin FK+J ≤ 150 ns,
 //! FreFlex ≤ 200 ns), beside the same chains evaluated by the `k` crate.
 //!
 //! `cargo bench -p reflex-kinematics --bench kinematics`

@@ -1,5 +1,5 @@
 //! Sample types, the fixed-capacity text type and the channel registry shared
-//! by every reflex service (DESIGN §3).
+//! by every reflex service (docs/architecture.md §3).
 //!
 //! Every sample is a `#[repr(C)]` [`ZeroCopySend`]
 //! struct that starts with a [`Header`], is `Copy`, and is zeroed by `Default`.

@@ -1,4 +1,4 @@
-//! The one channel registry (DESIGN §3): every channel's name template, sample
+//! The one channel registry (docs/architecture.md §3): every channel's name template, sample
 //! type, default rate, QoS and MCAP mapping. Publishers, subscribers and the
 //! logger all read it, so they always agree on a channel's settings.
 
@@ -230,7 +230,7 @@ macro_rules! spec {
     };
 }
 
-/// The registry, one entry per [`ChannelKind`], in DESIGN §3 order (channels
+/// The registry, one entry per [`ChannelKind`], in docs/architecture.md §3 order (channels
 /// added later at the end).
 pub const ALL: [ChannelSpec; 12] = [
     spec!(FreflexIo, FreflexIo, "hw/{master}/io", 1000.0, FAST),

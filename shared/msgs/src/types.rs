@@ -1,4 +1,4 @@
-//! The sample types of DESIGN §3. Every one is `#[repr(C)]`, `Copy`, zeroed by
+//! The sample types of docs/architecture.md §3. Every one is `#[repr(C)]`, `Copy`, zeroed by
 //! `Default`, starts with a [`Header`], uses SI units (m, rad, N, N·m, s), and
 //! carries a versioned iceoryx2 type name: bump the `@vN` suffix on any layout
 //! change so that two builds with different layouts refuse to connect.
@@ -374,7 +374,7 @@ impl SlaveState {
     }
 }
 
-/// System state machine value (DESIGN §6).
+/// System state machine value (docs/architecture.md §6).
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SystemMode {

@@ -1,6 +1,6 @@
 //! One channel hop (publish → receive, same thread) through the runtime's
 //! typed channel vs raw iceoryx2 on the same payload, in the same run
-//! (DESIGN §9: a hop costs ≤ 1.2× raw). Raw is measured both without and with
+//! (docs/architecture.md §9: a hop costs ≤ 1.2× raw). Raw is measured both without and with
 //! the paired event notify that every runtime publish does.
 
 use criterion::{Criterion, criterion_group, criterion_main};

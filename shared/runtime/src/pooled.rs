@@ -6,7 +6,7 @@
 //! one small heap allocation and one free. [`PooledRc`] is the same
 //! single-threaded shared pointer, but a released block goes to a per-thread
 //! free list of its size and the next loan takes it from there. After the
-//! first cycle a publish therefore calls the allocator not at all (DESIGN §9;
+//! first cycle a publish therefore calls the allocator not at all (docs/architecture.md §9;
 //! the counting-allocator tests check it). Everything else (shared memory,
 //! connections, events, monitoring) is `ipc::Service`'s own, so the
 //! resources on disk and in `/dev/shm` are the same.

@@ -1,4 +1,4 @@
-//! Steady-state cycles allocate nothing (DESIGN §9): a counting
+//! Steady-state cycles allocate nothing (docs/architecture.md §9): a counting
 //! global allocator counts heap allocations made by the measuring thread
 //! only, after a warm-up, over channel publish/receive and over whole harness
 //! cycles.

@@ -2,7 +2,7 @@
 //! servo CPU, joint dynamics, contact, JR3) ↔ serial bytes ↔ `LinkCore`
 //! (protocol + Fig. 7 controller), with the JR3 pipeline and the scripted
 //! operator in between. Deterministic and in-process: the lockstep order of
-//! the link contract (briefs/link-contract.md) with the bytes passed
+//! the link contract (docs/architecture.md §4) with the bytes passed
 //! directly instead of through a pty and iceoryx2.
 //!
 //! Per 1 kHz tick k:
@@ -33,7 +33,7 @@ use reflex_merlin_link::{LinkCore, LinkFault, LinkOutputs, LinkPhase};
 use reflex_merlin_proto::LinkConfig;
 use reflex_msgs::{SlaveState, TeleopMode};
 use reflex_script::{CommandScript, ScriptCommand, ScriptPlayer};
-use reflex_sim::{SlaveOutputs, SlaveTruth, SlaveWorld, WorldConfig};
+use reflex_sim::{SlaveTruth, SlaveWorld, WorldConfig, WorldOutputs};
 
 /// The sim's tick (the system rate, 1 kHz), ns.
 pub const TICK_NS: u64 = 1_000_000;
@@ -205,7 +205,7 @@ pub fn operator_command(c: &ScriptCommand) -> OperatorCommand {
 /// The closed loop.
 pub struct Rig {
     pub world: SlaveWorld,
-    wout: SlaveOutputs,
+    wout: WorldOutputs,
     pub jr3: Jr3Pipeline,
     pub player: ScriptPlayer,
     pub link: LinkCore,
@@ -266,7 +266,7 @@ impl Rig {
         let script = parsed.script().unwrap_or_else(|e| panic!("{e}")).clone();
         Self {
             world,
-            wout: SlaveOutputs::default(),
+            wout: WorldOutputs::default(),
             jr3,
             player: ScriptPlayer::new(script),
             link,

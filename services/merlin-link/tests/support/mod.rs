@@ -11,7 +11,7 @@ use reflex_jr3::Jr3Calibration;
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_link::{LinkCore, LinkOutputs};
 use reflex_merlin_proto::EncoderScale;
-use reflex_sim::{SlaveOutputs, SlaveWorld, WorldConfig};
+use reflex_sim::{SlaveWorld, WorldConfig, WorldOutputs};
 
 pub const BAUD: u32 = 115_200;
 pub const TICK_NS: u64 = 1_000_000;
@@ -78,7 +78,7 @@ pub fn inputs(twist: [f64; 6], deadman: bool, system_fault: bool) -> SlaveInputs
 pub struct Rig {
     pub world: SlaveWorld,
     pub core: LinkCore,
-    pub sim_out: SlaveOutputs,
+    pub sim_out: WorldOutputs,
     pub link_out: LinkOutputs,
     /// Servo bytes not yet handed to the host.
     pub to_host: Vec<u8>,
@@ -107,7 +107,7 @@ impl Rig {
         Self {
             world,
             core: LinkCore::new(controller, scale, LINK_PERIOD_NS),
-            sim_out: SlaveOutputs::default(),
+            sim_out: WorldOutputs::default(),
             link_out: LinkOutputs::default(),
             to_host: Vec::new(),
             to_servo: Vec::new(),

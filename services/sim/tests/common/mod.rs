@@ -10,7 +10,7 @@ use reflex_merlin_proto::{
     Decoder, Direction, EncoderScale, Event, FrameWriter, Heartbeat, JointState, JointTargets,
     MAX_FRAME_WIRE_BYTES, Message, TargetFlags,
 };
-use reflex_sim::{SlaveOutputs, SlaveWorld, WorldConfig};
+use reflex_sim::{SlaveWorld, WorldConfig, WorldOutputs};
 
 pub const MERLIN: &str = include_str!("../../../../config/arms/merlin.toml");
 
@@ -113,7 +113,7 @@ impl Host {
 }
 
 /// Steps `world` `ticks` times with no host input, feeding its output to `host`.
-pub fn run_idle(world: &mut SlaveWorld, host: &mut Host, out: &mut SlaveOutputs, ticks: usize) {
+pub fn run_idle(world: &mut SlaveWorld, host: &mut Host, out: &mut WorldOutputs, ticks: usize) {
     for _ in 0..ticks {
         world.step(&[], out);
         host.receive(out.tx_bytes());

@@ -34,7 +34,7 @@ use serde::Deserialize;
 /// and in the dispatcher (tools/reflex/service.rs) together.
 pub const BUILTIN_SERVICES: &[&str] = &["logger", "sim", "jr3-reader", "script", "merlin-link"];
 
-/// Heartbeats go out at this rate (DESIGN §3, `system/health/<service>`); a heartbeat
+/// Heartbeats go out at this rate (docs/architecture.md §3, `system/health/<service>`); a heartbeat
 /// bound must leave room for at least one period.
 pub const HEARTBEAT_RATE_HZ: f64 = 100.0;
 
@@ -69,7 +69,7 @@ impl RestartPolicy {
     }
 }
 
-/// Watchdog bounds of one service (DESIGN §6).
+/// Watchdog bounds of one service (docs/architecture.md §6).
 #[derive(Debug, Clone, PartialEq)]
 pub struct WatchdogBounds {
     /// Longest allowed gap between two heartbeats on `system/health/<service>`.
