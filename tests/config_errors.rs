@@ -160,6 +160,8 @@ fn up_once(sys: &TempSystem, scenario: &std::path::Path) -> Up {
     let err_path = sys.dir.join("up.stderr");
     let err_file = std::fs::File::create(&err_path).expect("stderr file");
     let start = std::time::Instant::now();
+    // Reaped by wait4 below, which also gives its resource usage.
+    #[allow(clippy::zombie_processes)]
     let child = std::process::Command::new(support::reflex_exe())
         .arg("up")
         .arg("--config")

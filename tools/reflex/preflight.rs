@@ -62,7 +62,9 @@ pub fn print_warnings(warnings: &[Warning]) {
     }
     let stderr = tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .with_target(false)
+        .without_time()
         .finish();
     tracing::subscriber::with_default(stderr, || {
         for w in warnings {

@@ -12,12 +12,12 @@ use reflex_runtime::Clock;
 use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner};
+use reflex_scenario::Scenario;
+use reflex_scenario::world::WorldConfig;
 
 use crate::pty::SimPty;
 use crate::service::{LINK_SERVICE, SimService, SimSetup};
 use crate::world::SlaveWorld;
-use reflex_scenario::Scenario;
-use reflex_scenario::world::WorldConfig;
 
 /// The sim's own arguments (after the supervisor's):
 /// `[--link FILE] [--arm FILE] [--jr3 FILE]`.
