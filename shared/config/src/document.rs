@@ -82,7 +82,7 @@ impl Document {
 
     /// `e`, an error of toml over this document's text (from a parse done
     /// outside [`Document::parse`]), with the key path and line it points at.
-    pub fn toml_error(&self, e: &toml::de::Error) -> ConfigError {
+    fn toml_error(&self, e: &toml::de::Error) -> ConfigError {
         let message = tidy(e.message());
         match e.span() {
             Some(span) => {

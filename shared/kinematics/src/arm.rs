@@ -359,17 +359,6 @@ impl<'de> Deserialize<'de> for LengthValue {
     }
 }
 
-/// A TOML parse error's message with the 1-based line it points at.
-#[deprecated(
-    note = "parse through reflex_config::Document: its ConfigError carries the key path and line"
-)]
-pub fn toml_message(text: &str, e: &toml::de::Error) -> String {
-    match Document::new("", text).toml_error(e).line {
-        Some(line) => format!("{} (line {line})", e.message()),
-        None => e.message().to_owned(),
-    }
-}
-
 /// `v` as an array of exactly `N` numbers; otherwise an error at `key`.
 fn exactly<const N: usize>(
     doc: &Document,
