@@ -11,10 +11,4 @@ mod supervisor;
 mod support;
 mod tare;
 
-#[test]
-fn every_test_file_is_a_module_of_this_binary() {
-    reflex_test_kit::suite::assert_every_file_is_a_module(
-        env!("CARGO_MANIFEST_DIR"),
-        include_str!("main.rs"),
-    );
-}
+reflex_test_kit::test_binary_guard!(include_str!("main.rs"));

@@ -34,8 +34,11 @@ pub enum PoseOrigin {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{origin}: {key}: {message}")]
 pub struct PoseError {
+    /// The arm file the error is in.
     pub origin: String,
+    /// The key in that file (dotted path) that is missing or wrong.
     pub key: String,
+    /// What is wrong, or what was expected.
     pub message: String,
 }
 

@@ -33,6 +33,7 @@ pub enum ReaderFault {
 }
 
 impl ReaderFault {
+    /// The fixed, allocation-free text logged and reported for this fault.
     pub fn reason(&self) -> &'static str {
         match self {
             Self::Stale => "jr3-reader: JR3 sample stale (older than status.stale_after_s)",
@@ -56,7 +57,9 @@ pub struct ReaderOutput {
     /// Wrench the slave exerts on the environment: S axes about S, MRF axes
     /// about MRF, CRF axes about MRF.
     pub s: Wrench6,
+    /// The same wrench in MRF axes, about the MRF origin (N, N·m).
     pub mrf: Wrench6,
+    /// The same wrench in CRF axes, about the MRF origin (N, N·m).
     pub crf: Wrench6,
     /// Bit set of `reflex_msgs::WrenchStatus` (`reflex_jr3::status`).
     pub status: u32,
@@ -82,7 +85,10 @@ pub enum CommandOutcome {
     /// A tare starts with the next sample. `loaded`: the last wrench was
     /// beyond [`UNLOADED_FRACTION_OF_FULL_SCALE`] on axis `axis` (0–5 =
     /// Fx..Mz, in S) with value `value` (N or N·m).
-    Tare { loaded: Option<(usize, f64)> },
+    Tare {
+        /// `(axis, value)` of the first axis beyond the threshold, or `None`.
+        loaded: Option<(usize, f64)>,
+    },
     /// Not a command this reader knows: ignored.
     Refused(u32),
 }
@@ -151,6 +157,7 @@ impl Jr3Reader {
         self.refused_commands
     }
 
+    /// The signal chain (calibration, tare state, filter) behind the reader.
     pub fn pipeline(&self) -> &Jr3Pipeline {
         &self.pipeline
     }

@@ -36,6 +36,7 @@ pub enum SensorError {
     /// judged from the sample stamps and the supervisor's trigger watchdog).
     #[error("no new JR3 sample")]
     NoSample,
+    /// The raw-sample channel failed.
     #[error(transparent)]
     Channel(#[from] ChannelError),
 }
@@ -59,6 +60,7 @@ pub struct SimJr3 {
 }
 
 impl SimJr3 {
+    /// Subscribes to `hw/jr3/raw` on `node`.
     pub fn new(node: &SystemNode) -> Result<Self, ChannelError> {
         Ok(Self {
             input: Subscriber::new(node)?,

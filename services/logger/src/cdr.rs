@@ -15,6 +15,7 @@ pub struct CdrBuffer {
 }
 
 impl CdrBuffer {
+    /// An empty buffer with room for `bytes` bytes of encoded message before it grows.
     pub fn with_capacity(bytes: usize) -> Self {
         CdrBuffer {
             buf: Vec::with_capacity(bytes),
@@ -46,10 +47,13 @@ pub fn decode<'de, T: serde::Deserialize<'de>>(bytes: &'de [u8]) -> Result<T, De
     Ok(value)
 }
 
+/// Why [`decode`] rejected a message.
 #[derive(Debug, thiserror::Error)]
 pub enum DecodeError {
+    /// The bytes do not start with [`ENCAPSULATION_CDR_LE`].
     #[error("message does not start with the CDR_LE encapsulation header 00 01 00 00")]
     Header,
+    /// The body after the header is not valid CDR for the target type.
     #[error(transparent)]
     Cdr(#[from] cdr_encoding::Error),
 }

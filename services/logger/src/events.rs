@@ -5,6 +5,7 @@ use crate::ros2::Time;
 use reflex_msgs::{Health, SystemMode, SystemState};
 use serde::{Deserialize, Serialize};
 
+/// MCAP schema name of the `/system/events` topic.
 pub const SCHEMA_NAME: &str = "reflex_msgs/msg/SystemEvent";
 
 /// One event. `kind` is `state` (a state change that is not a fault),
@@ -15,25 +16,32 @@ pub const SCHEMA_NAME: &str = "reflex_msgs/msg/SystemEvent";
 pub struct SystemEvent {
     /// Stamp of the sample the event was seen in.
     pub stamp: Time,
+    /// Control tick of the sample the event was seen in.
     pub tick: u64,
+    /// `state`, `fault` or `service_fault` (see the struct doc).
     pub kind: String,
     /// `supervisor` for system state changes, else the service name.
     pub source: String,
     /// System state before and after (`disabled`, `engaged`, `fault`;
     /// `unknown` before the first `system/state` sample).
     pub previous_state: String,
+    /// System state after the event (unchanged for `service_fault`).
     pub state: String,
     /// The supervisor's transition counter after the change (0 for service faults).
     pub transition: u64,
     /// Transitions the logger did not see (the counter jumped by more than 1).
     pub missed_transitions: u64,
+    /// The supervisor's fault reason for `fault`, the service's fault text for
+    /// `service_fault`, empty for `state`.
     pub reason: String,
 }
 
+/// ros2msg schema text of [`SystemEvent`] (package `reflex_msgs`).
 pub fn schema_text() -> Result<String, crate::msgdef::MsgDefError> {
     crate::msgdef::definition_text(crate::records::PACKAGE, &SystemEvent::default())
 }
 
+/// Name of a system mode as recorded in events: `disabled`, `engaged` or `fault`.
 pub fn mode_name(m: SystemMode) -> &'static str {
     match m {
         SystemMode::Disabled => "disabled",
@@ -57,6 +65,8 @@ pub struct EventTracker {
 }
 
 impl EventTracker {
+    /// A tracker for `services` health channels (indices `0..services`; health
+    /// from a higher index is ignored).
     pub fn new(services: usize) -> EventTracker {
         EventTracker {
             state: None,

@@ -18,28 +18,46 @@ use std::time::Instant;
 /// Topics of the derived views (docs/architecture.md §8 table).
 #[derive(Debug, Clone, Copy)]
 pub struct ViewTopics {
+    /// `/slave/<slave>/joint_states`: measured q (rad) and q̇ (rad/s).
     pub slave_joint_states: TopicId,
+    /// `/slave/<slave>/mrf_pose`: MRF pose in CRF (m).
     pub slave_mrf_pose: TopicId,
+    /// `/slave/<slave>/wrench_crf`: measured wrench on the environment, CRF axes,
+    /// about the MRF origin.
     pub slave_wrench_crf: TopicId,
+    /// `/master/<master>/joint_states`: q, q̇ and the latest commanded torque as effort.
     pub master_joint_states: TopicId,
+    /// `/master/<master>/grip_pose`: grip pose in World (m).
     pub master_grip_pose: TopicId,
+    /// `/teleop/<slave>/twist`: commanded Cartesian rate in CRF.
     pub teleop_twist: TopicId,
+    /// `/sim/contact_wrench_crf`: true contact wrench on the tool (sim only).
     pub sim_contact_wrench: TopicId,
+    /// `/sim/hand_wrench`: wrench on the operator's hand, World axes (sim only).
     pub sim_hand_wrench: TopicId,
+    /// `/tf`: the frame tree of each arm seen.
     pub tf: TopicId,
+    /// `/system/events`: state changes and faults with their reasons.
     pub events: TopicId,
 }
 
 /// Everything a sample may write into.
 pub struct Sink {
+    /// The MCAP file every message is written to.
     pub recorder: Recorder,
+    /// Topic ids of the derived views.
     pub topics: ViewTopics,
+    /// Reused slave, teleop and sim-truth view messages.
     pub slave: SlaveViews,
+    /// Reused master view messages (and the latest commanded torque).
     pub master: MasterViews,
+    /// Builds the `/tf` messages from the joint angles.
     pub tf: TfTree,
+    /// Turns `system/state` and health samples into `/system/events` entries.
     pub events: EventTracker,
     /// Receive time of the sample being handled (CLOCK_REALTIME, ns).
     pub log_time: u64,
+    /// Monotonic time of the current recording pass; drives the chunk timer.
     pub now: Instant,
 }
 
@@ -221,10 +239,13 @@ impl Derive for Health {
     }
 }
 
+/// Why recording a channel's samples failed.
 #[derive(Debug, thiserror::Error)]
 pub enum InputError {
+    /// Receiving from the channel failed.
     #[error(transparent)]
     Channel(#[from] ChannelError),
+    /// Writing to the recording failed.
     #[error(transparent)]
     Record(#[from] RecordError),
 }
@@ -244,6 +265,8 @@ pub trait Input {
     fn received(&self) -> u64;
 }
 
+/// The [`Input`] of a channel of sample type `T`: records each sample on its
+/// topic, then what the type derives from it.
 pub struct TypedInput<T: Derive> {
     subscriber: Subscriber<T>,
     topic: TopicId,
@@ -253,6 +276,8 @@ pub struct TypedInput<T: Derive> {
 }
 
 impl<T: Derive> TypedInput<T> {
+    /// Records `subscriber`'s samples on `topic`; `index` and `source` are the
+    /// health channel's index and service name (`source` empty for other channels).
     pub fn new(subscriber: Subscriber<T>, topic: TopicId, index: usize, source: &str) -> Self {
         TypedInput {
             subscriber,

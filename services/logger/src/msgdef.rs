@@ -21,18 +21,26 @@ use std::fmt::{self, Write as _};
 pub const SEPARATOR: &str =
     "================================================================================";
 
+/// Why a type has no ros2msg definition.
 #[derive(Debug, thiserror::Error, PartialEq, Eq)]
 pub enum MsgDefError {
+    /// A field whose Rust type has no ROS 2 equivalent.
     #[error("type {type_name}: field `{field}`: {problem}")]
     Unsupported {
+        /// Serde name of the struct holding the field.
         type_name: String,
+        /// Name of the offending field (`<root>` for the top-level value).
         field: String,
+        /// What is unsupported, and what to use instead where there is an alternative.
         problem: String,
     },
+    /// The top-level value is not a struct; holds the type found, debug-formatted.
     #[error("the top-level value is not a struct (got {0})")]
     NotAStruct(String),
+    /// Two nested structs share a name but differ in fields; holds the name.
     #[error("two different definitions named `{0}`")]
     Conflict(String),
+    /// An error raised by a type's own `Serialize` impl.
     #[error("{0}")]
     Custom(String),
 }
@@ -46,16 +54,24 @@ impl ser::Error for MsgDefError {
 /// A field's ROS type.
 #[derive(Debug, Clone, PartialEq)]
 pub enum FieldType {
+    /// A ROS primitive type, by its ROS name (`float64`, `uint32`, …).
     Primitive(&'static str),
+    /// The ROS `string` type (from `&str` and `String`).
     String,
+    /// A nested message type.
     Struct(StructDef),
+    /// Fixed-size array `T[N]`: element type and length.
     Array(Box<FieldType>, usize),
+    /// Unbounded sequence `T[]` of the element type.
     Sequence(Box<FieldType>),
 }
 
+/// A message type: its name and its fields in serialization order.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StructDef {
+    /// Serde name: bare (joined to the package when rendered) or `pkg/Name`.
     pub name: &'static str,
+    /// Field names and types, in serialization (and so CDR) order.
     pub fields: Vec<(&'static str, FieldType)>,
 }
 

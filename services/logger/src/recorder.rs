@@ -20,28 +20,49 @@ use std::time::{Duration, Instant};
 /// for a late wake-up of the logger loop).
 pub const DEFAULT_CHUNK_PERIOD: Duration = Duration::from_millis(50);
 
+/// Why creating or writing the recording failed; each error names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
+    /// The file or its parent directory could not be created.
     #[error("cannot create recording {path}: {source}")]
     Create {
+        /// The recording file.
         path: PathBuf,
+        /// The OS error.
         source: std::io::Error,
     },
+    /// The MCAP writer failed (I/O or format error).
     #[error("recording {path}: {source}")]
     Mcap {
+        /// The recording file.
         path: PathBuf,
+        /// The MCAP writer's error.
         source: mcap::McapError,
     },
+    /// A message could not be CDR-encoded.
     #[error("recording {path}: topic {topic}: CDR encoding failed: {source}")]
     Encode {
+        /// The recording file.
         path: PathBuf,
+        /// Topic the message was written to.
         topic: String,
+        /// The CDR encoder's error.
         source: cdr_encoding::Error,
     },
+    /// A [`TopicId`] that this recorder did not hand out.
     #[error("recording {path}: unknown topic id {id}")]
-    UnknownTopic { path: PathBuf, id: usize },
+    UnknownTopic {
+        /// The recording file.
+        path: PathBuf,
+        /// Topic index the id carries (past the end of this recorder's topics).
+        id: usize,
+    },
+    /// A write after the file was finished.
     #[error("recording {path}: already finished")]
-    Finished { path: PathBuf },
+    Finished {
+        /// The recording file.
+        path: PathBuf,
+    },
 }
 
 /// Handle of a registered topic.
@@ -55,6 +76,7 @@ struct Topic {
     messages: u64,
 }
 
+/// One MCAP recording being written: its topics, the CDR buffer and the chunk timer.
 pub struct Recorder {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<File>>,
@@ -107,6 +129,7 @@ impl Recorder {
         })
     }
 
+    /// Path of the recording file.
     pub fn path(&self) -> &Path {
         &self.path
     }

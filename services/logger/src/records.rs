@@ -25,6 +25,7 @@ pub struct Rec<'a, T>(pub &'a T);
 pub trait Recordable: Sized + Default {
     /// The MCAP schema name, `reflex_msgs/msg/<Type>`.
     const SCHEMA_NAME: &'static str;
+    /// `self` seen through its recorded encoding.
     fn rec(&self) -> Rec<'_, Self> {
         Rec(self)
     }

@@ -7,14 +7,18 @@
 use crate::msgdef::{self, MsgDefError};
 use serde::{Deserialize, Serialize};
 
+/// `builtin_interfaces/Time`: a stamp split into whole seconds and nanoseconds.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "builtin_interfaces/Time")]
 pub struct Time {
+    /// Whole seconds (s).
     pub sec: i32,
+    /// Nanoseconds within the second (0 to 999 999 999).
     pub nanosec: u32,
 }
 
 impl Time {
+    /// Splits a stamp in ns into seconds and nanoseconds.
     pub const fn from_ns(ns: u64) -> Time {
         Time {
             // Truncation after 2^31 s (68 years) of monotonic/sim time: not reachable.
@@ -24,14 +28,18 @@ impl Time {
     }
 }
 
+/// `std_msgs/Header`: when the data was sampled and which frame it is expressed in.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "std_msgs/Header")]
 pub struct Header {
+    /// Sample time of the data (the sample's `stamp_ns`).
     pub stamp: Time,
+    /// Frame the data is expressed in (`world`, `crf`, …; empty for joint states).
     pub frame_id: String,
 }
 
 impl Header {
+    /// A header in frame `frame_id` with a zero stamp.
     pub fn with_frame(frame_id: &str) -> Header {
         Header {
             stamp: Time::default(),
@@ -40,15 +48,20 @@ impl Header {
     }
 }
 
+/// `geometry_msgs/Vector3`: a 3-vector; units and axes are given by its use.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/Vector3")]
 pub struct Vector3 {
+    /// Component along the x axis.
     pub x: f64,
+    /// Component along the y axis.
     pub y: f64,
+    /// Component along the z axis.
     pub z: f64,
 }
 
 impl Vector3 {
+    /// The first three elements of `v` as x, y, z; missing ones are 0.
     pub fn from_slice(v: &[f64]) -> Vector3 {
         let g = |i: usize| v.get(i).copied().unwrap_or(0.0);
         Vector3 {
@@ -59,20 +72,29 @@ impl Vector3 {
     }
 }
 
+/// `geometry_msgs/Point`: a position (m).
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/Point")]
 pub struct Point {
+    /// x coordinate (m).
     pub x: f64,
+    /// y coordinate (m).
     pub y: f64,
+    /// z coordinate (m).
     pub z: f64,
 }
 
+/// `geometry_msgs/Quaternion`: an orientation as a unit quaternion.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, PartialEq)]
 #[serde(rename = "geometry_msgs/Quaternion")]
 pub struct Quaternion {
+    /// Vector part, i component.
     pub x: f64,
+    /// Vector part, j component.
     pub y: f64,
+    /// Vector part, k component.
     pub z: f64,
+    /// Scalar part.
     pub w: f64,
 }
 
@@ -88,76 +110,109 @@ impl Default for Quaternion {
     }
 }
 
+/// `geometry_msgs/Pose`: position and orientation of a frame in a reference frame.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/Pose")]
 pub struct Pose {
+    /// Origin of the frame (m).
     pub position: Point,
+    /// Orientation of the frame.
     pub orientation: Quaternion,
 }
 
+/// `geometry_msgs/PoseStamped`: a pose in the reference frame `header.frame_id`.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/PoseStamped")]
 pub struct PoseStamped {
+    /// Stamp and reference frame.
     pub header: Header,
+    /// Pose relative to the header's frame.
     pub pose: Pose,
 }
 
+/// `geometry_msgs/Wrench`: force and moment.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/Wrench")]
 pub struct Wrench {
+    /// Force (N).
     pub force: Vector3,
+    /// Moment (N·m).
     pub torque: Vector3,
 }
 
+/// `geometry_msgs/WrenchStamped`: a wrench in the axes of `header.frame_id`.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/WrenchStamped")]
 pub struct WrenchStamped {
+    /// Stamp and the frame whose axes the wrench uses.
     pub header: Header,
+    /// Wrench in the header frame's axes.
     pub wrench: Wrench,
 }
 
+/// `geometry_msgs/Twist`: a Cartesian rate.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/Twist")]
 pub struct Twist {
+    /// Linear velocity (m/s).
     pub linear: Vector3,
+    /// Angular velocity (rad/s).
     pub angular: Vector3,
 }
 
+/// `geometry_msgs/TwistStamped`: a twist in the axes of `header.frame_id`.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/TwistStamped")]
 pub struct TwistStamped {
+    /// Stamp and the frame whose axes the twist uses.
     pub header: Header,
+    /// Twist in the header frame's axes.
     pub twist: Twist,
 }
 
+/// `geometry_msgs/Transform`: pose of a child frame in its parent frame.
 #[derive(Serialize, Deserialize, Clone, Copy, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/Transform")]
 pub struct Transform {
+    /// Child origin in the parent frame (m).
     pub translation: Vector3,
+    /// Orientation of the child frame in the parent frame.
     pub rotation: Quaternion,
 }
 
+/// `geometry_msgs/TransformStamped`: one parent → child edge of the `/tf` tree.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "geometry_msgs/TransformStamped")]
 pub struct TransformStamped {
+    /// Stamp and the parent frame.
     pub header: Header,
+    /// Frame placed by the transform.
     pub child_frame_id: String,
+    /// Pose of the child frame in the parent frame.
     pub transform: Transform,
 }
 
+/// `sensor_msgs/JointState`: one arm's joint positions, velocities and efforts.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "sensor_msgs/JointState")]
 pub struct JointState {
+    /// Stamp (frame_id empty).
     pub header: Header,
+    /// Joint names, `<instance>_joint1…N`; the other fields follow this order.
     pub name: Vec<String>,
+    /// Joint angles (rad).
     pub position: Vec<f64>,
+    /// Joint rates (rad/s).
     pub velocity: Vec<f64>,
+    /// Joint torques (N·m); empty when none is known.
     pub effort: Vec<f64>,
 }
 
+/// `tf2_msgs/TFMessage`: a batch of frame-tree transforms.
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "tf2_msgs/TFMessage")]
 pub struct TfMessage {
+    /// One transform per parent → child edge.
     pub transforms: Vec<TransformStamped>,
 }
 
@@ -169,6 +224,7 @@ pub trait RosMessage: Serialize {
     /// can be seen by [`msgdef`].
     fn schema_sample() -> Self;
 
+    /// ros2msg schema text, with the package taken from [`Self::SCHEMA_NAME`].
     fn schema_text() -> Result<String, MsgDefError>
     where
         Self: Sized,

@@ -18,22 +18,31 @@ use serde::Serialize;
 #[derive(Serialize)]
 #[serde(rename = "tf2_msgs/TFMessage")]
 pub struct TfView<'a> {
+    /// Every edge of the tree of each arm seen.
     pub transforms: &'a [TransformStamped],
 }
 
+/// Why the `/tf` tree cannot be built from the arm files.
 #[derive(Debug, thiserror::Error)]
 pub enum TfError {
+    /// The arm file has the wrong number of joints for its role.
     #[error(
         "arm file {origin}: expected a {expected}-joint arm for the {role}, found {found} joints"
     )]
     WrongDof {
+        /// Path of the arm file.
         origin: String,
+        /// `slave` or `master`.
         role: &'static str,
+        /// Joints the role needs (6 for the slave, 7 for the master).
         expected: usize,
+        /// Joints in the arm file.
         found: usize,
     },
 }
 
+/// An isometry (parent ← child) as a ROS transform: translation in m, rotation
+/// as a quaternion.
 pub fn ros_transform(t: &Isometry3<f64>) -> Transform {
     let p = t.translation.vector;
     let q = t.rotation.coords; // [i, j, k, w]
@@ -120,6 +129,7 @@ impl TfTree {
         })
     }
 
+    /// Whether any arm file was given (without one no `/tf` is emitted).
     pub fn has_arms(&self) -> bool {
         self.slave.is_some() || self.master.is_some()
     }

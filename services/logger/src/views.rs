@@ -9,8 +9,10 @@ use reflex_msgs::{MasterState, MasterTorque, Pose, SimTruth, SlaveState, TeleopC
 
 /// Frame ids used by the views and by `/tf`.
 pub const WORLD_FRAME: &str = "world";
+/// Frame id of the CRF, the frame the slave's MRF is controlled relative to.
 pub const CRF_FRAME: &str = "crf";
 
+/// A `reflex_msgs` pose as a ROS pose (position in m, quaternion `[x, y, z, w]`).
 pub fn ros_pose(p: &Pose) -> crate::ros2::Pose {
     let [x, y, z] = p.position;
     let [qx, qy, qz, qw] = p.orientation;
@@ -25,6 +27,7 @@ pub fn ros_pose(p: &Pose) -> crate::ros2::Pose {
     }
 }
 
+/// A `reflex_msgs` wrench as a ROS wrench (N, N·m; axes unchanged).
 pub fn ros_wrench(w: &Wrench6) -> Wrench {
     Wrench {
         force: Vector3::from_slice(&w.force),
@@ -53,6 +56,7 @@ pub struct SlaveViews {
 }
 
 impl SlaveViews {
+    /// Empty views for slave instance `slave` (joints `<slave>_joint1…6`).
     pub fn new(slave: &str) -> SlaveViews {
         SlaveViews {
             joint_states: joint_state(slave, reflex_msgs::MERLIN_JOINTS),
@@ -143,6 +147,7 @@ pub struct MasterViews {
 }
 
 impl MasterViews {
+    /// Empty views for master instance `master` (joints `<master>_joint1…7`).
     pub fn new(master: &str) -> MasterViews {
         MasterViews {
             joint_states: joint_state(master, reflex_msgs::FREFLEX_JOINTS),
@@ -154,6 +159,7 @@ impl MasterViews {
         }
     }
 
+    /// Keeps the latest commanded joint torque (N·m) as the effort of later joint states.
     pub fn note_torque(&mut self, t: &MasterTorque) {
         self.tau = Some(t.tau);
     }

@@ -28,13 +28,17 @@ pub enum LinkFault {
     },
     /// The servo sent a `Fault` frame.
     Servo {
+        /// What went wrong.
         code: FaultCode,
+        /// Joint index 0..=5, or `None` when the fault is not joint-specific.
         joint: Option<u8>,
+        /// Code-specific detail (see each `FaultCode`).
         value: i32,
     },
     /// A `JointState` carries FAULT_LATCHED (the `Fault` frame was lost, or
     /// the fault did not clear on RESET_FAULTS).
     ServoLatched {
+        /// The servo status word of that `JointState`.
         status: ServoStatus,
         /// The code of the last `Fault` frame seen, if any.
         last_code: Option<FaultCode>,

@@ -56,6 +56,7 @@ pub struct Measurement {
     pub counts: [i32; JOINTS],
     /// Servo tick the encoders were latched at.
     pub servo_tick: u32,
+    /// The servo's status bits (enabled, holding, tracking, fault latched, at limit).
     pub status: ServoStatus,
 }
 
@@ -153,6 +154,7 @@ impl HostLink {
         }
     }
 
+    /// Where the handshake stands.
     pub fn phase(&self) -> LinkPhase {
         self.phase
     }

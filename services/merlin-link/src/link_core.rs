@@ -134,6 +134,7 @@ impl LinkCore {
         out.fault = self.host.take_fresh_fault();
     }
 
+    /// The protocol state machine (phase, measurement, counters).
     pub fn host(&self) -> &HostLink {
         &self.host
     }
@@ -143,6 +144,7 @@ impl LinkCore {
         &mut self.host
     }
 
+    /// The slave controller (commanded angles, its state).
     pub fn controller(&self) -> &SlaveController {
         &self.controller
     }

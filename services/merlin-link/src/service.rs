@@ -122,6 +122,7 @@ impl MerlinLinkService {
         })
     }
 
+    /// The pure per-cycle core (protocol + controller), for inspection.
     pub fn core(&self) -> &LinkCore {
         &self.core
     }

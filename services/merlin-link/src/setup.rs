@@ -61,16 +61,22 @@ impl LinkArgs {
 /// The files the service reads.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct LinkFiles {
+    /// The link config (`merlin-link.toml`: port, baud, encoder scale).
     pub link: PathBuf,
+    /// The slave control config (`control.toml`), before the scenario's overrides.
     pub control: PathBuf,
+    /// The arm file (kinematics and frames of the slave).
     pub arm: PathBuf,
 }
 
 /// Everything the service needs from its files.
 #[derive(Debug)]
 pub struct LinkSetup {
+    /// The parsed `merlin-link.toml`.
     pub link: LinkConfig,
+    /// What the link rate costs at the configured baud (checked to fit).
     pub budget: LinkBudget,
+    /// The slave controller, built from `control.toml` and the arm file at the link period.
     pub controller: SlaveController,
     /// Link period, ns.
     pub period_ns: u64,

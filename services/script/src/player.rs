@@ -14,12 +14,15 @@ use reflex_scenario::command::{CommandScript, SegmentCommand};
 /// `TeleopCommand`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScriptCommand {
+    /// Rate or pose mode (the segment's mode, also when released).
     pub mode: TeleopMode,
     /// Rate mode: MRF rate in CRF; zero in pose mode and when not valid.
     pub twist: [f64; 6],
     /// Pose mode: target MRF pose in CRF; identity otherwise.
     pub pose: Pose,
+    /// The scripted operator deadman switch: pressed during a deadman segment.
     pub deadman: bool,
+    /// True while the segment holds the deadman; false in a released segment and after the end.
     pub valid: bool,
     /// Index of the segment playing, `None` after the end.
     pub segment: Option<usize>,
@@ -50,6 +53,7 @@ pub struct ScriptPlayer {
 }
 
 impl ScriptPlayer {
+    /// Precomputes the segment end times from the segments' durations.
     pub fn new(script: CommandScript) -> Self {
         let mut total = 0.0;
         let ends_ns = script
@@ -63,6 +67,7 @@ impl ScriptPlayer {
         Self { script, ends_ns }
     }
 
+    /// The script being played.
     pub fn script(&self) -> &CommandScript {
         &self.script
     }

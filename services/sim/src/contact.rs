@@ -25,7 +25,9 @@ use reflex_scenario::world::{PlanePlacement, SurfaceConfig, SurfaceShape};
 /// A face of a box: axis 0..3 of the box frame and side (+1 or −1).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BoxFace {
+    /// Axis of the box frame normal to the face: 0 = x, 1 = y, 2 = z.
     pub axis: usize,
+    /// True for the face on the +axis side of the box, false for the −axis side.
     pub positive: bool,
 }
 

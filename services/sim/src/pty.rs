@@ -18,18 +18,27 @@ use serialport::{DataBits, FlowControl, Parity, SerialPort, StopBits, TTYPort};
 /// Opening the pseudo-terminal or publishing its symlink failed.
 #[derive(Debug, thiserror::Error)]
 pub enum PtyError {
+    /// The OS could not create the master/slave pair.
     #[error("cannot create a pseudo-terminal pair: {0}")]
     Pair(#[source] serialport::Error),
+    /// Setting up the line or a descriptor of the pty failed.
     #[error("pseudo-terminal {path}: cannot configure it ({what}): {reason}")]
     Configure {
+        /// The pty slave device, `/dev/pts/N`.
         path: String,
+        /// The setting that failed (baud, 8N1, non-exclusive, unlock, master O_NONBLOCK).
         what: &'static str,
+        /// The error the OS or `serialport` gave.
         reason: String,
     },
+    /// Publishing the symlink to the pty slave failed.
     #[error("{}: cannot publish the pseudo-terminal link ({what}): {source}", path.display())]
     Link {
+        /// The symlink path merlin-link opens.
         path: PathBuf,
+        /// The step that failed (create directory, symlink, rename).
         what: &'static str,
+        /// The file-system error of that step.
         #[source]
         source: io::Error,
     },
@@ -166,6 +175,7 @@ impl SimPty {
         &self.link
     }
 
+    /// Line rate the pty was configured with, baud (8N1).
     pub fn baud(&self) -> u32 {
         self.baud
     }

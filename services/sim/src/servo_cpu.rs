@@ -78,7 +78,9 @@ pub struct ServoCpuStats {
 /// Everything the servo CPU needs besides the link.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ServoCpuConfig {
+    /// The servo loop: period, PID gains, target checks, encoder scale.
     pub servo: ServoConfig,
+    /// The simulated joints' dynamics (inertia, friction, torque limits).
     pub joints: JointsConfig,
     /// Joint ranges (targets outside are refused), rad.
     pub limits: [JointLimit; JOINTS],

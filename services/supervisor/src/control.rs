@@ -17,23 +17,32 @@ pub const SUPERVISOR_NODE: &str = "reflex-supervisor";
 /// Room for the status JSON of a few dozen services.
 pub const RESPONSE_CAPACITY: usize = 16 * 1024;
 
+/// Wire code of a [`Command`] (the `command` field of [`ControlRequest`]).
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum CommandCode {
+    /// Return the status document.
     Status = 1,
+    /// Stop a service; it is not watched until started again.
     Stop = 2,
+    /// Start a stopped, failed, exited or backing-off service.
     Start = 3,
+    /// Stop a service, then start it.
     Restart = 4,
+    /// Stop every service and end the run.
     Down = 5,
+    /// Clear a latched fault.
     Reset = 6,
 }
 
+/// One CLI command to the supervisor, as sent on `system/control`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("reflex_supervisor::ControlRequest@v1")]
 pub struct ControlRequest {
     /// `CommandCode as u32`.
     pub command: u32,
+    /// Target service name (empty for system-wide commands).
     pub service: FixedText<64>,
 }
 
@@ -47,6 +56,7 @@ impl Default for ControlRequest {
 }
 
 impl ControlRequest {
+    /// Encodes a CLI command (a service name too long for the field is truncated).
     pub fn new(command: &Command) -> Self {
         let (code, service) = match command {
             Command::Status => (CommandCode::Status, ""),
@@ -77,10 +87,12 @@ impl ControlRequest {
     }
 }
 
+/// The supervisor's answer to a [`ControlRequest`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("reflex_supervisor::ControlResponse@v1")]
 pub struct ControlResponse {
+    /// The command was carried out (false: `text` says why not).
     pub ok: bool,
     /// A message, or the status JSON for `Status`.
     pub text: FixedText<RESPONSE_CAPACITY>,
@@ -95,6 +107,7 @@ impl Default for ControlResponse {
     }
 }
 
+/// The `system/control` request-response service (one supervisor server, CLI clients).
 pub type ControlService = iceoryx2::service::port_factory::request_response::PortFactory<
     reflex_runtime::node::Ipc,
     ControlRequest,
@@ -118,10 +131,18 @@ pub fn control_service(node: &reflex_runtime::node::IoxNode) -> Result<ControlSe
 /// Why a CLI request failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
+    /// No `reflex-supervisor` node is alive on the prefix it carries.
     #[error("no supervisor is running on prefix \"{0}\" (start one with `reflex up`)")]
     NoSupervisor(String),
+    /// No response arrived within the timeout.
     #[error("the supervisor on prefix \"{prefix}\" did not answer within {timeout:?}")]
-    Timeout { prefix: String, timeout: Duration },
+    Timeout {
+        /// The iceoryx2 prefix of the system asked.
+        prefix: String,
+        /// How long the client waited.
+        timeout: Duration,
+    },
+    /// An iceoryx2 call failed (its error, formatted).
     #[error("iceoryx2: {0}")]
     Ipc(String),
 }

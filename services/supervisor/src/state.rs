@@ -7,6 +7,7 @@ use reflex_msgs::SystemMode;
 /// What the supervisor knows of the operator's command (from `teleop/<slave>/command`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TeleopInput {
+    /// The operator's deadman switch is pressed.
     pub deadman: bool,
     /// |commanded linear rate|, m/s.
     pub linear_rate: f64,
@@ -42,8 +43,10 @@ impl EngageLimits {
 /// Why a reset was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum ResetRefused {
+    /// The deadman is pressed: a reset needs it released.
     #[error("release the deadman before resetting the fault")]
     DeadmanPressed,
+    /// A fault condition is still active (it names it).
     #[error("the fault condition persists: {0}")]
     StillFaulty(String),
 }
@@ -61,6 +64,7 @@ pub struct SystemStateMachine {
 }
 
 impl SystemStateMachine {
+    /// Starts Disabled, no fault, deadman released.
     pub fn new(limits: EngageLimits) -> Self {
         Self {
             mode: SystemMode::Disabled,
@@ -72,6 +76,7 @@ impl SystemStateMachine {
         }
     }
 
+    /// The current system mode (disabled, engaged or fault).
     pub fn mode(&self) -> SystemMode {
         self.mode
     }
@@ -81,6 +86,7 @@ impl SystemStateMachine {
         self.fault.as_deref()
     }
 
+    /// The deadman state of the latest teleop command (true = pressed).
     pub fn deadman(&self) -> bool {
         self.deadman
     }
@@ -90,6 +96,7 @@ impl SystemStateMachine {
         self.transition
     }
 
+    /// A fault was latched at some point of this run (decides the exit code).
     pub fn ever_faulted(&self) -> bool {
         self.ever_faulted
     }

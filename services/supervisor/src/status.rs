@@ -5,10 +5,13 @@ use serde::{Deserialize, Serialize};
 /// `{"system": {...}, "services": [...]}`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StatusReport {
+    /// The supervisor's system state (mode and latched fault).
     pub system: SystemStatus,
+    /// One entry per configured service.
     pub services: Vec<ServiceStatus>,
 }
 
+/// The system state machine's part of the status document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SystemStatus {
     /// "disabled" | "engaged" | "fault"
@@ -17,17 +20,22 @@ pub struct SystemStatus {
     pub fault: Option<String>,
 }
 
+/// One service's line of the status document.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ServiceStatus {
+    /// Service name, as in the system config.
     pub name: String,
     /// Null while the service has no process.
     pub pid: Option<u32>,
     /// waiting | starting | running | stopping | backoff | stopped | exited | failed
     pub state: String,
+    /// Cycle count from the service's latest heartbeat.
     pub cycles: u64,
     /// Deadline misses.
     pub misses: u64,
+    /// Restarts of the service this run (by policy or command).
     pub restarts: u32,
+    /// Reason of the last watchdog trip blamed on this service this run; null if none.
     pub last_fault: Option<String>,
 }
 

@@ -72,9 +72,12 @@ pub struct RateSolution<const N: usize> {
     /// the Frobenius bound cond_F (≤ 6× the 2-norm value), which was already
     /// below the threshold. `f64::INFINITY` at an exact singularity.
     pub cond: f64,
+    /// True when `cond` is the Frobenius bound cond_F (eigenvalues skipped),
+    /// false when it is the exact 2-norm condition number.
     pub cond_is_upper_bound: bool,
     /// Damping λ used (0 on the exact paths).
     pub damping: f64,
+    /// Which computation produced `qdot`.
     pub path: SolvePath,
 }
 
@@ -88,14 +91,31 @@ impl<const N: usize> RateSolution<N> {
 /// Why a solve produced no rates. Never carries heap data.
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum SolveError {
+    /// An entry of the Jacobian was NaN or infinite.
     #[error("Jacobian entry ({row}, {col}) is not finite: {value}")]
-    NonFiniteJacobian { row: usize, col: usize, value: f64 },
+    NonFiniteJacobian {
+        /// Row of the entry, 0-based (0–2 linear vx vy vz, 3–5 angular ωx ωy ωz).
+        row: usize,
+        /// Column of the entry: the joint index, 0-based.
+        col: usize,
+        /// The non-finite value.
+        value: f64,
+    },
+    /// A component of the commanded Cartesian rate Ẋ was NaN or infinite.
     #[error("commanded Cartesian rate component {index} is not finite: {value}")]
-    NonFiniteRate { index: usize, value: f64 },
+    NonFiniteRate {
+        /// Component of Ẋ, 0-based (0–2 linear, m/s; 3–5 angular, rad/s).
+        index: usize,
+        /// The non-finite value.
+        value: f64,
+    },
+    /// Inputs were finite but J_s J_sᵀ or the joint rates overflowed f64.
     #[error("solution overflowed (inputs finite but too large for f64)")]
     Overflow,
+    /// The QL iteration for the eigenvalues of J_s J_sᵀ did not converge.
     #[error("symmetric eigen-decomposition of J Jᵀ did not converge")]
     NoConvergence,
+    /// J_s J_sᵀ + λ²I had no Cholesky factor (not numerically positive definite).
     #[error("J Jᵀ + λ²I was not numerically positive definite")]
     Factorization,
 }
@@ -124,6 +144,7 @@ impl<const N: usize> ResolvedRate<N> {
         })
     }
 
+    /// The validated settings this solver was built with.
     pub fn config(&self) -> &ResolvedRateConfig<N> {
         &self.config
     }

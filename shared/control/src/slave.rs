@@ -93,7 +93,9 @@ pub enum OperatorCommand {
     /// Pose mode: commanded MRF pose ᶜ_T T; the quaternion must be unit
     /// (within [`QUATERNION_NORM_TOLERANCE`]).
     Pose {
+        /// Commanded MRF origin in CRF, m.
         position: Vector3<f64>,
+        /// Commanded MRF orientation in CRF (ᶜ_T R as a quaternion).
         orientation: Quaternion<f64>,
     },
 }
@@ -104,14 +106,20 @@ pub enum OperatorCommand {
 pub struct SlaveInputs {
     /// Measured joint angles, rad.
     pub q: Vector6<f64>,
+    /// The operator's latest command (rate or pose mode).
     pub command: OperatorCommand,
+    /// Deadman switch pressed; released means decelerate and hold.
     pub deadman: bool,
     /// `TeleopCommand::valid`.
     pub command_valid: bool,
+    /// Age of the operator command, s; older than `SlaveConfig::command_stale_s`
+    /// means hold.
     pub command_age_s: f64,
     /// F_M: the measured wrench the slave exerts on the environment, CRF
     /// axes, about the MRF origin (`Wrench::crf`), N and N·m.
     pub wrench: Vector6<f64>,
+    /// Age of the wrench sample, s; with the wrench path on, older than
+    /// `SlaveConfig::wrench_stale_s` means hold.
     pub wrench_age_s: f64,
     /// The system is in FAULT (supervisor) or the service saw one.
     pub system_fault: bool,
@@ -120,10 +128,15 @@ pub struct SlaveInputs {
 /// Which input was not finite.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum NonFiniteInput {
+    /// [`SlaveInputs::q`], the measured joint angles.
     JointAngles,
+    /// [`SlaveInputs::command`]: the rate twist, or the pose position or quaternion.
     Command,
+    /// [`SlaveInputs::command_age_s`].
     CommandAge,
+    /// [`SlaveInputs::wrench`], the measured wrench F_M.
     Wrench,
+    /// [`SlaveInputs::wrench_age_s`].
     WrenchAge,
 }
 
@@ -131,8 +144,10 @@ pub enum NonFiniteInput {
 /// [`SlaveController::clear_fault`].
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum SlaveFault {
+    /// An input was NaN or infinite.
     #[error("non-finite input: {0:?}")]
     NonFinite(NonFiniteInput),
+    /// The resolved-rate solve failed.
     #[error("resolved-rate solve failed: {0}")]
     Solver(SolveError),
 }
@@ -187,6 +202,7 @@ impl SlaveOutputs {
         })
     }
 
+    /// The arm was not moving on command this step (the [`status::HOLDING`] bit).
     pub fn holding(&self) -> bool {
         self.status & status::HOLDING != 0
     }
@@ -195,21 +211,45 @@ impl SlaveOutputs {
 /// Why a controller could not be built.
 #[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum SlaveSetupError {
+    /// The arm's chain does not have exactly 6 joints.
     #[error("{origin}: the slave controller needs a 6-joint arm, this one has {dof}")]
-    NotSixJoints { origin: String, dof: usize },
+    NotSixJoints {
+        /// The path the arm spec was loaded from.
+        origin: String,
+        /// Number of joints the arm has.
+        dof: usize,
+    },
+    /// A frame the controller needs is absent from the arm spec.
     #[error("{origin}: frames.{frame} is required by the slave controller")]
-    MissingFrame { origin: String, frame: &'static str },
+    MissingFrame {
+        /// The path the arm spec was loaded from.
+        origin: String,
+        /// The missing `frames` entry (`mrf_in_wrist` or `crf_in_world`).
+        frame: &'static str,
+    },
+    /// The link period `dt` (s) is not finite or not > 0.
     #[error("link period {0} s: expected a finite period > 0")]
     Period(f64),
+    /// The joint margin leaves no range inside a joint's limits (min + margin ≥ max − margin).
     #[error("joint {joint}: margin {margin} rad leaves no range inside limits [{min}, {max}] rad")]
     Margin {
+        /// Joint index, 0-based.
         joint: usize,
+        /// The configured joint margin, rad.
         margin: f64,
+        /// Lower joint limit, rad.
         min: f64,
+        /// Upper joint limit, rad.
         max: f64,
     },
+    /// An initial (reset) joint angle is not finite.
     #[error("initial joint angle {joint} is not finite: {value}")]
-    InitialAngles { joint: usize, value: f64 },
+    InitialAngles {
+        /// Joint index, 0-based.
+        joint: usize,
+        /// The non-finite angle.
+        value: f64,
+    },
     /// The slave config is invalid (file, key and what was expected).
     #[error(transparent)]
     Config(#[from] reflex_config::ConfigError),
@@ -334,18 +374,22 @@ impl SlaveController {
         self.fault = None;
     }
 
+    /// The validated settings this controller was built with.
     pub fn config(&self) -> &SlaveConfig {
         &self.config
     }
 
+    /// Link period, s.
     pub fn dt(&self) -> f64 {
         self.dt
     }
 
+    /// Commanded joint angles after the last step, rad.
     pub fn q_cmd(&self) -> &Vector6<f64> {
         &self.q_cmd
     }
 
+    /// Commanded joint rates after the last step, rad/s.
     pub fn qd_cmd(&self) -> &Vector6<f64> {
         &self.qd_cmd
     }
@@ -355,6 +399,7 @@ impl SlaveController {
         self.engaged
     }
 
+    /// The latched fault, if any; cleared only by [`Self::clear_fault`].
     pub fn fault(&self) -> Option<SlaveFault> {
         self.fault
     }

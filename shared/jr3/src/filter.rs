@@ -87,6 +87,7 @@ pub struct LowPass6 {
 }
 
 impl LowPass6 {
+    /// Six unprimed filters with coefficients `coeffs`; the first sample primes them.
     pub fn new(coeffs: Biquad) -> Self {
         Self {
             coeffs,
@@ -103,6 +104,7 @@ impl LowPass6 {
         Biquad::butterworth_low_pass(config, origin).map(Self::new)
     }
 
+    /// The biquad shared by all six axes.
     pub fn coefficients(&self) -> &Biquad {
         &self.coeffs
     }

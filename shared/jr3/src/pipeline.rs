@@ -58,14 +58,22 @@ pub struct Jr3Output {
 /// A sample the pipeline refuses (its state is left untouched).
 #[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
 pub enum Jr3Error {
+    /// A raw count lies beyond the calibration's count limit.
     #[error("JR3 raw channel {channel} reads {count} counts, beyond the count limit ±{limit}")]
     CountOutOfRange {
+        /// Channel index, 0-based, in the order Fx, Fy, Fz, Mx, My, Mz.
         channel: usize,
+        /// The raw count read.
         count: i32,
+        /// The count limit: valid counts lie in ±`limit`.
         limit: i32,
     },
+    /// An input to [`Jr3Pipeline::process`] was NaN or infinite, or made the wrench overflow.
     #[error("JR3 pipeline input `{input}` is not finite")]
-    NonFinite { input: &'static str },
+    NonFinite {
+        /// Name of the offending input (`age_s` or `crf_from_mrf`).
+        input: &'static str,
+    },
 }
 
 /// Calibration → payload compensation → tare → filter → frames, with status.
@@ -204,26 +212,32 @@ impl Jr3Pipeline {
         self.filter.reset();
     }
 
+    /// The tare (bias) state.
     pub fn tare(&self) -> &Tare {
         &self.tare
     }
 
+    /// The counts-to-wrench calibration of the sensor.
     pub fn calibration(&self) -> &Jr3Calibration {
         &self.calibration
     }
 
+    /// The payload whose weight is removed from each sample.
     pub fn payload(&self) -> &Payload {
         &self.payload
     }
 
+    /// The sensor frame in MRF (ᴹT_S) and the CRF in world (ᵂT_C).
     pub fn frames(&self) -> &Jr3Frames {
         &self.frames
     }
 
+    /// The low-pass applied to the compensated load in S.
     pub fn filter(&self) -> &LowPass6 {
         &self.filter
     }
 
+    /// Sample age (s) above which an output carries [`status::STALE`].
     pub fn stale_after_s(&self) -> f64 {
         self.stale_after_s
     }

@@ -68,6 +68,8 @@ impl Tare {
         sample - self.bias
     }
 
+    /// The bias in force: mean payload-compensated sensor load in S, N and N·m
+    /// (zero until the first tare completes).
     pub fn bias(&self) -> &Vector6<f64> {
         &self.bias
     }
@@ -77,6 +79,7 @@ impl Tare {
         self.tared
     }
 
+    /// A tare is in progress (started and not yet complete).
     pub fn is_collecting(&self) -> bool {
         self.collecting
     }

@@ -2,10 +2,7 @@
 //! tests/ is a module of it (`autotests = false`; one binary links far
 //! faster than one per file).
 
-// Counts per thread, so the no-allocation tests stay sound beside the
-// other tests of this binary.
-#[global_allocator]
-static ALLOC: reflex_test_kit::alloc::CountingAlloc = reflex_test_kit::alloc::CountingAlloc;
+reflex_test_kit::counting_allocator!();
 
 mod calibration;
 mod common;
@@ -14,10 +11,4 @@ mod frames_gravity;
 mod no_alloc;
 mod pipeline;
 
-#[test]
-fn every_test_file_is_a_module_of_this_binary() {
-    reflex_test_kit::suite::assert_every_file_is_a_module(
-        env!("CARGO_MANIFEST_DIR"),
-        include_str!("main.rs"),
-    );
-}
+reflex_test_kit::test_binary_guard!(include_str!("main.rs"));

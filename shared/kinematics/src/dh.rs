@@ -8,9 +8,13 @@ use crate::limits::JointLimit;
 /// offset added to the joint variable θ_i. SI units (m, rad).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DhRow {
+    /// α_{i-1}: twist about x_{i-1} from z_{i-1} to z_i, rad.
     pub alpha_prev: f64,
+    /// a_{i-1}: distance along x_{i-1} from z_{i-1} to z_i, m.
     pub a_prev: f64,
+    /// d_i: offset along z_i from x_{i-1} to x_i, m.
     pub d: f64,
+    /// Constant added to the joint variable to give θ_i, rad.
     pub theta_offset: f64,
 }
 
@@ -32,11 +36,14 @@ impl DhRow {
 /// limits of each joint variable. Evaluation never allocates.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Chain<const N: usize> {
+    /// Modified-DH rows, joint 1 (base) first.
     pub rows: [DhRow; N],
+    /// Limits of each joint variable θ_i (without the DH offset), rad.
     pub limits: [JointLimit; N],
 }
 
 impl<const N: usize> Chain<N> {
+    /// A chain from its DH rows (base to wrist) and the limits of each joint variable.
     pub fn new(rows: [DhRow; N], limits: [JointLimit; N]) -> Self {
         Self { rows, limits }
     }

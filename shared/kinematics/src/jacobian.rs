@@ -79,6 +79,7 @@ pub struct PreparedChain<const N: usize> {
 }
 
 impl<const N: usize> PreparedChain<N> {
+    /// Caches sin α_{i-1} and cos α_{i-1} of every row of `chain`.
     pub fn new(chain: Chain<N>) -> Self {
         let sin_alpha = std::array::from_fn(|i| chain.rows[i].alpha_prev.sin());
         let cos_alpha = std::array::from_fn(|i| chain.rows[i].alpha_prev.cos());

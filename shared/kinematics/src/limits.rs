@@ -3,7 +3,9 @@
 /// Closed interval `[min, max]` of one joint variable, in rad (or m).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointLimit {
+    /// Lower bound, rad (or m).
     pub min: f64,
+    /// Upper bound, rad (or m).
     pub max: f64,
 }
 
@@ -17,10 +19,12 @@ impl JointLimit {
         }
     }
 
+    /// Whether `q` lies within `[min, max]` (bounds included).
     pub fn contains(&self, q: f64) -> bool {
         q >= self.min && q <= self.max
     }
 
+    /// `q` moved to the nearest bound when outside `[min, max]`.
     pub fn clamp(&self, q: f64) -> f64 {
         q.clamp(self.min, self.max)
     }

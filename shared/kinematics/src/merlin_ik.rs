@@ -41,25 +41,39 @@ const LIMIT_TOLERANCE: f64 = 1e-9;
 /// the workspace counts as reachable despite rounding).
 const REACH_TOLERANCE: f64 = 1e-12;
 
+/// Why a chain cannot be solved in closed form, or a solve got invalid input.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum MerlinIkError {
+    /// A twist angle or length differs from the Merlin structure.
     #[error(
         "chain is not Merlin-structured: joint {joint} {parameter} is {found}, expected {expected}"
     )]
     NotMerlin {
+        /// Joint number, 1-based (the DH row).
         joint: usize,
+        /// The DH parameter checked (`alpha_prev`, `a_prev` or `d`).
         parameter: &'static str,
+        /// The value the Merlin structure requires, with its unit.
         expected: &'static str,
+        /// The value found, with its unit.
         found: String,
     },
+    /// A length or offset makes the chain degenerate (non-finite, zero upper arm or forearm).
     #[error("chain is degenerate: {0}")]
     Degenerate(&'static str),
+    /// The joint limits admit more than [`MAX_SOLUTIONS`] solutions per pose.
     #[error(
         "joint limits span too many turns: up to {count} solutions per pose, at most {MAX_SOLUTIONS} are supported"
     )]
-    TooManyTurns { count: f64 },
+    TooManyTurns {
+        /// Upper bound of the solutions per pose: 8 branches × the 2π-equivalents each
+        /// joint's limits can hold.
+        count: f64,
+    },
+    /// The target pose has a NaN or infinite component.
     #[error("target pose has a non-finite component")]
     NonFiniteTarget,
+    /// A joint angle of the current configuration is NaN or infinite.
     #[error("current configuration has a non-finite joint angle")]
     NonFiniteCurrent,
 }
@@ -91,7 +105,9 @@ impl Reachability {
 /// the left of that reach direction (the zero configuration, d2 > 0).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Shoulder {
+    /// Shoulder offset d2 to the left of the reach direction (as at the zero configuration).
     Left,
+    /// Shoulder offset d2 to the right of the reach direction.
     Right,
 }
 
@@ -100,7 +116,9 @@ pub enum Shoulder {
 /// is vertical, `Up` is the elbow farther from joint 1's axis.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Elbow {
+    /// Elbow above the shoulder-to-wrist-centre line (farther from joint 1's axis when it is vertical).
     Up,
+    /// Elbow below the shoulder-to-wrist-centre line (nearer joint 1's axis when it is vertical).
     Down,
 }
 
@@ -108,14 +126,21 @@ pub enum Elbow {
 /// `Flip` is its twin (θ4 + 180°, −θ5, θ6 + 180°).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Wrist {
+    /// sin θ5 ≥ 0 (θ5 the DH angle, offset included).
     NoFlip,
+    /// The twin with θ4 + 180°, −θ5, θ6 + 180° (sin θ5 ≤ 0).
     Flip,
 }
 
+/// The arm configuration a solution belongs to: one of the 8 combinations of
+/// shoulder, elbow and wrist branches.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Branch {
+    /// Side of the reach direction the shoulder offset d2 lies on.
     pub shoulder: Shoulder,
+    /// Whether the elbow is above or below the shoulder-to-wrist-centre line.
     pub elbow: Elbow,
+    /// Wrist flip branch (sign of sin θ5).
     pub wrist: Wrist,
 }
 
@@ -124,6 +149,7 @@ pub struct Branch {
 pub struct IkSolution {
     /// Joint variables (rad), within the chain's limits.
     pub q: MerlinJoints,
+    /// The shoulder/elbow/wrist branch this solution lies on.
     pub branch: Branch,
     /// Euclidean joint-space distance to the current configuration (rad).
     pub distance: f64,
@@ -151,6 +177,7 @@ impl IkSolution {
 pub struct IkSolutions {
     storage: [IkSolution; MAX_SOLUTIONS],
     len: usize,
+    /// Whether the target is reachable, and if not, why.
     pub reachability: Reachability,
     /// Branch solutions (shoulder × elbow × wrist) that had no 2π-equivalent
     /// within the joint limits.
@@ -185,10 +212,12 @@ impl IkSolutions {
         self.solutions().first()
     }
 
+    /// Number of solutions within the joint limits (at most [`MAX_SOLUTIONS`]).
     pub fn len(&self) -> usize {
         self.len
     }
 
+    /// No solution lies within the joint limits.
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
@@ -346,6 +375,7 @@ impl MerlinIk {
         })
     }
 
+    /// The chain the solver was built from (DH rows and joint limits).
     pub fn chain(&self) -> &Chain<6> {
         &self.chain
     }

@@ -23,7 +23,9 @@ pub trait Sample: ZeroCopySend + Copy + Default + core::fmt::Debug + Send + 'sta
     const KIND: ChannelKind;
     /// Versioned iceoryx2 type name; equal to the `#[type_name]` attribute.
     const TYPE_NAME: &'static str;
+    /// The sample's header (seq, tick, stamps).
     fn header(&self) -> &Header;
+    /// The header, mutable: the publisher fills it in before sending.
     fn header_mut(&mut self) -> &mut Header;
 }
 

@@ -20,17 +20,29 @@ pub const MAX_INSTANCE_LEN: usize = 32;
 /// Every kind of channel. Each sample type belongs to exactly one kind.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum ChannelKind {
+    /// `hw/{master}/io`: FreFlex inputs from the I/O board.
     FreflexIo,
+    /// `hw/{master}/motor`: FreFlex motor torques to the amplifiers.
     MotorCommand,
+    /// `hw/jr3/raw`: raw JR3 counts.
     Jr3Raw,
+    /// `master/{master}/state`: FreFlex joint state and grip pose.
     MasterState,
+    /// `master/{master}/torque`: commanded FreFlex torques and their terms.
     MasterTorque,
+    /// `teleop/{slave}/command`: operator command to the slave.
     TeleopCommand,
+    /// `slave/{slave}/wrench`: measured wrench in S, MRF and CRF.
     SlaveWrench,
+    /// `slave/{slave}/state`: Merlin state and control-path contributions.
     SlaveState,
+    /// `system/state`: the supervisor's system state.
     SystemState,
+    /// `system/health/{service}`: one service's heartbeat.
     Health,
+    /// `sim/truth`: simulator ground truth.
     SimTruth,
+    /// `slave/{slave}/jr3_command`: requests to the JR3 reader (tare).
     Jr3Command,
 }
 
@@ -44,16 +56,22 @@ pub struct Qos {
     /// Realtime mode: overwrite the oldest unread sample (latest wins).
     /// Lockstep mode always disables it and blocks instead (no sample lost).
     pub safe_overflow: bool,
+    /// Most publishers the service admits.
     pub max_publishers: usize,
+    /// Most subscribers the service admits.
     pub max_subscribers: usize,
+    /// Most nodes that may open the service.
     pub max_nodes: usize,
 }
 
 /// Placeholder that a template may contain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Placeholder {
+    /// `{master}`: the master instance name.
     Master,
+    /// `{slave}`: the slave instance name.
     Slave,
+    /// `{service}`: a service name.
     Service,
 }
 
@@ -70,6 +88,7 @@ impl Placeholder {
 /// One registry entry.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ChannelSpec {
+    /// Which channel this entry is (one entry per kind).
     pub kind: ChannelKind,
     /// iceoryx2 service name template, e.g. `slave/{slave}/wrench`.
     pub template: &'static str,
@@ -81,6 +100,7 @@ pub struct ChannelSpec {
     pub size: usize,
     /// Default publish rate, Hz.
     pub rate_hz: f64,
+    /// Delivery settings (history, buffers, overflow, port limits).
     pub qos: Qos,
     /// MCAP schema name, e.g. `reflex_msgs/msg/Wrench`.
     pub schema_name: &'static str,
@@ -89,7 +109,9 @@ pub struct ChannelSpec {
 /// Device instance names that fill a template.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Instances {
+    /// Master device instance, fills `{master}` (e.g. `freflex`).
     pub master: String,
+    /// Slave device instance, fills `{slave}` (e.g. `merlin`).
     pub slave: String,
 }
 
@@ -105,15 +127,25 @@ impl Default for Instances {
 /// Why a channel name could not be built.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum RegistryError {
+    /// A template placeholder has no name to fill it.
     #[error("channel template `{template}` needs a {what} name, none given")]
     MissingName {
+        /// The template that needs the name.
         template: &'static str,
+        /// Which name the template needs (master, slave or service).
         what: &'static str,
     },
+    /// An instance or service name breaks the naming rule.
     #[error(
         "{what} name `{value}` is invalid: expected 1..={MAX_INSTANCE_LEN} characters of a-z, 0-9, `_` or `-`"
     )]
-    BadName { what: &'static str, value: String },
+    BadName {
+        /// Which name it is (master, slave or service).
+        what: &'static str,
+        /// The name given.
+        value: String,
+    },
+    /// No registry template matches this channel name.
     #[error("no registry channel matches `{0}`")]
     UnknownChannel(String),
 }

@@ -53,7 +53,9 @@ pub struct Header {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::Pose@v1")]
 pub struct Pose {
+    /// Position, m.
     pub position: [f64; 3],
+    /// Unit quaternion `[x, y, z, w]`.
     pub orientation: [f64; 4],
 }
 
@@ -62,7 +64,9 @@ pub struct Pose {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::Twist@v1")]
 pub struct Twist {
+    /// Linear velocity, m/s.
     pub linear: [f64; 3],
+    /// Angular rate, rad/s.
     pub angular: [f64; 3],
 }
 
@@ -71,7 +75,9 @@ pub struct Twist {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::Wrench6@v1")]
 pub struct Wrench6 {
+    /// Force, N.
     pub force: [f64; 3],
+    /// Moment, N·m, about the point named where the wrench is used.
     pub torque: [f64; 3],
 }
 
@@ -110,6 +116,7 @@ impl Wrench6 {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::FreflexIo@v1")]
 pub struct FreflexIo {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// Motor pot angles, rad (motor side of the cable transmission).
     pub motor_angle: [f64; FREFLEX_JOINTS],
@@ -126,6 +133,7 @@ pub struct FreflexIo {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::MotorCommand@v1")]
 pub struct MotorCommand {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// Motor torques, N·m.
     pub torque: [f64; FREFLEX_JOINTS],
@@ -138,6 +146,7 @@ pub struct MotorCommand {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("reflex_msgs::Jr3Raw@v1")]
 pub struct Jr3Raw {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// Raw counts Fx, Fy, Fz, Mx, My, Mz (before decoupling and scaling).
     pub counts: [i32; JR3_CHANNELS],
@@ -162,6 +171,7 @@ impl Jr3Raw {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::MasterState@v1")]
 pub struct MasterState {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// Joint angles, rad (after the cable coupling).
     pub q: [f64; FREFLEX_JOINTS],
@@ -171,8 +181,11 @@ pub struct MasterState {
     pub grip_pose: Pose,
     /// Reference (anchor) grip pose in World that rate/pose input is measured from.
     pub reference_pose: Pose,
+    /// Deadman switch held.
     pub deadman: bool,
+    /// Index switch (re-anchors the reference pose in pose mode).
     pub index: bool,
+    /// Reflect switch (operator enables force reflection).
     pub reflect: bool,
 }
 
@@ -181,6 +194,7 @@ pub struct MasterState {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::MasterTorque@v1")]
 pub struct MasterTorque {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// Total commanded joint torque (after limits).
     pub tau: [f64; FREFLEX_JOINTS],
@@ -218,7 +232,9 @@ impl MasterTorque {
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum TeleopMode {
+    /// `TeleopCommand::twist` is the commanded MRF rate in CRF.
     Rate = 0,
+    /// `TeleopCommand::pose` is the target MRF pose in CRF.
     Pose = 1,
 }
 
@@ -227,6 +243,7 @@ pub enum TeleopMode {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::TeleopCommand@v1")]
 pub struct TeleopCommand {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// `TeleopMode as u32` (0 rate, 1 pose); anything else is invalid input.
     pub mode: u32,
@@ -234,6 +251,7 @@ pub struct TeleopCommand {
     pub twist: Twist,
     /// Target MRF pose in CRF (pose mode).
     pub pose: Pose,
+    /// Operator deadman switch held.
     pub deadman: bool,
     /// False when the command must not move the slave (deadman released, stale, fault).
     pub valid: bool,
@@ -255,6 +273,7 @@ impl TeleopCommand {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::Wrench@v1")]
 pub struct Wrench {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// In the sensor frame S, about its origin.
     pub s: Wrench6,
@@ -291,6 +310,7 @@ impl Wrench {
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[type_name("reflex_msgs::Jr3Command@v1")]
 pub struct Jr3Command {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// `Jr3Command::TARE`; any other value is refused by the reader.
     pub command: u32,
@@ -316,6 +336,7 @@ pub enum SolverPath {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::SlaveState@v2")]
 pub struct SlaveState {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// Measured joint angles, rad.
     pub q: [f64; MERLIN_JOINTS],
@@ -347,7 +368,9 @@ pub struct SlaveState {
     pub status: u32,
     /// Serial link error counters since start.
     pub crc_errors: u32,
+    /// Packets rejected for anything other than CRC (stuffing, size, length, type, fields).
     pub framing_errors: u32,
+    /// Accepted frames with a seq anomaly (gap, repeat, out of order).
     pub sequence_errors: u32,
     /// Bytes merlin-link has written to the serial port since it opened it
     /// (lockstep: the sim reads exactly these before its next step).
@@ -378,8 +401,11 @@ impl SlaveState {
 #[repr(u32)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum SystemMode {
+    /// No motion commanded: the slave holds.
     Disabled = 0,
+    /// Deadman pressed with a near-zero command: the slave follows the operator.
     Engaged = 1,
+    /// A watchdog or safety rule tripped; latched until a reset with the deadman released.
     Fault = 2,
 }
 
@@ -388,6 +414,7 @@ pub enum SystemMode {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::SystemState@v1")]
 pub struct SystemState {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// `SystemMode as u32`.
     pub state: u32,
@@ -415,7 +442,9 @@ impl SystemState {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::Health@v1")]
 pub struct Health {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
+    /// OS process id of the service.
     pub pid: u32,
     /// Bit set of [`HealthStatus`].
     pub status: u32,
@@ -456,6 +485,7 @@ impl Health {
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[type_name("reflex_msgs::SimTruth@v2")]
 pub struct SimTruth {
+    /// Seq, tick and stamps of this sample.
     pub header: Header,
     /// True contact wrench on the tool, CRF axes, about the MRF origin.
     pub contact_wrench_crf: Wrench6,

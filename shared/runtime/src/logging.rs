@@ -20,11 +20,15 @@ pub const RUN_ENV: &str = "REFLEX_RUN";
 /// Why logging could not be set up.
 #[derive(Debug, thiserror::Error)]
 pub enum LoggingError {
+    /// The log file (or its directory) could not be created or opened.
     #[error("cannot create log file {}: {source}", path.display())]
     File {
+        /// The log file, `<run_dir>/<service>.log`.
         path: PathBuf,
+        /// Why creating the directory or opening the file failed.
         source: std::io::Error,
     },
+    /// A global tracing subscriber is already set (`init` called twice).
     #[error("a tracing subscriber is already installed in this process")]
     AlreadyInstalled,
 }

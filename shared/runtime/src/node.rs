@@ -91,14 +91,30 @@ impl SystemContext {
 /// Why a node could not be created.
 #[derive(Debug, thiserror::Error)]
 pub enum NodeError {
+    /// The system prefix is not usable (rule or iceoryx2 file name).
     #[error("system prefix `{prefix}`: {reason}")]
-    Prefix { prefix: String, reason: String },
+    Prefix {
+        /// The system prefix given.
+        prefix: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// The service or node name is not valid.
     #[error("node name `{name}` is invalid: {reason}")]
-    Name { name: String, reason: String },
+    Name {
+        /// The service or node name given.
+        name: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// iceoryx2 refused to create the node.
     #[error("cannot create iceoryx2 node `{name}` (prefix `{prefix}`): {reason}")]
     Create {
+        /// The node name, `reflex-<service>`.
         name: String,
+        /// The system prefix.
         prefix: String,
+        /// iceoryx2's error, formatted.
         reason: String,
     },
 }
@@ -168,10 +184,12 @@ impl SystemNode {
         })
     }
 
+    /// The underlying iceoryx2 node (to build services on it).
     pub fn iceoryx(&self) -> &IoxNode {
         &self.node
     }
 
+    /// The system this node joined (prefix, clock, instances, tick rate).
     pub fn context(&self) -> &SystemContext {
         &self.context
     }
@@ -190,15 +208,31 @@ impl SystemNode {
 /// Why a system's iceoryx2 files could not be removed.
 #[derive(Debug, thiserror::Error)]
 pub enum CleanupError {
+    /// The system's iceoryx2 config could not be built (bad prefix).
     #[error(transparent)]
     Config(#[from] NodeError),
+    /// Nodes of the system are still alive.
     #[error("system `{prefix}` still has {alive} live node(s); not removing its files")]
-    InUse { prefix: String, alive: usize },
+    InUse {
+        /// The system prefix.
+        prefix: String,
+        /// How many nodes are alive.
+        alive: usize,
+    },
+    /// iceoryx2 could not list the system's nodes.
     #[error("cannot list iceoryx2 nodes of `{prefix}`: {reason}")]
-    List { prefix: String, reason: String },
+    List {
+        /// The system prefix.
+        prefix: String,
+        /// iceoryx2's error, formatted.
+        reason: String,
+    },
+    /// A file of the system could not be removed.
     #[error("cannot remove {}: {source}", path.display())]
     Remove {
+        /// The file that stayed.
         path: std::path::PathBuf,
+        /// Why removing it failed.
         source: std::io::Error,
     },
 }

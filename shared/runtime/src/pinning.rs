@@ -5,8 +5,11 @@
 /// What was actually applied.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Applied {
+    /// The calling thread is pinned to the requested core.
     pub pinned: bool,
+    /// The calling thread runs under SCHED_FIFO.
     pub sched_fifo: bool,
+    /// All current and future memory is locked in RAM (no page faults).
     pub memory_locked: bool,
 }
 

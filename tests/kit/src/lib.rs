@@ -17,3 +17,28 @@ pub mod alloc;
 pub mod iox;
 pub mod repo;
 pub mod suite;
+
+/// The guard test of a crate's single test binary: fails, naming the file,
+/// when a file of `tests/` is not declared as a module of `tests/main.rs`.
+/// Invoke it in `tests/main.rs` as `reflex_test_kit::test_binary_guard!(include_str!("main.rs"));`.
+#[macro_export]
+macro_rules! test_binary_guard {
+    ($main_rs:expr) => {
+        #[test]
+        fn every_test_file_is_a_module_of_this_binary() {
+            $crate::suite::assert_every_file_is_a_module(env!("CARGO_MANIFEST_DIR"), $main_rs);
+        }
+    };
+}
+
+/// The per-thread counting allocator as this binary's global allocator (for
+/// its no-allocation tests; see [`alloc`]).
+#[macro_export]
+macro_rules! counting_allocator {
+    () => {
+        // Counts per thread, so the no-allocation tests stay sound beside the
+        // other tests of this binary.
+        #[global_allocator]
+        static ALLOC: $crate::alloc::CountingAlloc = $crate::alloc::CountingAlloc;
+    };
+}

@@ -11,11 +11,13 @@ use super::{ClockMode, ConfigError, SystemConfig};
 pub struct Invocation {
     /// The service's name in the config (node `reflex-<name>`, `system/health/<name>`).
     pub name: String,
+    /// The system config file (`--config`).
     pub config: PathBuf,
     /// Clock of this run (overrides the config's, e.g. `reflex up --lockstep`).
     pub clock: Option<ClockMode>,
     /// Directory of this run's logs (`runs/<run>`).
     pub run_dir: Option<PathBuf>,
+    /// The scenario file of this run, if any.
     pub scenario: Option<PathBuf>,
     /// Logger: where to record.
     pub record: Option<PathBuf>,
@@ -24,6 +26,7 @@ pub struct Invocation {
 }
 
 impl Invocation {
+    /// Arguments with only `--name` and `--config`; the rest unset.
     pub fn new(name: impl Into<String>, config: impl Into<PathBuf>) -> Self {
         Self {
             name: name.into(),
