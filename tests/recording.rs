@@ -131,6 +131,7 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
          `up`, `down`, `status` and `service`): {}",
         String::from_utf8_lossy(&help.stderr)
     );
+    let _turn = support::lockstep_system_turn();
     let sys = TempSystem::new("rec", "lockstep", &body());
     let record = sys.dir.join("run.mcap");
     let mut up = Up::start(&sys, &record);

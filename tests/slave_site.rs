@@ -52,12 +52,8 @@ struct Run {
     log: String,
 }
 
-/// One slave-site system at a time: each is five processes that poll in
-/// lockstep, and a 2-core machine shared by several would only crawl.
-static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
 fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
-    let _turn = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let _turn = support::lockstep_system_turn();
     let log_path = sys.dir.join("up.stderr");
     let stderr = std::fs::File::create(&log_path).expect("create log");
     let mut child: Child = Command::new(support::reflex_exe())

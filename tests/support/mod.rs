@@ -14,6 +14,16 @@ use serde_json::Value;
 /// Long enough for a loaded 2-core VM; a healthy run takes a fraction of it.
 pub const GENEROUS: Duration = Duration::from_secs(60);
 
+/// One whole lockstep system at a time among the tests that run one (the
+/// slave site, the recording): each is several processes that poll, and on a
+/// 2-core machine two of them side by side would only crawl, and starve the
+/// late connection of a new publisher to the logger (the recording test
+/// counts every sequence number).
+pub fn lockstep_system_turn() -> std::sync::MutexGuard<'static, ()> {
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 pub fn reflex_exe() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_reflex"))
 }
