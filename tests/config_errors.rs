@@ -123,9 +123,7 @@ fn repo(rel: &str) -> std::path::PathBuf {
 /// copies of the files its services read) and one more service that would
 /// leave `spawned` in the system's directory if anything were started.
 fn slave_site(tag: &str) -> TempSystem {
-    let shipped = std::fs::read_to_string(repo("config/system.toml")).expect("config/system.toml");
-    let services = &shipped[shipped.find("[instances]").expect("[instances]")..];
-    let sys = TempSystem::new(tag, "lockstep", services);
+    let sys = support::shipped_system(tag, |services| services);
     let marker = sys.dir.join("spawned");
     let body = format!(
         "\n[[services]]\nname = \"marker\"\nexe = \"/bin/sh\"\nargs = [\"-c\", \"touch '{}'\"]\n",
@@ -134,15 +132,6 @@ fn slave_site(tag: &str) -> TempSystem {
     let mut text = std::fs::read_to_string(&sys.config).expect("system.toml");
     text.push_str(&body);
     std::fs::write(&sys.config, text).expect("system.toml");
-    for file in ["control.toml", "jr3.toml", "merlin-link.toml"] {
-        std::fs::copy(repo("config").join(file), sys.dir.join(file)).expect("copy config");
-    }
-    std::fs::create_dir_all(sys.dir.join("arms")).expect("arms dir");
-    for entry in std::fs::read_dir(repo("config/arms")).expect("config/arms") {
-        let entry = entry.expect("arm file");
-        std::fs::copy(entry.path(), sys.dir.join("arms").join(entry.file_name()))
-            .expect("copy arm");
-    }
     sys
 }
 

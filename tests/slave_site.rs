@@ -23,29 +23,6 @@ fn repo(path: &str) -> PathBuf {
     Path::new(REPO).join(path)
 }
 
-/// A system with the shipped `config/system.toml` services (everything from
-/// `[instances]` on) and copies of the files they read beside it.
-fn shipped_system(tag: &str, edit: impl FnOnce(String) -> String) -> TempSystem {
-    let shipped = std::fs::read_to_string(repo("config/system.toml")).expect("config/system.toml");
-    let services = shipped
-        .find("[instances]")
-        .map(|i| shipped[i..].to_owned())
-        .expect("config/system.toml has [instances]");
-    // Room for the debug build on a busy CI machine.
-    let services = services.replace("startup_timeout_s = 20.0", "startup_timeout_s = 120.0");
-    let sys = TempSystem::new(tag, "lockstep", &edit(services));
-    for file in ["control.toml", "jr3.toml", "merlin-link.toml"] {
-        std::fs::copy(repo("config").join(file), sys.dir.join(file)).expect("copy config");
-    }
-    std::fs::create_dir_all(sys.dir.join("arms")).expect("arms dir");
-    for entry in std::fs::read_dir(repo("config/arms")).expect("config/arms") {
-        let entry = entry.expect("arm file");
-        std::fs::copy(entry.path(), sys.dir.join("arms").join(entry.file_name()))
-            .expect("copy arm");
-    }
-    sys
-}
-
 /// `reflex up` to its end; its exit code and stderr.
 struct Run {
     code: Option<i32>,
@@ -151,7 +128,7 @@ fn at(samples: &[(f64, [f64; 3])], t: f64) -> (f64, [f64; 3]) {
 /// 20 mm below; NTRFC with K_R = 1, K_F = 0.0005 (m/s)/N.
 #[test]
 fn wall_contact_session_tracks_free_motion_then_holds_the_ntrfc_force() {
-    let sys = shipped_system("wall", |s| s);
+    let sys = support::shipped_system("wall", |s| s);
     let record = sys.dir.join("wall.mcap");
     let run = run_up(&sys, &repo("config/scenarios/wall-contact.toml"), &record);
     assert_eq!(run.code, Some(0), "reflex up: {}", run.log);
@@ -219,7 +196,7 @@ fn wall_contact_session_tracks_free_motion_then_holds_the_ntrfc_force() {
 /// the arm by its command timeout, and the run ends when the scenario does.
 #[test]
 fn closed_serial_port_faults_the_system_and_the_arm_holds() {
-    let sys = shipped_system("pty", |s| s);
+    let sys = support::shipped_system("pty", |s| s);
     let scenario = sys.dir.join("closed-port.toml");
     let text = std::fs::read_to_string(repo("config/scenarios/wall-contact.toml"))
         .expect("wall-contact.toml");
@@ -264,7 +241,7 @@ fn closed_serial_port_faults_the_system_and_the_arm_holds() {
 /// arithmetic (docs/merlin-link.md §7), and the run does not start.
 #[test]
 fn link_rate_beyond_the_baud_rate_is_refused() {
-    let sys = shipped_system("baud", |s| s.replace("rate_hz = 250.0", "rate_hz = 1000.0"));
+    let sys = support::shipped_system("baud", |s| s.replace("rate_hz = 250.0", "rate_hz = 1000.0"));
     let record = sys.dir.join("baud.mcap");
     let run = run_up(&sys, &repo("config/scenarios/free-motion.toml"), &record);
     assert!(

@@ -24,6 +24,35 @@ pub fn lockstep_system_turn() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// `rel` inside the repository.
+pub fn repo_path(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
+}
+
+/// A system with the shipped `config/system.toml` services (everything from
+/// `[instances]` on) and copies of the files they read beside it.
+pub fn shipped_system(tag: &str, edit: impl FnOnce(String) -> String) -> TempSystem {
+    let shipped =
+        std::fs::read_to_string(repo_path("config/system.toml")).expect("config/system.toml");
+    let services = shipped
+        .find("[instances]")
+        .map(|i| shipped[i..].to_owned())
+        .expect("config/system.toml has [instances]");
+    // Room for the debug build on a busy CI machine.
+    let services = services.replace("startup_timeout_s = 20.0", "startup_timeout_s = 120.0");
+    let sys = TempSystem::new(tag, "lockstep", &edit(services));
+    for file in ["control.toml", "jr3.toml", "merlin-link.toml"] {
+        std::fs::copy(repo_path("config").join(file), sys.dir.join(file)).expect("copy config");
+    }
+    std::fs::create_dir_all(sys.dir.join("arms")).expect("arms dir");
+    for entry in std::fs::read_dir(repo_path("config/arms")).expect("config/arms") {
+        let entry = entry.expect("arm file");
+        std::fs::copy(entry.path(), sys.dir.join("arms").join(entry.file_name()))
+            .expect("copy arm");
+    }
+    sys
+}
+
 pub fn reflex_exe() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_reflex"))
 }
