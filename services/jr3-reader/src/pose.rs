@@ -18,6 +18,7 @@
 //! second order in the tool's angular rate × lag.
 
 use nalgebra::{Isometry3, IsometryMatrix3, Quaternion, SVector, Translation3, UnitQuaternion};
+use reflex_config::ConfigError;
 use reflex_kinematics::{ArmSpec, PreparedChain};
 use reflex_msgs::{Pose, SlaveState};
 
@@ -28,18 +29,6 @@ pub enum PoseOrigin {
     SlaveState,
     /// The initial pose (no fresh state).
     Initial,
-}
-
-/// A bad arm file for the reader.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{origin}: {key}: {message}")]
-pub struct PoseError {
-    /// The arm file the error is in.
-    pub origin: String,
-    /// The key in that file (dotted path) that is missing or wrong.
-    pub key: String,
-    /// What is wrong, or what was expected.
-    pub message: String,
 }
 
 /// FK of the Merlin to ᶜT_M, and the choice among the inputs.
@@ -68,12 +57,14 @@ fn pose_is_usable(p: &Pose) -> Option<Isometry3<f64>> {
 
 impl PoseSource {
     /// From the Merlin arm file and the initial joint angles (rad).
-    pub fn new(arm: &ArmSpec, initial_q: [f64; 6], max_age_ticks: u64) -> Result<Self, PoseError> {
-        let e = |key: &str, message: &str| PoseError {
-            origin: arm.origin.clone(),
-            key: key.to_owned(),
-            message: message.to_owned(),
-        };
+    /// An arm file that lacks what the reader needs is a [`ConfigError`] of
+    /// that file.
+    pub fn new(
+        arm: &ArmSpec,
+        initial_q: [f64; 6],
+        max_age_ticks: u64,
+    ) -> Result<Self, ConfigError> {
+        let e = |key: &str, message: &str| ConfigError::new(&arm.origin, key, message);
         let chain = arm
             .chain
             .as_six()

@@ -2,7 +2,6 @@
 //! warnings: valid scenarios that will not do what they seem to ask.
 
 use std::fmt;
-use std::path::PathBuf;
 
 use reflex_config::{ConfigError, Document};
 use reflex_kinematics::{ArmSpec, JointLimit};
@@ -67,42 +66,29 @@ pub struct EngageThresholds {
     pub max_angular_rate: f64,
 }
 
-/// A valid scenario that will not do what it seems to ask. Display:
-/// `file: key: message (line N)`, like a [`ConfigError`].
+/// A valid scenario that will not do what it seems to ask: located like a
+/// [`ConfigError`] (its fields are reachable through `Deref`) and shown the
+/// same way, `file: key: message (line N)`.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Warning {
-    /// The scenario file.
-    pub file: PathBuf,
-    /// Key path of the value the warning is about.
-    pub key: String,
-    /// 1-based line of that key, when known.
-    pub line: Option<usize>,
-    /// What will happen instead.
-    pub message: String,
-}
+pub struct Warning(ConfigError);
 
 impl Warning {
     fn at(doc: &Document, key: &str, message: String) -> Self {
         // The same location a semantic error of this key gets.
-        let located = doc.error(key, message);
-        Self {
-            file: located.file,
-            key: located.key,
-            line: located.line,
-            message: located.message,
-        }
+        Self(doc.error(key, message))
+    }
+}
+
+impl std::ops::Deref for Warning {
+    type Target = ConfigError;
+    fn deref(&self) -> &ConfigError {
+        &self.0
     }
 }
 
 impl fmt::Display for Warning {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let as_error = ConfigError {
-            file: self.file.clone(),
-            key: self.key.clone(),
-            line: self.line,
-            message: self.message.clone(),
-        };
-        as_error.fmt(f)
+        self.0.fmt(f)
     }
 }
 
