@@ -113,12 +113,6 @@ fn up_help_documents_the_exit_codes() {
 
 // ---- The scenario, checked whole by `reflex up` before anything starts ----
 
-const REPO: &str = env!("CARGO_MANIFEST_DIR");
-
-fn repo(rel: &str) -> std::path::PathBuf {
-    std::path::Path::new(REPO).join(rel)
-}
-
 /// The shipped slave site (config/system.toml from `[instances]` on, with
 /// copies of the files its services read) and one more service that would
 /// leave `spawned` in the system's directory if anything were started.
@@ -197,8 +191,10 @@ fn line_starting(text: &str, start: &str) -> usize {
 fn assert_misspelling_refused(tag: &str, edit: impl Fn(&str) -> String, key: &str, at: &str) {
     let sys = slave_site(tag);
     let text = edit(
-        &std::fs::read_to_string(repo("config/scenarios/wall-contact.toml"))
-            .expect("wall-contact.toml"),
+        &std::fs::read_to_string(reflex_test_kit::repo::path(
+            "config/scenarios/wall-contact.toml",
+        ))
+        .expect("wall-contact.toml"),
     );
     let scenario = sys.dir.join("misspelt.toml");
     std::fs::write(&scenario, &text).expect("write scenario");
@@ -295,7 +291,10 @@ fn a_bad_file_of_a_builtin_service_is_refused_before_anything_starts() {
     let control = sys.dir.join("control.toml");
     let text = std::fs::read_to_string(&control).expect("control.toml");
     std::fs::write(&control, text.replace("k_pose = ", "k_poze = ")).expect("control.toml");
-    let up = up_once(&sys, &repo("config/scenarios/wall-contact.toml"));
+    let up = up_once(
+        &sys,
+        &reflex_test_kit::repo::path("config/scenarios/wall-contact.toml"),
+    );
     assert_eq!(up.code, Some(2), "{}", up.stderr);
     let want = format!("{}: slave.k_poze: ", control.display());
     assert!(
@@ -408,7 +407,7 @@ fn mutate(table: &toml::Table, path: &[Step], m: Mutation) -> toml::Table {
 }
 
 fn shipped_scenarios() -> Vec<std::path::PathBuf> {
-    let mut v: Vec<_> = std::fs::read_dir(repo("config/scenarios"))
+    let mut v: Vec<_> = std::fs::read_dir(reflex_test_kit::repo::path("config/scenarios"))
         .expect("config/scenarios")
         .map(|e| e.expect("entry").path())
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
@@ -425,7 +424,7 @@ fn shipped_scenarios() -> Vec<std::path::PathBuf> {
 /// covers each mutation kind in every file.
 #[test]
 fn every_mutation_of_a_shipped_scenario_is_refused_and_named() {
-    let arm_path = repo("config/arms/merlin.toml");
+    let arm_path = reflex_test_kit::repo::path("config/arms/merlin.toml");
     let arm = reflex_kinematics::ArmSpec::from_toml_str(
         &std::fs::read_to_string(&arm_path).expect("arm file"),
         &arm_path.display().to_string(),

@@ -8,20 +8,15 @@
 use crate::support;
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use reflex_logger::ros2::{PoseStamped, WrenchStamped};
 use support::TempSystem;
 
-const REPO: &str = env!("CARGO_MANIFEST_DIR");
 /// Lockstep runs of several simulated seconds on a loaded 2-core machine.
 const RUN_LIMIT: Duration = Duration::from_secs(300);
-
-fn repo(path: &str) -> PathBuf {
-    Path::new(REPO).join(path)
-}
 
 /// `reflex up` to its end; its exit code and stderr.
 struct Run {
@@ -130,7 +125,11 @@ fn at(samples: &[(f64, [f64; 3])], t: f64) -> (f64, [f64; 3]) {
 fn wall_contact_session_tracks_free_motion_then_holds_the_ntrfc_force() {
     let sys = support::shipped_system("wall", |s| s);
     let record = sys.dir.join("wall.mcap");
-    let run = run_up(&sys, &repo("config/scenarios/wall-contact.toml"), &record);
+    let run = run_up(
+        &sys,
+        &reflex_test_kit::repo::path("config/scenarios/wall-contact.toml"),
+        &record,
+    );
     assert_eq!(run.code, Some(0), "reflex up: {}", run.log);
     let topics = read_topics(&record);
 
@@ -198,8 +197,10 @@ fn wall_contact_session_tracks_free_motion_then_holds_the_ntrfc_force() {
 fn closed_serial_port_faults_the_system_and_the_arm_holds() {
     let sys = support::shipped_system("pty", |s| s);
     let scenario = sys.dir.join("closed-port.toml");
-    let text = std::fs::read_to_string(repo("config/scenarios/wall-contact.toml"))
-        .expect("wall-contact.toml");
+    let text = std::fs::read_to_string(reflex_test_kit::repo::path(
+        "config/scenarios/wall-contact.toml",
+    ))
+    .expect("wall-contact.toml");
     std::fs::write(
         &scenario,
         text.replace("duration_s = 9.0", "duration_s = 4.0")
@@ -243,7 +244,11 @@ fn closed_serial_port_faults_the_system_and_the_arm_holds() {
 fn link_rate_beyond_the_baud_rate_is_refused() {
     let sys = support::shipped_system("baud", |s| s.replace("rate_hz = 250.0", "rate_hz = 1000.0"));
     let record = sys.dir.join("baud.mcap");
-    let run = run_up(&sys, &repo("config/scenarios/free-motion.toml"), &record);
+    let run = run_up(
+        &sys,
+        &reflex_test_kit::repo::path("config/scenarios/free-motion.toml"),
+        &record,
+    );
     assert!(
         run.code.is_some_and(|c| c != 0),
         "reflex up should fail: {:?}\n{}",

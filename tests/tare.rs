@@ -8,11 +8,9 @@
 
 use crate::support;
 
-use std::path::Path;
 
 use support::TempSystem;
 
-const REPO: &str = env!("CARGO_MANIFEST_DIR");
 /// `tare.samples` in config/jr3.toml.
 const TARE_SAMPLES: u64 = 200;
 
@@ -40,7 +38,7 @@ initial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]
 
 fn system() -> TempSystem {
     let sys = TempSystem::new("tare", "realtime", SERVICES);
-    let config = Path::new(REPO).join("config");
+    let config = reflex_test_kit::repo::path("config");
     for file in ["control.toml", "jr3.toml", "merlin-link.toml"] {
         std::fs::copy(config.join(file), sys.dir.join(file)).expect("copy config");
     }

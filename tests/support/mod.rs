@@ -24,16 +24,11 @@ pub fn lockstep_system_turn() -> std::sync::MutexGuard<'static, ()> {
     ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// `rel` inside the repository.
-pub fn repo_path(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join(rel)
-}
-
 /// A system with the shipped `config/system.toml` services (everything from
 /// `[instances]` on) and copies of the files they read beside it.
 pub fn shipped_system(tag: &str, edit: impl FnOnce(String) -> String) -> TempSystem {
-    let shipped =
-        std::fs::read_to_string(repo_path("config/system.toml")).expect("config/system.toml");
+    let shipped = std::fs::read_to_string(reflex_test_kit::repo::path("config/system.toml"))
+        .expect("config/system.toml");
     let services = shipped
         .find("[instances]")
         .map(|i| shipped[i..].to_owned())
@@ -42,10 +37,15 @@ pub fn shipped_system(tag: &str, edit: impl FnOnce(String) -> String) -> TempSys
     let services = services.replace("startup_timeout_s = 20.0", "startup_timeout_s = 120.0");
     let sys = TempSystem::new(tag, "lockstep", &edit(services));
     for file in ["control.toml", "jr3.toml", "merlin-link.toml"] {
-        std::fs::copy(repo_path("config").join(file), sys.dir.join(file)).expect("copy config");
+        std::fs::copy(
+            reflex_test_kit::repo::path("config").join(file),
+            sys.dir.join(file),
+        )
+        .expect("copy config");
     }
     std::fs::create_dir_all(sys.dir.join("arms")).expect("arms dir");
-    for entry in std::fs::read_dir(repo_path("config/arms")).expect("config/arms") {
+    for entry in std::fs::read_dir(reflex_test_kit::repo::path("config/arms")).expect("config/arms")
+    {
         let entry = entry.expect("arm file");
         std::fs::copy(entry.path(), sys.dir.join("arms").join(entry.file_name()))
             .expect("copy arm");

@@ -129,60 +129,36 @@ impl Hz {
     }
 }
 
-macro_rules! unit {
-    ($(#[$doc:meta])* $name:ident, $unit:literal, $to_si:expr, $si:ident, $file:ident) => {
-        $(#[$doc])*
-        #[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
-        pub struct $name(f64);
+/// An angle written in degrees, read in radians.
+#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+pub struct Deg(f64);
 
-        impl<'de> Deserialize<'de> for $name {
-            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-                checked_number(d, Self::new)
-            }
-        }
-
-        impl $name {
-            /// From a value in the file's unit.
-            pub fn new(v: f64) -> Result<Self, String> {
-                if v.is_finite() {
-                    Ok(Self(v * $to_si))
-                } else {
-                    Err(format!(concat!("expected a finite number of ", $unit, ", got {}"), v))
-                }
-            }
-
-            /// The value in SI.
-            pub fn $si(self) -> f64 {
-                self.0
-            }
-
-            /// The value in the file's unit.
-            pub fn $file(self) -> f64 {
-                self.0 / $to_si
-            }
-        }
-
-        impl TryFrom<f64> for $name {
-            type Error = String;
-            fn try_from(v: f64) -> Result<Self, String> {
-                Self::new(v)
-            }
-        }
-    };
+impl<'de> Deserialize<'de> for Deg {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        checked_number(d, Self::new)
+    }
 }
 
-unit!(
-    /// An angle written in degrees, read in radians.
-    Deg, "degrees", std::f64::consts::PI / 180.0, rad, deg
-);
-unit!(
-    /// An angular rate written in deg/s, read in rad/s.
-    DegPerSec, "deg/s", std::f64::consts::PI / 180.0, rad_s, deg_s
-);
-unit!(
-    /// A length written in inches, read in metres.
-    Inches, "inches", 0.0254, m, inches
-);
+impl Deg {
+    /// From a value in degrees.
+    pub fn new(deg: f64) -> Result<Self, String> {
+        if deg.is_finite() {
+            Ok(Self(deg.to_radians()))
+        } else {
+            Err(format!("expected a finite number of degrees, got {deg}"))
+        }
+    }
+
+    /// The angle in radians.
+    pub fn rad(self) -> f64 {
+        self.0
+    }
+
+    /// The angle in degrees, as written.
+    pub fn deg(self) -> f64 {
+        self.0.to_degrees()
+    }
+}
 
 /// Angles written in degrees, read in radians, element by element.
 pub fn rad<const N: usize>(deg: [Deg; N]) -> [f64; N] {
