@@ -8,7 +8,6 @@
 
 use crate::support;
 
-
 use support::TempSystem;
 
 /// `tare.samples` in config/jr3.toml.
