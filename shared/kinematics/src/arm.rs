@@ -19,6 +19,7 @@ use serde::Deserialize;
 use serde::de::{self, Deserializer, Visitor};
 
 use crate::dh::{Chain, DhRow};
+use crate::dynamics::{ArmDynamicsSpec, LinkInertial};
 use crate::euler::rotation_from_euler_zyx;
 use crate::limits::JointLimit;
 
@@ -238,6 +239,9 @@ pub struct ArmSpec {
     pub frames: FixedFrames,
     /// The FreFlex's motor↔joint coupling, if the file has one.
     pub coupling: Option<Coupling>,
+    /// Link masses, friction and motor limits (`[[links]]` + `[dynamics]`),
+    /// if the file has them.
+    pub dynamics: Option<ArmDynamicsSpec>,
 }
 
 impl ArmSpec {
@@ -287,6 +291,25 @@ struct RawArm {
     joints: Vec<RawJoint>,
     frames: RawFrames,
     coupling: Option<RawCoupling>,
+    links: Option<Vec<RawLink>>,
+    dynamics: Option<RawDynamics>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLink {
+    mass_kg: Finite,
+    /// In `length_unit`, in the link's joint frame.
+    com: Vec<Finite>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawDynamics {
+    armature_kg_m2: Vec<Finite>,
+    viscous_nms_per_rad: Vec<Finite>,
+    coulomb_nm: Vec<Finite>,
+    motor_torque_limit_nm: Vec<Finite>,
 }
 
 // Lists are vectors, not arrays: toml silently drops the surplus items of a
@@ -450,6 +473,8 @@ fn build(doc: &Document, raw: RawArm) -> Result<ArmSpec, ConfigError> {
         Some(c) => Some(coupling(doc, chain.dof(), &c.joint_from_motor)?),
     };
 
+    let dynamics = dynamics(doc, chain.dof(), metres, &raw.links, &raw.dynamics)?;
+
     Ok(ArmSpec {
         name: raw.name,
         origin: doc.file().display().to_string(),
@@ -459,7 +484,87 @@ fn build(doc: &Document, raw: RawArm) -> Result<ArmSpec, ConfigError> {
         chain,
         frames,
         coupling,
+        dynamics,
     })
+}
+
+/// `[[links]]` and `[dynamics]`: both or neither, one entry per joint, masses
+/// and friction ≥ 0, armature and torque limits > 0.
+fn dynamics(
+    doc: &Document,
+    dof: usize,
+    metres: f64,
+    links: &Option<Vec<RawLink>>,
+    dynamics: &Option<RawDynamics>,
+) -> Result<Option<ArmDynamicsSpec>, ConfigError> {
+    let (links, d) = match (links, dynamics) {
+        (None, None) => return Ok(None),
+        (Some(_), None) => {
+            return Err(doc.error(
+                "links",
+                "[[links]] needs a [dynamics] table (armature, friction, motor limits)",
+            ));
+        }
+        (None, Some(_)) => {
+            return Err(doc.error(
+                "dynamics",
+                "[dynamics] needs the link masses in [[links]], one per joint",
+            ));
+        }
+        (Some(l), Some(d)) => (l, d),
+    };
+    if links.len() != dof {
+        return Err(doc.error(
+            "links",
+            format!(
+                "expected {dof} [[links]] (one per joint), got {}",
+                links.len()
+            ),
+        ));
+    }
+    let mut inertials = Vec::with_capacity(dof);
+    for (i, l) in links.iter().enumerate() {
+        let mass = l.mass_kg.get();
+        if mass < 0.0 {
+            return Err(doc.error(
+                &format!("links[{i}].mass_kg"),
+                format!("expected a mass >= 0 kg, got {mass}"),
+            ));
+        }
+        let com: [f64; 3] = exactly(doc, &format!("links[{i}].com"), &l.com)?;
+        inertials.push(LinkInertial {
+            mass_kg: mass,
+            com: Vector3::from(com) * metres,
+        });
+    }
+    let per_joint = |key: &str, v: &[Finite], positive: bool| -> Result<Vec<f64>, ConfigError> {
+        let key = format!("dynamics.{key}");
+        if v.len() != dof {
+            return Err(doc.error(&key, format!("expected {dof} numbers, got {}", v.len())));
+        }
+        for (i, x) in v.iter().map(|x| x.get()).enumerate() {
+            let bad = if positive { x <= 0.0 } else { x < 0.0 };
+            if bad {
+                let want = if positive { "> 0" } else { ">= 0" };
+                return Err(doc.error(
+                    &format!("{key}[{i}]"),
+                    format!("expected a number {want}, got {x}"),
+                ));
+            }
+        }
+        Ok(values_of(v))
+    };
+    Ok(Some(ArmDynamicsSpec {
+        links: inertials,
+        armature_kg_m2: per_joint("armature_kg_m2", &d.armature_kg_m2, true)?,
+        viscous_nms_per_rad: per_joint("viscous_nms_per_rad", &d.viscous_nms_per_rad, false)?,
+        coulomb_nm: per_joint("coulomb_nm", &d.coulomb_nm, false)?,
+        motor_torque_limit_nm: per_joint("motor_torque_limit_nm", &d.motor_torque_limit_nm, true)?,
+    }))
+}
+
+fn values_of(v: &[Finite]) -> Vec<f64> {
+    v.iter().map(|x| x.get()).collect()
 }
 
 fn to_array<T: Copy, const N: usize>(v: &[T]) -> [T; N] {

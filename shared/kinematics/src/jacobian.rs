@@ -90,6 +90,11 @@ impl<const N: usize> PreparedChain<N> {
         }
     }
 
+    /// The cached sin α_{i-1} and cos α_{i-1} of every row.
+    pub(crate) fn alpha_trig(&self) -> (&[f64; N], &[f64; N]) {
+        (&self.sin_alpha, &self.cos_alpha)
+    }
+
     /// ⁰_N T as rotation matrix and position.
     #[inline]
     pub fn fk_matrix(&self, q: &SVector<f64, N>) -> (Matrix3<f64>, Vector3<f64>) {

@@ -5,6 +5,7 @@
 
 pub mod arm;
 pub mod dh;
+pub mod dynamics;
 pub mod euler;
 pub mod jacobian;
 pub mod limits;
@@ -14,6 +15,7 @@ pub mod pose;
 
 pub use arm::{AngleUnit, ArmChain, ArmSpec, Coupling, FixedFrames, LengthUnit};
 pub use dh::{Chain, DhRow};
+pub use dynamics::{ArmDynamicsSpec, GravityModel, LinkInertial};
 pub use euler::{euler_zyx_from_matrix, euler_zyx_from_rotation, rotation_from_euler_zyx};
 pub use jacobian::{FkJacobian, Jacobian, PreparedChain, jacobian_of_point, rotate_jacobian};
 pub use limits::JointLimit;

@@ -5,6 +5,7 @@
 reflex_test_kit::counting_allocator!();
 
 mod arm_files;
+mod dynamics;
 mod jacobian;
 mod merlin_ik;
 mod no_alloc;
