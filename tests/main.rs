@@ -10,5 +10,6 @@ mod slave_site;
 mod supervisor;
 mod support;
 mod tare;
+mod teleop;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));

@@ -1,0 +1,254 @@
+//! Running `reflex up` to its end and reading back what it recorded: the
+//! standard views (WrenchStamped, PoseStamped) and reflex's own sample types,
+//! decoded from CDR by field order (their schemas mirror the structs in
+//! shared/msgs field by field, docs/architecture.md §8).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use reflex_logger::ros2::{PoseStamped, WrenchStamped};
+use serde::Deserialize;
+
+use super::TempSystem;
+
+/// Lockstep runs of several simulated seconds on a loaded 2-core machine.
+pub const RUN_LIMIT: Duration = Duration::from_secs(300);
+
+/// `reflex up` to its end; its exit code and stderr.
+pub struct Run {
+    /// The exit code (`None`: killed at [`RUN_LIMIT`] or by a signal).
+    pub code: Option<i32>,
+    /// Everything it wrote to stderr.
+    pub log: String,
+}
+
+/// `reflex up --config SYS [--scenario S] [--record R] EXTRA`, one whole
+/// lockstep system at a time.
+pub fn run_up_with(
+    sys: &TempSystem,
+    scenario: Option<&Path>,
+    record: Option<&Path>,
+    extra: &[&str],
+) -> Run {
+    let _turn = super::lockstep_system_turn();
+    let log_path = sys.dir.join("up.stderr");
+    let stderr = std::fs::File::create(&log_path).expect("create log");
+    let mut cmd = Command::new(super::reflex_exe());
+    cmd.arg("up").arg("--config").arg(&sys.config);
+    if let Some(s) = scenario {
+        cmd.arg("--scenario").arg(s);
+    }
+    if let Some(r) = record {
+        cmd.arg("--record").arg(r);
+    }
+    let mut child: Child = cmd
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(stderr)
+        .spawn()
+        .expect("spawn reflex up");
+    let deadline = Instant::now() + RUN_LIMIT;
+    let code = loop {
+        if let Ok(Some(status)) = child.try_wait() {
+            break status.code();
+        }
+        if Instant::now() > deadline {
+            // SAFETY: kill(2) on our own unreaped child.
+            unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+            let _ = child.wait();
+            break None;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    Run {
+        code,
+        log: std::fs::read_to_string(&log_path).unwrap_or_default(),
+    }
+}
+
+/// `reflex up` of `scenario`, recording to `record`.
+pub fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
+    run_up_with(sys, Some(scenario), Some(record), &[])
+}
+
+/// Every message of a recording, by topic: (publish time s, CDR body).
+pub type Topics = BTreeMap<String, Vec<(f64, Vec<u8>)>>;
+
+/// Reads every message of the recording at `record`.
+pub fn read_topics(record: &Path) -> Topics {
+    let bytes = std::fs::read(record).unwrap_or_else(|e| panic!("{}: {e}", record.display()));
+    let mut topics = Topics::new();
+    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let m = m.expect("readable message");
+        topics
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
+    }
+    topics
+}
+
+fn messages<'a>(topics: &'a Topics, topic: &str) -> &'a [(f64, Vec<u8>)] {
+    topics
+        .get(topic)
+        .unwrap_or_else(|| panic!("no {topic} in the recording"))
+}
+
+/// A WrenchStamped view as (t, [fx, fy, fz, nx, ny, nz]).
+pub fn wrenches(topics: &Topics, topic: &str) -> Vec<(f64, [f64; 6])> {
+    messages(topics, topic)
+        .iter()
+        .map(|(t, data)| {
+            let w: WrenchStamped = reflex_logger::cdr::decode(data).expect("WrenchStamped");
+            let (f, n) = (w.wrench.force, w.wrench.torque);
+            (*t, [f.x, f.y, f.z, n.x, n.y, n.z])
+        })
+        .collect()
+}
+
+/// A PoseStamped view's positions as (t, [x, y, z]).
+pub fn positions(topics: &Topics, topic: &str) -> Vec<(f64, [f64; 3])> {
+    messages(topics, topic)
+        .iter()
+        .map(|(t, data)| {
+            let p: PoseStamped = reflex_logger::cdr::decode(data).expect("PoseStamped");
+            let x = p.pose.position;
+            (*t, [x.x, x.y, x.z])
+        })
+        .collect()
+}
+
+/// Every sample of a raw reflex channel (`/sim/truth`, `/master/freflex/torque`, …).
+pub fn samples<T: for<'de> Deserialize<'de>>(topics: &Topics, topic: &str) -> Vec<T> {
+    messages(topics, topic)
+        .iter()
+        .map(|(_, data)| {
+            reflex_logger::cdr::decode(data).unwrap_or_else(|e| panic!("{topic}: {e}"))
+        })
+        .collect()
+}
+
+/// Mean of component `axis` over samples with `from <= t < to`.
+pub fn mean_between(samples: &[(f64, [f64; 6])], axis: usize, from: f64, to: f64) -> f64 {
+    let window: Vec<f64> = samples
+        .iter()
+        .filter(|(t, _)| *t >= from && *t < to)
+        .map(|(_, w)| w[axis])
+        .collect();
+    assert!(!window.is_empty(), "no samples in [{from}, {to})");
+    window.iter().sum::<f64>() / window.len() as f64
+}
+
+/// The sample nearest to time `t`.
+pub fn at(samples: &[(f64, [f64; 3])], t: f64) -> (f64, [f64; 3]) {
+    *samples
+        .iter()
+        .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+        .expect("samples")
+}
+
+/// `reflex_msgs/msg/Header`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct Header {
+    pub seq: u64,
+    pub tick: u64,
+    pub stamp_ns: u64,
+    pub source_stamp_ns: u64,
+}
+
+impl Header {
+    /// `stamp_ns` in s (simulated time in lockstep).
+    pub fn t(&self) -> f64 {
+        self.stamp_ns as f64 * 1e-9
+    }
+}
+
+/// `reflex_msgs/msg/Pose`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct Pose {
+    pub position: [f64; 3],
+    pub orientation: [f64; 4],
+}
+
+/// `reflex_msgs/msg/Twist`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct Twist {
+    pub linear: [f64; 3],
+    pub angular: [f64; 3],
+}
+
+/// `reflex_msgs/msg/Wrench6`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct Wrench6 {
+    pub force: [f64; 3],
+    pub torque: [f64; 3],
+}
+
+/// `reflex_msgs/msg/SimTruth`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct SimTruth {
+    pub header: Header,
+    pub contact_wrench_crf: Wrench6,
+    pub hand_wrench: Wrench6,
+    pub merlin_q: [f64; 6],
+    pub merlin_qd: [f64; 6],
+    pub freflex_q: [f64; 7],
+    pub freflex_qd: [f64; 7],
+    pub mrf_pose: Pose,
+    pub in_contact: bool,
+    pub servo_tx_bytes: u64,
+}
+
+/// `reflex_msgs/msg/MasterTorque`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct MasterTorque {
+    pub header: Header,
+    pub tau: [f64; 7],
+    pub task: [f64; 7],
+    pub gravity: [f64; 7],
+    pub return_to_centre: [f64; 7],
+    pub walls: [f64; 7],
+    pub damping: [f64; 7],
+    pub reflection_scale: f64,
+    pub status: u32,
+}
+
+/// `reflex_msgs/msg/MasterState`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct MasterState {
+    pub header: Header,
+    pub q: [f64; 7],
+    pub qd: [f64; 7],
+    pub grip_pose: Pose,
+    pub reference_pose: Pose,
+    pub deadman: bool,
+    pub index: bool,
+    pub reflect: bool,
+}
+
+/// `reflex_msgs/msg/TeleopCommand`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct TeleopCommand {
+    pub header: Header,
+    pub mode: u32,
+    pub twist: Twist,
+    pub pose: Pose,
+    pub deadman: bool,
+    pub valid: bool,
+}
+
+/// `reflex_msgs/msg/MotorCommand`.
+#[derive(Debug, Clone, Copy, Deserialize)]
+pub struct MotorCommand {
+    pub header: Header,
+    pub torque: [f64; 7],
+    pub enable: bool,
+}
+
+/// Euclidean norm of a 3-vector.
+pub fn norm3(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
