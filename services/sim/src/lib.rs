@@ -1,5 +1,6 @@
-//! reflex-sim: the simulated world (docs/architecture.md §7), slave half — the Merlin's
-//! servo CPU and joint dynamics, the contact surfaces and the JR3.
+//! reflex-sim: the simulated world (docs/architecture.md §7): the slave half — the
+//! Merlin's servo CPU and joint dynamics, the contact surfaces and the JR3 —
+//! and the master half — the FreFlex exoskeleton and the operator's hand.
 //!
 //! Everything here is pure: [`SlaveWorld::step`] advances one servo period
 //! from the host's bytes to the servo's bytes, the raw JR3 counts and the
@@ -18,12 +19,15 @@
 //! - [`contact`]: planes and boxes against the tool tip (MRF origin);
 //! - [`jr3_model`]: contact wrench → load in S → raw counts;
 //! - [`world`]: all of it, one tick at a time;
+//! - [`freflex`]: the FreFlex, its amplifiers and pots, and the operator,
+//!   one tick at a time (only when the scenario's command source is the master);
 //! - [`inject`]: the scenario's serial fault script, applied at its ticks;
 //! - [`pty`]: the pseudo-terminal the servo end is served on;
 //! - [`service`]: the process shell under the harness;
 //! - [`launch`]: `reflex service sim` (arguments, files, start-up).
 
 pub mod contact;
+pub mod freflex;
 pub mod inject;
 pub mod joints;
 pub mod jr3_model;
@@ -36,6 +40,7 @@ pub mod servo_cpu;
 pub mod world;
 
 pub use contact::{BoxFace, ContactSample, ContactWorld, Surface};
+pub use freflex::{FreflexOutputs, FreflexWorld};
 pub use inject::FaultPlan;
 pub use joints::{ArmDynamics, JointServos};
 pub use jr3_model::{JR3_STATUS_SATURATED, JR3_STATUS_SENSOR_ERROR, Jr3Model, Jr3Reading};

@@ -9,6 +9,7 @@ mod config;
 mod contact;
 mod endpoint;
 mod faults;
+mod freflex;
 mod jr3;
 mod no_alloc;
 mod pty;
