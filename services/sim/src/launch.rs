@@ -1,5 +1,6 @@
 //! `reflex service sim`: the sim's own arguments, the files it loads
-//! (scenario, arm, JR3 calibration, link config) and the start-up of
+//! (scenario, arm, JR3 calibration, link config; the master's arm file when
+//! the scenario's command source is the master) and the start-up of
 //! [`SimService`] under the harness.
 
 use std::path::{Path, PathBuf};
@@ -12,15 +13,16 @@ use reflex_runtime::ClockMode;
 use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner};
-use reflex_scenario::Scenario;
 use reflex_scenario::world::WorldConfig;
+use reflex_scenario::{CommandSource, Scenario};
 
+use crate::freflex::FreflexWorld;
 use crate::pty::SimPty;
-use crate::service::{LINK_SERVICE, SimService, SimSetup};
+use crate::service::{LINK_SERVICE, MASTER_SERVICE, MasterSetup, SimService, SimSetup};
 use crate::world::SlaveWorld;
 
 /// The sim's own arguments (after the supervisor's):
-/// `[--link FILE] [--arm FILE] [--jr3 FILE]`.
+/// `[--link FILE] [--arm FILE] [--jr3 FILE] [--master-arm FILE]`.
 #[derive(Debug, Clone, PartialEq, Default, clap::Parser)]
 #[command(name = "reflex-sim", no_binary_name = true, disable_help_flag = true)]
 pub struct SimArgs {
@@ -33,6 +35,10 @@ pub struct SimArgs {
     /// Default: `jr3.toml` beside the system config.
     #[arg(long, value_name = "FILE")]
     pub jr3: Option<PathBuf>,
+    /// Default: `arms/<master>.toml` beside the system config (read only
+    /// when the scenario's command source is the master).
+    #[arg(long, value_name = "FILE")]
+    pub master_arm: Option<PathBuf>,
 }
 
 impl SimArgs {
@@ -86,6 +92,25 @@ pub fn build_world(
         );
     }
     Ok((world, link, origin))
+}
+
+/// The simulated master site of `scenario` when its command source is the
+/// master (`None` otherwise: the slave site alone, as before): the FreFlex of
+/// the arm file at `arm_path`, started from `[world.freflex]` (checked
+/// against the file's limits), held by `[operator]`, stepped every `tick_ns`.
+pub fn build_master(
+    scenario: Option<&Scenario>,
+    arm_path: &Path,
+    tick_ns: u64,
+) -> anyhow::Result<Option<FreflexWorld>> {
+    let Some(s) = scenario.filter(|s| s.command_source() == CommandSource::Master) else {
+        return Ok(None);
+    };
+    let origin = arm_path.display().to_string();
+    let arm = ArmSpec::from_toml_str(&read(arm_path, "the master's arm file")?, &origin)?;
+    s.check_master_arm(&arm)?;
+    let world = FreflexWorld::new(&arm, &s.world.freflex, Some(s.operator()?), tick_ns)?;
+    Ok(Some(world))
 }
 
 /// Ticks of a lockstep run of `duration_s` simulated seconds at `rate_hz`
@@ -142,6 +167,16 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let ticks_per_step = config
         .service(LINK_SERVICE)
         .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz));
+    let master_arm = args.master_arm.unwrap_or_else(|| {
+        beside_config(&config, &format!("arms/{}.toml", config.instances.master))
+    });
+    let tick_ns = (1e9 / config.rate_hz).round() as u64;
+    let master = build_master(scenario.as_ref(), &master_arm, tick_ns)?.map(|world| MasterSetup {
+        world,
+        ticks_per_step: config
+            .service(MASTER_SERVICE)
+            .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz)),
+    });
     let mut runner = Runner::new(options)?;
     let device = sim_device_path(&config.prefix, &config.instances.slave);
     let pty = SimPty::open(&device, link.baud)?;
@@ -152,6 +187,7 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
         pty,
         ticks_per_step,
         origin,
+        master,
     };
     let mut service = SimService::new(runner.node(), setup)?;
     runner

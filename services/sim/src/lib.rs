@@ -52,6 +52,6 @@ pub use reflex_scenario::world::{
     PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
 };
 pub use rng::NoiseRng;
-pub use service::{SimService, SimSetup};
+pub use service::{MasterSetup, SimService, SimSetup};
 pub use servo_cpu::{ServoCpu, ServoCpuConfig, ServoCpuStats, ServoMode};
 pub use world::{MAX_TX_BYTES_PER_TICK, SlaveTruth, SlaveWorld, WorldOutputs};

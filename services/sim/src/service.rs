@@ -13,14 +13,24 @@
 //!   [`MAX_CATCH_UP_STEPS`]; further behind, ticks are skipped and counted),
 //!   reading whatever host bytes are there and never waiting.
 //!
+//! - **the master site** (only when the scenario's command source is the
+//!   master: [`SimSetup::master`]): every tick also steps the FreFlex and its
+//!   operator ([`FreflexWorld`]) with the latest `hw/<master>/motor` and
+//!   publishes `hw/<master>/io` before `sim/truth` (which then carries the
+//!   hand wrench and the FreFlex joints). In lockstep with a `master-rt`
+//!   service, step k ≥ 1 also waits until the newest motor command has tick
+//!   ≥ the last master-rt tick ≤ k − 1, like the link; without one nothing
+//!   is waited for and the amplifiers' watchdog keeps the motors off.
+//!
 //! Start-up from files (`reflex service sim`) is [`crate::launch`].
 
 use std::time::{Duration, Instant};
 
-use reflex_msgs::{Jr3Raw, Pose, SimTruth, SlaveState, Wrench6};
+use reflex_msgs::{FreflexIo, Jr3Raw, MotorCommand, Pose, SimTruth, SlaveState, Wrench6};
 use reflex_runtime::harness::{Service, ServiceError, StepContext, Trigger};
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemNode};
 
+use crate::freflex::FreflexWorld;
 use crate::inject::FaultPlan;
 use crate::pty::SimPty;
 use crate::world::{SlaveWorld, WorldOutputs};
@@ -28,6 +38,8 @@ use reflex_scenario::world::FaultConfig;
 
 /// The link service whose state paces the sim in lockstep.
 pub const LINK_SERVICE: &str = "merlin-link";
+/// The master real-time service whose motor commands pace the sim in lockstep.
+pub const MASTER_SERVICE: &str = "master-rt";
 /// Realtime: most world steps per wake before ticks are skipped.
 pub const MAX_CATCH_UP_STEPS: u64 = 50;
 /// Lockstep: longest wait for the host's bytes (only a restarted peer needs it).
@@ -72,6 +84,90 @@ pub struct SimSetup {
     pub ticks_per_step: Option<u64>,
     /// The scenario file (for errors), or a description of the default world.
     pub origin: String,
+    /// The master site, when the scenario's command source is the master.
+    pub master: Option<MasterSetup>,
+}
+
+/// The simulated master site of a [`SimSetup`].
+#[derive(Debug)]
+pub struct MasterSetup {
+    /// The FreFlex and its operator (stepped at the system tick).
+    pub world: FreflexWorld,
+    /// Lockstep: base ticks per step of the `master-rt` service whose motor
+    /// commands pace the sim (`round(system rate / master-rt rate)`);
+    /// `None`: nothing to wait for.
+    pub ticks_per_step: Option<u64>,
+}
+
+/// The master site's ports and state.
+struct MasterSim {
+    world: FreflexWorld,
+    io: Publisher<FreflexIo>,
+    motor: Subscriber<MotorCommand>,
+    /// Lockstep with master-rt: its ticks per step.
+    wait: Option<u64>,
+    /// Newest motor command consumed: (seq, tick).
+    newest: Option<(u64, u64)>,
+    /// A command consumed but not yet handed to the amplifiers.
+    pending: Option<MotorCommand>,
+    /// The initial state has been published (tick 0 is not stepped).
+    started: bool,
+    restarts: u64,
+}
+
+impl MasterSim {
+    /// Consumes every available motor command; the newest wins. A `seq` that
+    /// does not grow means master-rt restarted (logged).
+    fn consume(&mut self) -> Result<(), ServiceError> {
+        let (newest, pending, restarts) = (&mut self.newest, &mut self.pending, &mut self.restarts);
+        self.motor.drain(|m| {
+            let (seq, tick) = (m.header.seq, m.header.tick);
+            if let Some((last, _)) = *newest
+                && seq <= last
+            {
+                *restarts += 1;
+                tracing::warn!(seq, tick, "master-rt restarted: motor commands start over");
+            }
+            *newest = Some((seq, tick));
+            *pending = Some(*m);
+        })?;
+        Ok(())
+    }
+
+    /// Lockstep: the motor command of the last master-rt tick ≤ `tick` − 1
+    /// has been consumed.
+    fn ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
+        let Some(n) = self.wait else {
+            return Ok(true);
+        };
+        if tick == 0 {
+            return Ok(true);
+        }
+        let m = (tick - 1) / n * n;
+        self.consume()?;
+        Ok(self.newest.is_some_and(|(_, t)| t >= m))
+    }
+
+    /// One master tick: the newest command to the amplifiers, a step (none
+    /// before the initial state is out), `hw/<master>/io` published.
+    fn tick(&mut self, stamp: Stamp) -> Result<(), ServiceError> {
+        self.consume()?;
+        if let Some(m) = self.pending.take() {
+            self.world.command(&m.torque, m.enable);
+        }
+        if self.started {
+            self.world.step();
+        }
+        self.started = true;
+        let out = self.world.outputs();
+        self.io.publish(stamp, |io| {
+            io.motor_angle = out.motor_angle;
+            io.deadman = out.switches.deadman;
+            io.index = out.switches.index;
+            io.reflect = out.switches.reflect;
+        })?;
+        Ok(())
+    }
 }
 
 /// Byte accounting of the host side (lockstep).
@@ -94,6 +190,8 @@ pub struct SimService {
     truth: Publisher<SimTruth>,
     /// Lockstep with a link service: its state and its ticks per step.
     link: Option<(Subscriber<SlaveState>, u64)>,
+    /// The master site, if simulated.
+    master: Option<MasterSim>,
     clock: ClockMode,
     rx: [u8; RX_BUFFER_BYTES],
     peer: Peer,
@@ -133,6 +231,33 @@ impl SimService {
             (ClockMode::Lockstep, Some(n)) => Some((Subscriber::new(node)?, n.max(1))),
             _ => None,
         };
+        let master = match setup.master {
+            None => None,
+            Some(m) => {
+                let master_ns = m.world.tick_ns();
+                if master_ns != tick_ns {
+                    return Err(ServiceError::Failed(format!(
+                        "{}: the FreFlex is stepped every {} µs but the system ticks every {} µs",
+                        setup.origin,
+                        master_ns as f64 / 1e3,
+                        tick_ns as f64 / 1e3
+                    )));
+                }
+                Some(MasterSim {
+                    world: m.world,
+                    io: Publisher::new(node)?,
+                    motor: Subscriber::new(node)?,
+                    wait: match node.clock() {
+                        ClockMode::Lockstep => m.ticks_per_step.map(|n| n.max(1)),
+                        ClockMode::Realtime => None,
+                    },
+                    newest: None,
+                    pending: None,
+                    started: false,
+                    restarts: 0,
+                })
+            }
+        };
         Ok(Self {
             faults: FaultPlan::new(&setup.faults, world_ns, setup.seed),
             world: setup.world,
@@ -141,6 +266,7 @@ impl SimService {
             jr3: Publisher::new(node)?,
             truth: Publisher::new(node)?,
             link,
+            master,
             clock: node.clock(),
             rx: [0; RX_BUFFER_BYTES],
             peer: Peer::default(),
@@ -159,6 +285,11 @@ impl SimService {
     /// The world (for tests and diagnostics).
     pub fn world(&self) -> &SlaveWorld {
         &self.world
+    }
+
+    /// The simulated FreFlex and operator, if any (for tests and diagnostics).
+    pub fn master(&self) -> Option<&FreflexWorld> {
+        self.master.as_ref().map(|m| &m.world)
     }
 
     /// Bytes written to the pty so far.
@@ -317,6 +448,10 @@ impl SimService {
             );
         }
 
+        if let Some(m) = &mut self.master {
+            m.tick(stamp)?;
+        }
+        let master = self.master.as_ref().map(|m| m.world.outputs());
         let out = &self.out;
         self.jr3.publish(stamp, |r| {
             r.counts = out.jr3.counts;
@@ -334,6 +469,11 @@ impl SimService {
             };
             s.in_contact = t.in_contact;
             s.servo_tx_bytes = servo_tx;
+            if let Some(m) = master {
+                s.hand_wrench = Wrench6::from_array(m.hand_wrench);
+                s.freflex_q = m.q;
+                s.freflex_qd = m.qd;
+            }
         })?;
         self.next_tick = stamp.tick + 1;
         Ok(())
@@ -349,6 +489,8 @@ impl Service for SimService {
             surfaces = self.world.contact().surfaces().len(),
             faults = self.faults.pending(),
             link_ticks_per_step = self.link.as_ref().map(|(_, n)| *n),
+            master = self.master.is_some(),
+            master_ticks_per_step = self.master.as_ref().and_then(|m| m.wait),
             world = %self.origin,
             "sim serving the Merlin servo link"
         );
@@ -360,6 +502,11 @@ impl Service for SimService {
     }
 
     fn inputs_ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
+        if let Some(m) = &mut self.master
+            && !m.ready(tick)?
+        {
+            return Ok(false);
+        }
         let Some((_, n)) = &self.link else {
             return Ok(true);
         };
@@ -374,6 +521,10 @@ impl Service for SimService {
     fn idle(&mut self) -> Result<(), ServiceError> {
         self.jr3.update_connections();
         self.truth.update_connections();
+        if let Some(m) = &mut self.master {
+            m.io.update_connections();
+            m.consume()?;
+        }
         self.consume_states()
     }
 
@@ -410,9 +561,11 @@ impl Service for SimService {
         }
     }
 
-    /// Link states lost, plus world ticks skipped in realtime.
+    /// Link states and motor commands lost, plus world ticks skipped in realtime.
     fn lost_samples(&self) -> u64 {
-        self.link.as_ref().map_or(0, |(s, _)| s.lost_samples()) + self.skipped_ticks
+        self.link.as_ref().map_or(0, |(s, _)| s.lost_samples())
+            + self.master.as_ref().map_or(0, |m| m.motor.lost_samples())
+            + self.skipped_ticks
     }
 
     fn shutdown(&mut self) -> Result<(), ServiceError> {
@@ -423,6 +576,9 @@ impl Service for SimService {
             host_rx_bytes = self.peer.read,
             tx_lost_bytes = self.tx_lost,
             peer_restarts = self.peer.restarts,
+            master_ticks = self.master.as_ref().map(|m| m.world.outputs().tick),
+            amplifier_watchdog_trips = self.master.as_ref().map(|m| m.world.amplifiers().trips()),
+            master_rt_restarts = self.master.as_ref().map(|m| m.restarts),
             "sim stopped; pty link removed"
         );
         Ok(())

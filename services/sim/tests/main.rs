@@ -11,6 +11,7 @@ mod endpoint;
 mod faults;
 mod freflex;
 mod jr3;
+mod master_shell;
 mod no_alloc;
 mod pty;
 mod realtime;

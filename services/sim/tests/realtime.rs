@@ -39,6 +39,7 @@ fn realtime_ticks_are_contiguous_the_line_works_and_the_idle_arm_holds() {
             pty: SimPty::open(&link, common::BAUD).unwrap(),
             ticks_per_step: Some(4), // ignored in realtime: nothing waits
             origin: "test.toml".into(),
+            master: None,
         };
         let mut port = serialport::new(link.to_string_lossy(), common::BAUD)
             .timeout(Duration::from_millis(5))

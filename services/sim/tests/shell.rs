@@ -214,6 +214,7 @@ fn run_link(
             pty: SimPty::open(&link, common::BAUD).unwrap(),
             ticks_per_step: Some(N),
             origin: "test.toml".into(),
+            master: None,
         };
         let mut host = LinkHost::open(&link);
         let thread_ctx = ctx.clone();

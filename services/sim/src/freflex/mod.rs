@@ -210,6 +210,11 @@ impl FreflexWorld {
         self.pot_step_rad
     }
 
+    /// The tick period the world is stepped at, ns.
+    pub fn tick_ns(&self) -> u64 {
+        self.tick_ns
+    }
+
     /// Simulated time of the current state, ns.
     pub fn time_ns(&self) -> u64 {
         self.tick * self.tick_ns
