@@ -5,6 +5,11 @@
 reflex_test_kit::counting_allocator!();
 
 mod common;
+mod master_common;
+mod master_config;
+mod master_no_alloc;
+mod master_reflection;
+mod master_rt;
 mod merlin_singularities;
 mod no_alloc;
 mod slave_common;
