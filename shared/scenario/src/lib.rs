@@ -18,6 +18,7 @@
 //! [command]              # who commands the slave: see `command`
 //! [operator]             # the simulated operator at the master: see `operator`
 //! [control.slave]        # overrides of config/control.toml's [slave], same keys
+//! [control.master]       # overrides of config/control.toml's [master], same keys
 //! ```
 //!
 //! With `[command] source = "master"` the operator of `[operator]` (required
@@ -33,7 +34,7 @@ mod checks;
 use std::path::Path;
 
 use reflex_config::{ClockMode, ConfigError, Document, Seconds};
-use reflex_control::{SlaveConfig, SlaveOverrides};
+use reflex_control::{MasterConfig, MasterOverrides, SlaveConfig, SlaveOverrides};
 use serde::Deserialize;
 use serde::de::IgnoredAny;
 
@@ -81,6 +82,8 @@ struct RawScenario {
 struct RawControl {
     #[serde(default)]
     slave: SlaveOverrides,
+    #[serde(default)]
+    master: MasterOverrides,
 }
 
 /// The scenario's `[control]` table: overrides of the controllers' configs.
@@ -88,6 +91,8 @@ struct RawControl {
 pub struct ControlOverrides {
     /// `[control.slave]`: overrides of `config/control.toml`'s `[slave]`.
     pub slave: SlaveOverrides,
+    /// `[control.master]`: overrides of `config/control.toml`'s `[master]`.
+    pub master: MasterOverrides,
 }
 
 /// A parsed and checked scenario file.
@@ -158,6 +163,7 @@ impl Scenario {
             source,
             control: ControlOverrides {
                 slave: raw.control.slave,
+                master: raw.control.master,
             },
             document: doc,
         })
@@ -205,6 +211,12 @@ impl Scenario {
     /// `[control.slave]` applied; errors name this file, the key and line.
     pub fn slave_config(&self, base: &SlaveConfig) -> Result<SlaveConfig, ConfigError> {
         base.with_overrides(&self.control.slave, &self.document)
+    }
+
+    /// `base` (`config/control.toml`'s `[master]`) with this scenario's
+    /// `[control.master]` applied; errors name this file, the key and line.
+    pub fn master_config(&self, base: &MasterConfig) -> Result<MasterConfig, ConfigError> {
+        base.with_overrides(&self.control.master, &self.document)
     }
 }
 

@@ -201,7 +201,7 @@ fn misspelt_tables_and_keys_are_refused_at_every_level() {
         "control.slave.k_rat",
         2,
     );
-    assert_at(&refused("[control.master]\nk = 1\n"), "control.master", 1);
+    assert_at(&refused("[control.master]\nk = 1\n"), "control.master.k", 2);
     assert_at(
         &refused("[control.slave.solver]\nlambda = 1\n"),
         "control.slave.solver.lambda",
@@ -440,6 +440,20 @@ fn control_overrides_apply_over_control_toml_and_name_the_scenario() {
     let e = s.slave_config(&base).unwrap_err();
     assert_at(&e, "control.slave.solver.cond_threshold", 4);
     assert_eq!(parse("").unwrap().slave_config(&base).unwrap(), base);
+}
+
+#[test]
+fn master_overrides_apply_over_control_toml_and_name_the_scenario() {
+    let control = repo("config/control.toml");
+    let base = reflex_control::MasterConfig::load(&control).unwrap();
+    let s = parse("[control.master]\nmode = \"pose\"\nforce_scale = 0.25\n").unwrap();
+    let c = s.master_config(&base).unwrap();
+    assert_eq!(c.mode, reflex_control::MasterMode::Pose);
+    assert_eq!(c.force_scale, 0.25);
+    assert_eq!(c.moment_scale, base.moment_scale);
+    let e = parse("[control.master]\n\nrate_scale = [1, 1, 1, 1, -1, 1]\n").unwrap_err();
+    assert_at(&e, "control.master.rate_scale[4]", 3);
+    assert_eq!(parse("").unwrap().master_config(&base).unwrap(), base);
 }
 
 #[test]
