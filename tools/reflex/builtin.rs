@@ -14,6 +14,8 @@ pub fn dispatch(builtin: &str, inv: &Invocation) -> ExitCode {
         "jr3-reader" => service_result(reflex_jr3_reader::run(inv)),
         "script" => service_result(reflex_script::run(inv)),
         "merlin-link" => service_result(reflex_merlin_link::run(inv)),
+        "master-rt" => service_result(reflex_master_rt::run(inv)),
+        "force-reflection" => service_result(reflex_force_reflection::run(inv)),
         other => {
             // BUILTIN_SERVICES and this match are kept in step; a name in one but not
             // the other is a build mistake, reported rather than panicking.

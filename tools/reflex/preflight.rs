@@ -162,6 +162,19 @@ fn check_service(
             reflex_merlin_link::setup::load(&files, scenario.map(Scenario::file), service.rate_hz)
                 .map_err(loader)?;
         }
+        "master-rt" | "force-reflection" => {
+            let args = reflex_master_rt::MasterArgs::parse(&service.args).map_err(args_error)?;
+            let files = args.files(&cfg.path, &cfg.instances.master);
+            let setup =
+                reflex_master_rt::load(&files, scenario.map(Scenario::file)).map_err(loader)?;
+            // Builds the core as the service will (the arm file must carry the
+            // coupling, link masses and motor limits it needs).
+            if builtin == "master-rt" {
+                setup.master_rt(service.rate_hz).map_err(loader)?;
+            } else {
+                setup.force_reflection(service.rate_hz).map_err(loader)?;
+            }
+        }
         "logger" => check_logger_arms(cfg, &service.args, args_error)?,
         // BUILTIN_SERVICES names no other; a new one adds its files here.
         _ => {}
