@@ -364,7 +364,16 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
     let files = args.files(&config.path, &config.instances.slave);
-    let setup = load(&files, inv.scenario.as_deref(), options.rate_hz)?;
+    let mut setup = load(&files, inv.scenario.as_deref(), options.rate_hz)?;
+    // The engage thresholds live in the system config only (the supervisor
+    // applies the same ones).
+    setup
+        .controller
+        .set_engage_limits(reflex_control::EngageLimits {
+            max_linear_rate: config.safety.engage_max_linear_rate,
+            max_angular_rate: config.safety.engage_max_angular_rate,
+        })
+        .with_context(|| format!("{}: safety", config.path.display()))?;
     tracing::info!(
         link = %files.link.display(),
         baud = setup.link.baud,

@@ -14,7 +14,7 @@ pub use config::{ConfigField, MAX_COND_THRESHOLD, ResolvedRateConfig, SolverConf
 pub use linalg::{SingularPivot, lu_solve};
 pub use resolved_rate::{RateSolution, ResolvedRate, SolveError, SolvePath};
 pub use slave::{
-    NonFiniteInput, OperatorCommand, QUATERNION_NORM_TOLERANCE, REPORTED_COND_MAX, SlaveController,
-    SlaveFault, SlaveInputs, SlaveOutputs, SlaveSetupError, status,
+    EngageLimits, NonFiniteInput, OperatorCommand, QUATERNION_NORM_TOLERANCE, REPORTED_COND_MAX,
+    SlaveController, SlaveFault, SlaveInputs, SlaveOutputs, SlaveSetupError, status,
 };
 pub use slave_config::{SlaveConfig, SlaveOverrides, SolverSettings};

@@ -250,6 +250,13 @@ pub enum SlaveSetupError {
         /// The non-finite angle.
         value: f64,
     },
+    /// An engage threshold is not a finite rate > 0.
+    #[error(
+        "engage thresholds {} m/s, {} rad/s: expected finite rates > 0 (safety.engage_max_linear_rate, safety.engage_max_angular_rate)",
+        .0.max_linear_rate,
+        .0.max_angular_rate
+    )]
+    EngageLimits(EngageLimits),
     /// The slave config is invalid (file, key and what was expected).
     #[error(transparent)]
     Config(#[from] reflex_config::ConfigError),
@@ -258,11 +265,40 @@ pub enum SlaveSetupError {
     Solver(#[from] SolverConfigError),
 }
 
+/// The engage rule's thresholds: the controller starts moving only while the
+/// operator paths (K_R Ẋ_HC + Ẋ_P) ask for at most these rates, so there is
+/// no jump on engage. They are configured once, in `config/system.toml`
+/// `[safety]` (the supervisor applies the same rule); the service passes
+/// them with [`SlaveController::set_engage_limits`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EngageLimits {
+    /// Largest linear rate to engage on, m/s (`safety.engage_max_linear_rate`).
+    pub max_linear_rate: f64,
+    /// Largest angular rate to engage on, rad/s (`safety.engage_max_angular_rate`).
+    pub max_angular_rate: f64,
+}
+
+impl EngageLimits {
+    /// The system config's values when `[safety]` omits them (5 mm/s,
+    /// 0.01 rad/s): what a controller built without a system config uses.
+    pub const DEFAULT: Self = Self {
+        max_linear_rate: 0.005,
+        max_angular_rate: 0.01,
+    };
+}
+
+impl Default for EngageLimits {
+    fn default() -> Self {
+        Self::DEFAULT
+    }
+}
+
 /// The Fig. 7 slave controller for a 6-joint arm (the Merlin). `step` does
 /// no I/O and never allocates.
 #[derive(Clone, Debug)]
 pub struct SlaveController {
     config: SlaveConfig,
+    engage: EngageLimits,
     solver: ResolvedRate<6>,
     chain: PreparedChain<6>,
     mrf_in_wrist: IsometryMatrix3<f64>,
@@ -333,6 +369,7 @@ impl SlaveController {
         }
         let mut controller = Self {
             config,
+            engage: EngageLimits::DEFAULT,
             solver,
             chain: chain.prepared(),
             mrf_in_wrist: IsometryMatrix3::from_parts(
@@ -377,6 +414,23 @@ impl SlaveController {
     /// The validated settings this controller was built with.
     pub fn config(&self) -> &SlaveConfig {
         &self.config
+    }
+
+    /// Sets the engage thresholds (the system config's `[safety]`); until
+    /// then [`EngageLimits::DEFAULT`] applies. Non-finite or negative values
+    /// are refused and the thresholds stay as they were.
+    pub fn set_engage_limits(&mut self, limits: EngageLimits) -> Result<(), SlaveSetupError> {
+        let ok = |v: f64| v.is_finite() && v > 0.0;
+        if !(ok(limits.max_linear_rate) && ok(limits.max_angular_rate)) {
+            return Err(SlaveSetupError::EngageLimits(limits));
+        }
+        self.engage = limits;
+        Ok(())
+    }
+
+    /// The engage thresholds in force.
+    pub fn engage_limits(&self) -> EngageLimits {
+        self.engage
     }
 
     /// Link period, s.
@@ -531,9 +585,8 @@ impl SlaveController {
         if hold {
             self.engaged = false;
         } else if !self.engaged {
-            let near_zero = operator_rate.fixed_rows::<3>(0).norm()
-                <= self.config.engage_max_linear_rate
-                && operator_rate.fixed_rows::<3>(3).norm() <= self.config.engage_max_angular_rate;
+            let near_zero = operator_rate.fixed_rows::<3>(0).norm() <= self.engage.max_linear_rate
+                && operator_rate.fixed_rows::<3>(3).norm() <= self.engage.max_angular_rate;
             if near_zero && !self.await_release {
                 self.engaged = true;
             } else {

@@ -62,11 +62,6 @@ pub struct SlaveConfig {
     pub command_stale_s: f64,
     /// A wrench older than this (s) is stale: hold (when the wrench path is on).
     pub wrench_stale_s: f64,
-    /// Engage only while the operator paths (K_R Ẋ_HC + Ẋ_P) ask for at most
-    /// this linear rate (m/s) — docs/architecture.md §6.
-    pub engage_max_linear_rate: f64,
-    /// … and at most this angular rate (rad/s).
-    pub engage_max_angular_rate: f64,
     /// The resolved-rate solver's settings.
     pub solver: SolverSettings,
 }
@@ -186,16 +181,6 @@ impl SlaveConfig {
                 "a finite age > 0 s",
             ),
             ("wrench_stale_s", self.wrench_stale_s, "a finite age > 0 s"),
-            (
-                "engage_max_linear_rate",
-                self.engage_max_linear_rate,
-                "a finite rate > 0 m/s",
-            ),
-            (
-                "engage_max_angular_rate",
-                self.engage_max_angular_rate,
-                "a finite rate > 0 rad/s",
-            ),
         ];
         for (name, v, expected) in positive {
             if !(v.is_finite() && v > 0.0) {
@@ -274,8 +259,6 @@ pub struct SlaveOverrides {
     joint_accel_limits_deg_s2: Option<[Positive; 6]>,
     command_stale_s: Option<Seconds>,
     wrench_stale_s: Option<Seconds>,
-    engage_max_linear_rate: Option<Positive>,
-    engage_max_angular_rate: Option<Positive>,
     solver: Option<RawSolver>,
 }
 
@@ -337,18 +320,6 @@ impl SlaveOverrides {
             .map(|v| v * DEG),
             command_stale_s: need(self.command_stale_s, doc, &k("command_stale_s"))?.get(),
             wrench_stale_s: need(self.wrench_stale_s, doc, &k("wrench_stale_s"))?.get(),
-            engage_max_linear_rate: need(
-                self.engage_max_linear_rate,
-                doc,
-                &k("engage_max_linear_rate"),
-            )?
-            .get(),
-            engage_max_angular_rate: need(
-                self.engage_max_angular_rate,
-                doc,
-                &k("engage_max_angular_rate"),
-            )?
-            .get(),
             solver: SolverSettings {
                 length_scale: need(solver.length_scale_m, doc, &sk("length_scale_m"))?.get(),
                 cond_threshold: need(solver.cond_threshold, doc, &sk("cond_threshold"))?.get(),
@@ -401,12 +372,6 @@ impl SlaveOverrides {
         }
         if let Some(v) = self.wrench_stale_s {
             c.wrench_stale_s = v.get();
-        }
-        if let Some(v) = self.engage_max_linear_rate {
-            c.engage_max_linear_rate = v.get();
-        }
-        if let Some(v) = self.engage_max_angular_rate {
-            c.engage_max_angular_rate = v.get();
         }
         if let Some(s) = self.solver {
             if let Some(v) = s.length_scale_m {
