@@ -7,8 +7,8 @@ use reflex_config::{ConfigError, Document};
 use reflex_kinematics::{ArmSpec, JointLimit};
 
 use crate::Scenario;
-use crate::command::SegmentCommand;
-use crate::world::{JOINTS, MerlinConfig, WorldConfig};
+use crate::command::{CommandSource, SegmentCommand};
+use crate::world::{FREFLEX_JOINTS, FreflexWorldConfig, JOINTS, MerlinConfig, WorldConfig};
 
 /// Every fault must fall inside the run: one at or after `duration_s`
 /// would never be injected, and the scenario would pass without testing it.
@@ -39,20 +39,39 @@ impl MerlinConfig {
         limits: &[JointLimit; JOINTS],
         arm_file: &str,
     ) -> Option<(usize, String)> {
-        let q0 = self.initial_q_rad;
-        (0..JOINTS).find(|&j| !limits[j].contains(q0[j])).map(|j| {
-            (
-                j,
-                format!(
-                    "θ{} = {:.3}° is outside the joint's limits [{:.1}°, {:.1}°] ({arm_file})",
-                    j + 1,
-                    q0[j].to_degrees(),
-                    limits[j].min.to_degrees(),
-                    limits[j].max.to_degrees(),
-                ),
-            )
-        })
+        outside(&self.initial_q_rad, limits, arm_file)
     }
+}
+
+impl FreflexWorldConfig {
+    /// The first start angle outside `limits`: its joint index and what is
+    /// wrong (naming `arm_file`, where the limits come from).
+    pub fn outside_limits(
+        &self,
+        limits: &[JointLimit; FREFLEX_JOINTS],
+        arm_file: &str,
+    ) -> Option<(usize, String)> {
+        outside(&self.initial_q, limits, arm_file)
+    }
+}
+
+fn outside<const N: usize>(
+    q0: &[f64; N],
+    limits: &[JointLimit; N],
+    arm_file: &str,
+) -> Option<(usize, String)> {
+    (0..N).find(|&j| !limits[j].contains(q0[j])).map(|j| {
+        (
+            j,
+            format!(
+                "θ{} = {:.3}° is outside the joint's limits [{:.1}°, {:.1}°] ({arm_file})",
+                j + 1,
+                q0[j].to_degrees(),
+                limits[j].min.to_degrees(),
+                limits[j].max.to_degrees(),
+            ),
+        )
+    })
 }
 
 /// The engage rule's thresholds (`[safety]` of the system config): the
@@ -118,14 +137,74 @@ impl Scenario {
         }
     }
 
+    /// Checks the scenario against the master arm's file (the FreFlex): it
+    /// must have seven joints, a `[coupling]`, and the exoskeleton must start
+    /// inside every joint limit. Run whatever the command source (the
+    /// default pose is checked too), so a broken arm file is found early.
+    pub fn check_master_arm(&self, arm: &ArmSpec) -> Result<(), ConfigError> {
+        let chain = arm.chain.as_seven().ok_or_else(|| {
+            ConfigError::new(
+                &arm.origin,
+                "joints",
+                format!(
+                    "the simulated FreFlex needs a 7-joint arm, this one has {}",
+                    arm.dof()
+                ),
+            )
+        })?;
+        if arm.coupling.is_none() {
+            return Err(ConfigError::new(
+                &arm.origin,
+                "coupling",
+                "the simulated FreFlex needs the motor-to-joint [coupling] table",
+            ));
+        }
+        match self
+            .world
+            .freflex
+            .outside_limits(&chain.limits, &arm.origin)
+        {
+            Some((j, message)) => Err(self
+                .document()
+                .error(&format!("world.freflex.initial_q_deg[{j}]"), message)),
+            None => Ok(()),
+        }
+    }
+
     /// What this scenario will not do as written:
     /// - a rate segment that the operator enters pressing the deadman (the
     ///   first one, or one after a released segment) asking for more than
     ///   the engage thresholds: the system will not engage during it;
-    /// - a script longer than `duration_s`: its end is never played.
+    /// - a script or operator timeline longer than `duration_s`: its end is
+    ///   never played;
+    /// - an `[operator]` while the script commands the slave: it is unused.
     pub fn warnings(&self, engage: EngageThresholds) -> Vec<Warning> {
         let doc = self.document();
         let mut out = Vec::new();
+        if let Some(op) = &self.operator {
+            if self.command_source() == CommandSource::Script {
+                out.push(Warning::at(
+                    doc,
+                    "operator",
+                    "the operator drives the exoskeleton only with [command] source = \"master\"; \
+                     with the script it is unused"
+                        .to_owned(),
+                ));
+            }
+            if let Some(d) = self.duration_s {
+                let total = op.duration_s();
+                if total > d + 1e-9 {
+                    out.push(Warning::at(
+                        doc,
+                        "operator.segment",
+                        format!(
+                            "the operator's timeline lasts {total} s but the run ends after \
+                             duration_s = {d} s: its end is never played"
+                        ),
+                    ));
+                }
+            }
+        }
         let Some(script) = &self.command else {
             return out;
         };

@@ -10,6 +10,9 @@
 //! # pose: pose = { position_m = [x, y, z], euler_zyx_deg = [γ, β, α] }  (MRF in CRF)
 //! deadman = true                           # optional, default true
 //! ```
+//!
+//! With `source = "master"` there are no segments: the simulated operator of
+//! `[operator]` drives the FreFlex and master-rt commands the slave.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use reflex_config::units::{rad, values};
@@ -51,20 +54,37 @@ impl CommandScript {
     }
 }
 
-/// Who commands the slave. Only the script exists so far; the master site's
-/// operator will be another source.
-#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq)]
+/// Who commands the slave: `[command] source`.
+#[derive(Deserialize, Debug, Clone, Copy, PartialEq, Eq, Default)]
 #[serde(try_from = "String")]
-enum Source {
+pub enum CommandSource {
+    /// `"script"`: the `[[command.segment]]` script (also without `[command]`).
+    #[default]
     Script,
+    /// `"master"`: the operator drives the FreFlex (`[operator]`), and
+    /// master-rt publishes the teleoperation command.
+    Master,
 }
 
-impl TryFrom<String> for Source {
+impl CommandSource {
+    /// The name used in the file.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::Script => "script",
+            Self::Master => "master",
+        }
+    }
+}
+
+impl TryFrom<String> for CommandSource {
     type Error = String;
     fn try_from(s: String) -> Result<Self, String> {
         match s.as_str() {
             "script" => Ok(Self::Script),
-            other => Err(format!("expected \"script\", got \"{other}\"")),
+            "master" => Ok(Self::Master),
+            other => Err(format!(
+                "expected \"script\" or \"master\", got \"{other}\""
+            )),
         }
     }
 }
@@ -104,7 +124,7 @@ impl TryFrom<Vec<Finite>> for Twist {
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 pub(crate) struct RawCommand {
-    source: Source,
+    pub(crate) source: CommandSource,
     #[serde(default)]
     segment: Vec<RawSegment>,
 }
@@ -127,10 +147,19 @@ struct RawPose {
 }
 
 impl RawCommand {
-    /// The validated script; `doc` locates the errors of checks across keys.
-    pub(crate) fn build(&self, doc: &Document) -> Result<CommandScript, ConfigError> {
-        // The only source so far; parsing it was the check.
-        let Source::Script = self.source;
+    /// The validated script (`None` for `source = "master"`, which has
+    /// none); `doc` locates the errors of checks across keys.
+    pub(crate) fn build(&self, doc: &Document) -> Result<Option<CommandScript>, ConfigError> {
+        if self.source == CommandSource::Master {
+            if !self.segment.is_empty() {
+                return Err(doc.error(
+                    "command.segment",
+                    "not allowed with source = \"master\" (the operator drives the \
+                     exoskeleton; script the hand in [[operator.segment]])",
+                ));
+            }
+            return Ok(None);
+        }
         if self.segment.is_empty() {
             return Err(doc.error(
                 "command.segment",
@@ -143,7 +172,7 @@ impl RawCommand {
             .enumerate()
             .map(|(i, s)| s.build(doc, &format!("command.segment[{i}]")))
             .collect::<Result<Vec<_>, _>>()?;
-        Ok(CommandScript { segments })
+        Ok(Some(CommandScript { segments }))
     }
 }
 

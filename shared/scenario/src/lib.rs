@@ -15,14 +15,17 @@
 //! duration_s = 10.0      # optional: lockstep: simulated s; realtime: wall s
 //! clock = "lockstep"     # optional: "lockstep" | "realtime" (overrides system.toml)
 //! [world]                # the simulated slave site: see `world`
-//! [command]              # the scripted operator: see `command`
+//! [command]              # who commands the slave: see `command`
+//! [operator]             # the simulated operator at the master: see `operator`
 //! [control.slave]        # overrides of config/control.toml's [slave], same keys
 //! ```
 //!
-//! The master site's tables (`[operator]`, `[world.freflex]`) join this
-//! schema when the master site exists; until then they are unknown keys.
+//! With `[command] source = "master"` the operator of `[operator]` (required
+//! then) drives the simulated FreFlex of `[world.freflex]`; with the script
+//! (the default) both are unused.
 
 pub mod command;
+pub mod operator;
 pub mod world;
 
 mod checks;
@@ -35,11 +38,12 @@ use serde::Deserialize;
 use serde::de::IgnoredAny;
 
 pub use checks::{EngageThresholds, Warning};
-pub use command::{CommandScript, Segment, SegmentCommand};
+pub use command::{CommandScript, CommandSource, Segment, SegmentCommand};
+pub use operator::{OperatorConfig, OperatorSegment};
 pub use world::{
-    DEFAULT_INITIAL_Q_DEG, FaultConfig, FaultKind, JOINTS, JointsConfig, Jr3SimConfig,
-    MerlinConfig, PayloadConfig, PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape,
-    WorldConfig,
+    DEFAULT_FREFLEX_INITIAL_Q_DEG, DEFAULT_INITIAL_Q_DEG, FREFLEX_JOINTS, FaultConfig, FaultKind,
+    FreflexWorldConfig, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
+    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
 };
 
 /// The top-level keys alone: checked first, so that a misspelt table is
@@ -54,6 +58,7 @@ struct TopLevelKeys {
     clock: Option<IgnoredAny>,
     world: Option<IgnoredAny>,
     command: Option<IgnoredAny>,
+    operator: Option<IgnoredAny>,
     control: Option<IgnoredAny>,
 }
 
@@ -66,6 +71,7 @@ struct RawScenario {
     #[serde(default)]
     world: world::RawWorld,
     command: Option<command::RawCommand>,
+    operator: Option<operator::RawOperator>,
     #[serde(default)]
     control: RawControl,
 }
@@ -94,10 +100,15 @@ pub struct Scenario {
     pub clock: Option<ClockMode>,
     /// `[world]`: the simulated slave site (defaults without the table).
     pub world: WorldConfig,
-    /// `[command]`: the scripted operator, if the scenario has one.
+    /// `[command]`: the script, if the scenario has one (never with
+    /// `source = "master"`).
     pub command: Option<CommandScript>,
+    /// `[operator]`: the simulated operator at the master, if any (always
+    /// with `source = "master"`).
+    pub operator: Option<OperatorConfig>,
     /// `[control]`: controller overrides.
     pub control: ControlOverrides,
+    source: CommandSource,
     document: Document,
 }
 
@@ -122,12 +133,29 @@ impl Scenario {
         if let Some(d) = duration_s {
             checks::faults_within(&doc, &world, d)?;
         }
-        let command = raw.command.as_ref().map(|c| c.build(&doc)).transpose()?;
+        let source = raw
+            .command
+            .as_ref()
+            .map_or(CommandSource::Script, |c| c.source);
+        let command = match &raw.command {
+            Some(c) => c.build(&doc)?,
+            None => None,
+        };
+        let operator = raw.operator.as_ref().map(|o| o.build(&doc)).transpose()?;
+        if source == CommandSource::Master && operator.is_none() {
+            return Err(doc.error(
+                "command.source",
+                "source = \"master\" needs an [operator] table with at least one \
+                 [[operator.segment]] (the simulated hand on the exoskeleton)",
+            ));
+        }
         Ok(Self {
             duration_s,
             clock: raw.clock,
             world,
             command,
+            operator,
+            source,
             control: ControlOverrides {
                 slave: raw.control.slave,
             },
@@ -145,12 +173,32 @@ impl Scenario {
         &self.document
     }
 
-    /// The `[command]` script; an error naming the file when there is none
-    /// (for the services that need it).
+    /// Who commands the slave (`[command] source`; the script without a
+    /// `[command]` table).
+    pub fn command_source(&self) -> CommandSource {
+        self.source
+    }
+
+    /// The `[command]` script; an error naming the file and key when there
+    /// is none (for the services that need it).
     pub fn script(&self) -> Result<&CommandScript, ConfigError> {
+        if self.source == CommandSource::Master {
+            return Err(self.document.error(
+                "command.source",
+                "source = \"master\": the operator drives the exoskeleton, there is no script",
+            ));
+        }
         self.command
             .as_ref()
             .ok_or_else(|| self.document.error("command", "missing table [command]"))
+    }
+
+    /// The `[operator]` table; an error naming the file when there is none
+    /// (for the services that need it).
+    pub fn operator(&self) -> Result<&OperatorConfig, ConfigError> {
+        self.operator
+            .as_ref()
+            .ok_or_else(|| self.document.error("operator", "missing table [operator]"))
     }
 
     /// `base` (`config/control.toml`'s `[slave]`) with this scenario's

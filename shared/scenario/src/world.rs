@@ -35,6 +35,10 @@
 //! [world.jr3.payload]
 //! mass_kg = 0.0
 //! com_m = [0.0, 0.0, 0.0]                   # in S
+//! [world.freflex]                           # the simulated exoskeleton (master site)
+//! initial_q_deg = [-5.0, 40.0, 10.0, -90.0, 10.0, 100.0, 0.0]  # exactly 7 joint variables
+//! amplifier_watchdog_s = 0.02               # amplifiers zero after this without a command
+//! pot_bits = 16                             # pot resolution over the pot's 340° range
 //! [[world.faults]]                          # serial fault script (see `faults`)
 //! at_s = 3.0
 //! kind = "garbage"                          # drop_tx, drop_rx, close_port, estop, estop_release
@@ -241,6 +245,52 @@ pub struct Jr3SimConfig {
     pub payload: PayloadConfig,
 }
 
+/// Joints of the FreFlex.
+pub const FREFLEX_JOINTS: usize = 7;
+
+/// Default start pose of the FreFlex, deg: arm forward and bent, inside every
+/// limit of `config/arms/freflex.toml`.
+pub const DEFAULT_FREFLEX_INITIAL_Q_DEG: [f64; FREFLEX_JOINTS] =
+    [-5.0, 40.0, 10.0, -90.0, 10.0, 100.0, 0.0];
+/// Default bound of the amplifiers' command watchdog, s (20 master ticks).
+pub const DEFAULT_AMPLIFIER_WATCHDOG_S: f64 = 0.02;
+/// Default resolution of the FreFlex motor pots, bits over [`POT_RANGE_DEG`].
+pub const DEFAULT_POT_BITS: u32 = 16;
+/// Electrical range of a FreFlex motor pot, deg (a single-turn pot).
+pub const POT_RANGE_DEG: f64 = 340.0;
+/// Pot resolutions the sim accepts, bits.
+pub const POT_BITS: std::ops::RangeInclusive<u32> = 8..=24;
+
+/// The simulated FreFlex exoskeleton (`[world.freflex]`). Its link masses,
+/// friction and motor limits come from the arm file, not from here.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FreflexWorldConfig {
+    /// Joint variables at start, rad.
+    pub initial_q: [f64; FREFLEX_JOINTS],
+    /// The amplifiers zero their outputs when no motor command newer than
+    /// this arrived, s (> 0).
+    pub amplifier_watchdog_s: f64,
+    /// Pot resolution: 2^bits steps over [`POT_RANGE_DEG`].
+    pub pot_bits: u32,
+}
+
+impl FreflexWorldConfig {
+    /// One pot step, rad (motor side).
+    pub fn pot_step_rad(&self) -> f64 {
+        POT_RANGE_DEG.to_radians() / f64::from(1u32 << self.pot_bits)
+    }
+}
+
+impl Default for FreflexWorldConfig {
+    fn default() -> Self {
+        Self {
+            initial_q: DEFAULT_FREFLEX_INITIAL_Q_DEG.map(f64::to_radians),
+            amplifier_watchdog_s: DEFAULT_AMPLIFIER_WATCHDOG_S,
+            pot_bits: DEFAULT_POT_BITS,
+        }
+    }
+}
+
 /// The validated `[world]` table.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct WorldConfig {
@@ -252,6 +302,8 @@ pub struct WorldConfig {
     pub surfaces: Vec<SurfaceConfig>,
     /// The simulated JR3.
     pub jr3: Jr3SimConfig,
+    /// The simulated FreFlex (used when the command source is the master).
+    pub freflex: FreflexWorldConfig,
     /// The serial fault script, in file order (`[[world.faults]]`).
     pub faults: Vec<FaultConfig>,
 }

@@ -3,15 +3,16 @@
 //! the public types of the parent module.
 
 use reflex_config::units::{rad, values};
-use reflex_config::{ConfigError, Deg, Document, Finite, Hz, NonNegative, Positive};
+use reflex_config::{ConfigError, Deg, Document, Finite, Hz, NonNegative, Positive, Seconds};
 use reflex_merlin_proto::{DEFAULT_COUNTS_PER_REV, DEFAULT_SERVO_PERIOD_US, EncoderScale};
 use serde::Deserialize;
 
 use super::faults::{RawFault, fault};
 use super::{
-    DEFAULT_FRICTION_VELOCITY_M_S, DEFAULT_INITIAL_Q_DEG, DEFAULT_SERVO_BANDWIDTH_RAD_S, JOINTS,
-    JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig, PlanePlacement, ServoConfig,
-    SurfaceConfig, SurfaceShape, WorldConfig,
+    DEFAULT_AMPLIFIER_WATCHDOG_S, DEFAULT_FREFLEX_INITIAL_Q_DEG, DEFAULT_FRICTION_VELOCITY_M_S,
+    DEFAULT_INITIAL_Q_DEG, DEFAULT_POT_BITS, DEFAULT_SERVO_BANDWIDTH_RAD_S, FREFLEX_JOINTS,
+    FreflexWorldConfig, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, POT_BITS, PayloadConfig,
+    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
 };
 
 /// Servo periods the sim accepts, µs.
@@ -32,6 +33,32 @@ pub(crate) struct RawWorld {
     jr3: RawJr3,
     #[serde(default)]
     faults: Vec<RawFault>,
+    #[serde(default)]
+    freflex: RawFreflex,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+struct RawFreflex {
+    initial_q_deg: Option<FreflexAngles>,
+    amplifier_watchdog_s: Option<Seconds>,
+    pot_bits: Option<u32>,
+}
+
+/// Exactly seven angles in degrees (a fixed-size array would let toml drop
+/// surplus items silently).
+#[derive(Deserialize, Debug, Clone, Copy)]
+#[serde(try_from = "Vec<Deg>")]
+struct FreflexAngles([Deg; FREFLEX_JOINTS]);
+
+impl TryFrom<Vec<Deg>> for FreflexAngles {
+    type Error = String;
+    fn try_from(v: Vec<Deg>) -> Result<Self, String> {
+        let n = v.len();
+        v.try_into().map(Self).map_err(|_| {
+            format!("expected an array of {FREFLEX_JOINTS} angles in degrees (one per FreFlex joint), got {n}")
+        })
+    }
 }
 
 #[derive(Deserialize, Default)]
@@ -207,8 +234,31 @@ impl RawWorld {
             .map(|(i, r)| fault(doc, i, r))
             .collect::<Result<Vec<_>, _>>()?;
 
+        let f = &self.freflex;
+        let pot_bits = f.pot_bits.unwrap_or(DEFAULT_POT_BITS);
+        if !POT_BITS.contains(&pot_bits) {
+            return Err(doc.error(
+                "world.freflex.pot_bits",
+                format!(
+                    "expected {}..={} bits, got {pot_bits}",
+                    POT_BITS.start(),
+                    POT_BITS.end()
+                ),
+            ));
+        }
+        let freflex = FreflexWorldConfig {
+            initial_q: f
+                .initial_q_deg
+                .map_or(DEFAULT_FREFLEX_INITIAL_Q_DEG.map(f64::to_radians), |a| {
+                    rad(a.0)
+                }),
+            amplifier_watchdog_s: or1(f.amplifier_watchdog_s, DEFAULT_AMPLIFIER_WATCHDOG_S),
+            pot_bits,
+        };
+
         Ok(WorldConfig {
             seed: self.seed,
+            freflex,
             merlin,
             surfaces,
             jr3,
