@@ -12,7 +12,9 @@ mod ctl;
 mod exit;
 mod kin;
 mod preflight;
+mod progress;
 mod service;
+mod summary;
 mod tare;
 mod up;
 

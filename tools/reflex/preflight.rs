@@ -32,11 +32,20 @@ pub fn check(cfg: &SystemConfig, scenario: Option<&Path>, record: bool) -> Resul
         .as_ref()
         .map(|s| s.warnings(engage))
         .unwrap_or_default();
+    let source = scenario.as_ref().map_or(
+        reflex_scenario::CommandSource::Script,
+        Scenario::command_source,
+    );
     let mut logger_seen = false;
     for (i, service) in cfg.services.iter().enumerate() {
         let ServiceKind::Builtin(builtin) = &service.kind else {
             continue;
         };
+        // A service this run does not start reads nothing (e.g. `script`
+        // when the master is the command source).
+        if !crate::up::serves_source(service, source) {
+            continue;
+        }
         if builtin == "logger" {
             logger_seen = true;
             if !record {

@@ -22,8 +22,17 @@ pub struct ServiceCmd {
 /// Name the process `reflex-NAME` and set up tracing: stderr, plus JSON lines in
 /// `<run_dir>/<service>.log` when a run directory is given.
 pub fn init_process(service: &str, run_dir: Option<&Path>) {
+    init_process_with(service, run_dir, reflex_runtime::logging::StderrLog::All);
+}
+
+/// [`init_process`] with the human-readable log lines chosen by `human`.
+pub fn init_process_with(
+    service: &str,
+    run_dir: Option<&Path>,
+    human: reflex_runtime::logging::StderrLog,
+) {
     reflex_supervisor::process::set_process_name(&format!("reflex-{service}"));
-    if let Err(e) = reflex_runtime::logging::init(service, run_dir) {
+    if let Err(e) = reflex_runtime::logging::init_with(service, run_dir, human) {
         eprintln!("warning: logging: {e}");
     }
 }

@@ -1,7 +1,7 @@
 //! `reflex up`: load the config, become the supervisor (or start one detached),
 //! run until the duration ends, Ctrl-C or `reflex down`.
 
-use std::io::Read;
+use std::io::{IsTerminal, Read};
 use std::os::fd::OwnedFd;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -10,9 +10,20 @@ use std::time::Duration;
 use reflex_runtime::config::{
     ClockMode, RestartMode, RestartPolicy, ServiceConfig, ServiceKind, SystemConfig, WatchdogBounds,
 };
-use reflex_supervisor::{RunError, RunOptions, RunOutcome};
+use reflex_scenario::CommandSource;
+use reflex_supervisor::process::StderrSink;
+use reflex_supervisor::{DeadmanSource, RunError, RunOptions, RunOutcome};
 
 use crate::exit;
+use crate::progress::{Progress, UpObserver};
+use crate::summary::{RunSummary, ServiceMisses};
+
+/// The built-ins of the master site: started only when the scenario's
+/// operator drives the exoskeleton (`[command] source = "master"`).
+pub const MASTER_BUILTINS: [&str; 2] = ["master-rt", "force-reflection"];
+/// The built-in that plays a scenario's `[command]` script: started only when
+/// the script is the command source.
+pub const SCRIPT_BUILTIN: &str = "script";
 
 pub const EXIT_CODES: &str = "\
 Exit codes:
@@ -114,7 +125,8 @@ pub fn run(args: UpArgs) -> ExitCode {
         return detach(&args, &cfg, &run_id);
     }
 
-    let (cfg, enabled, record) = match select_services(cfg, &args, &run_id) {
+    let source = scenario.map_or(CommandSource::Script, |s| s.command_source());
+    let (cfg, enabled, record) = match select_services(cfg, &args, &run_id, source) {
         Ok(x) => x,
         Err(msg) => {
             eprintln!("error: {msg}");
@@ -129,7 +141,25 @@ pub fn run(args: UpArgs) -> ExitCode {
         }
     };
     let ready_pipe = take_ready_pipe();
-    crate::service::init_process("supervisor", Some(&cfg.run_dir.join(&run_id)));
+    // On a terminal: one live line, and only warnings and errors above it
+    // (every service's full log is in its file under the run directory).
+    let progress = std::io::stderr().is_terminal().then(Progress::start);
+    let (human_log, stderr) = match &progress {
+        Some(p) => (
+            reflex_runtime::logging::StderrLog::WarningsTo(p.log_writer()),
+            StderrSink::Filtered(p.line_writer()),
+        ),
+        None => (
+            reflex_runtime::logging::StderrLog::All,
+            StderrSink::Passthrough,
+        ),
+    };
+    crate::service::init_process_with("supervisor", Some(&cfg.run_dir.join(&run_id)), human_log);
+    let mut observer = UpObserver::new(
+        progress.clone(),
+        1.0 / cfg.rate_hz,
+        source == CommandSource::Master,
+    );
     let opts = RunOptions {
         config: cfg,
         enabled,
@@ -146,14 +176,41 @@ pub fn run(args: UpArgs) -> ExitCode {
                 let _ = std::io::Write::write_all(&mut f, &[0u8]);
             }) as Box<dyn FnOnce()>
         }),
+        deadman_source: match source {
+            CommandSource::Master => DeadmanSource::Master,
+            CommandSource::Script => DeadmanSource::Teleop,
+        },
+        stderr,
     };
-    match reflex_supervisor::run(opts) {
+    let record = opts.record.clone();
+    let result = reflex_supervisor::run_observed(opts, &mut observer);
+    if let Some(p) = &progress {
+        p.finish();
+    }
+    match result {
         Ok(report) => {
             if let Some(reason) = &report.startup_failure {
                 eprintln!("error: start-up failed: {reason}");
-            } else if let Some(why) = &report.never_engaged {
-                // A run can end cleanly without ever moving; say so rather than stay silent.
-                eprintln!("note: the system never engaged: {why}");
+            } else {
+                if let Some(why) = &report.never_engaged {
+                    // A run can end cleanly without ever moving; say so rather than stay silent.
+                    eprintln!("note: the system never engaged: {why}");
+                }
+                let summary = RunSummary {
+                    forces: observer.forces.forces(),
+                    has_master: source == CommandSource::Master,
+                    faults: report.faults.clone(),
+                    misses: report
+                        .services
+                        .iter()
+                        .map(|s| ServiceMisses {
+                            name: s.name.clone(),
+                            misses: s.misses,
+                        })
+                        .collect(),
+                    recording: record,
+                };
+                print!("{}", summary.render());
             }
             match report.outcome {
                 RunOutcome::Clean => ExitCode::SUCCESS,
@@ -171,17 +228,49 @@ pub fn run(args: UpArgs) -> ExitCode {
     }
 }
 
-/// The services of this run: all configured ones, plus a logger unless `--no-record`.
-/// Returns the config (with a default logger added when it had none), which services
+/// Whether service `s` takes part in a run whose commands come from `source`:
+/// the master site's built-ins only with the master, the script only with the
+/// script; every other service always.
+pub fn serves_source(s: &ServiceConfig, source: CommandSource) -> bool {
+    let ServiceKind::Builtin(builtin) = &s.kind else {
+        return true;
+    };
+    match source {
+        CommandSource::Script => !MASTER_BUILTINS.contains(&builtin.as_str()),
+        CommandSource::Master => builtin != SCRIPT_BUILTIN,
+    }
+}
+
+/// The services of this run: the configured ones that serve the command
+/// `source` ([`serves_source`]), plus a logger unless `--no-record`. Returns
+/// the config (with a default logger added when it had none), which services
 /// run, and the recording path.
 fn select_services(
     mut cfg: SystemConfig,
     args: &UpArgs,
     run_id: &str,
+    source: CommandSource,
 ) -> Result<(SystemConfig, Vec<bool>, Option<PathBuf>), String> {
     let is_logger = |s: &ServiceConfig| s.kind == ServiceKind::Builtin("logger".into());
+    if source == CommandSource::Master {
+        let has = |b: &str| {
+            cfg.services
+                .iter()
+                .any(|s| s.kind == ServiceKind::Builtin(b.into()))
+        };
+        if let Some(missing) = MASTER_BUILTINS.iter().find(|b| !has(b)) {
+            return Err(format!(
+                "{}: the scenario's [command] source = \"master\" needs the built-in service \"{missing}\", which this config does not run",
+                cfg.path.display()
+            ));
+        }
+    }
     if args.no_record {
-        let enabled = cfg.services.iter().map(|s| !is_logger(s)).collect();
+        let enabled = cfg
+            .services
+            .iter()
+            .map(|s| !is_logger(s) && serves_source(s, source))
+            .collect();
         return Ok((cfg, enabled, None));
     }
     let record = args
@@ -219,7 +308,11 @@ fn select_services(
         let idx = cfg.services.len() - 1;
         cfg.start_order.insert(0, idx);
     }
-    let enabled = vec![true; cfg.services.len()];
+    let enabled = cfg
+        .services
+        .iter()
+        .map(|s| serves_source(s, source))
+        .collect();
     Ok((cfg, enabled, Some(record)))
 }
 
@@ -318,7 +411,88 @@ pub fn utc_timestamp() -> String {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use clap::Parser;
     use reflex_runtime::logging::civil_from_days;
+
+    /// Both sites, like config/system.toml.
+    const BOTH_SITES: &str = "[system]\nprefix = \"t\"\nclock = \"lockstep\"\nrate_hz = 1000.0\n\n\
+        [[services]]\nname = \"logger\"\n\
+        [[services]]\nname = \"sim\"\n\
+        [[services]]\nname = \"script\"\ndepends_on = [\"sim\"]\n\
+        [[services]]\nname = \"master-rt\"\ndepends_on = [\"sim\"]\n\
+        [[services]]\nname = \"force-reflection\"\ndepends_on = [\"master-rt\"]\n\
+        [[services]]\nname = \"merlin-link\"\nrate_hz = 250.0\n\
+        depends_on = [\"sim\", \"script\", \"master-rt\"]\n\
+        [[services]]\nname = \"tool\"\nexe = \"/bin/true\"\n";
+
+    #[derive(Debug, clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        up: UpArgs,
+    }
+
+    fn selected(source: CommandSource, extra: &[&str]) -> Vec<String> {
+        let cfg = SystemConfig::from_toml_str(std::path::Path::new("s.toml"), BOTH_SITES)
+            .expect("config");
+        let args = Cli::parse_from(std::iter::once("up").chain(extra.iter().copied())).up;
+        let (cfg, enabled, _) = select_services(cfg, &args, "run", source).expect("selected");
+        cfg.services
+            .iter()
+            .zip(enabled)
+            .filter(|(_, e)| *e)
+            .map(|(s, _)| s.name.clone())
+            .collect()
+    }
+
+    #[test]
+    fn the_command_source_picks_the_services() {
+        assert_eq!(
+            selected(CommandSource::Script, &[]),
+            ["logger", "sim", "script", "merlin-link", "tool"],
+            "a script run starts no master service"
+        );
+        assert_eq!(
+            selected(CommandSource::Master, &[]),
+            [
+                "logger",
+                "sim",
+                "master-rt",
+                "force-reflection",
+                "merlin-link",
+                "tool"
+            ],
+            "a master run starts no script"
+        );
+        assert_eq!(
+            selected(CommandSource::Master, &["--no-record"]),
+            [
+                "sim",
+                "master-rt",
+                "force-reflection",
+                "merlin-link",
+                "tool"
+            ]
+        );
+    }
+
+    #[test]
+    fn a_master_run_needs_the_master_services() {
+        let text = BOTH_SITES.replace(
+            "name = \"force-reflection\"",
+            "name = \"fr\"\nexe = \"/bin/true\"",
+        );
+        let cfg =
+            SystemConfig::from_toml_str(std::path::Path::new("s.toml"), &text).expect("config");
+        let args = Cli::parse_from(["up"]).up;
+        let e = select_services(cfg, &args, "run", CommandSource::Master).expect_err("refused");
+        assert!(
+            e.contains("s.toml")
+                && e.contains("source = \"master\"")
+                && e.contains("\"force-reflection\""),
+            "{e}"
+        );
+    }
 
     #[test]
     fn civil_dates() {

@@ -1,15 +1,16 @@
-//! The supervisor's channels: every service's heartbeat and the teleop command
-//! in, `system/state` out.
+//! The supervisor's channels: every service's heartbeat, the teleop command,
+//! the master's state (when its deadman is the rule's) and, for a run
+//! observer, `sim/truth` in; `system/state` out.
 
 use std::time::Instant;
 
-use reflex_msgs::{Health, SystemState, TeleopCommand};
+use reflex_msgs::{Health, MasterState, SimTruth, SystemState, TeleopCommand};
 use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::node::SystemNode;
 use reflex_runtime::{Publisher, Stamp, Subscriber, channel::channel_name};
 
 use crate::run::report_of;
-use crate::state::{SystemStateMachine, TeleopInput};
+use crate::state::{DeadmanSource, SystemStateMachine, TeleopInput};
 use crate::supervision::HealthReport;
 
 /// `system/state` publisher. Unlike a service's publisher it never waits for a
@@ -54,27 +55,81 @@ impl StatePublisher {
 pub struct Channels {
     health: Vec<Subscriber<Health>>,
     teleop: Subscriber<TeleopCommand>,
+    /// `master/<master>/state`, only with the master as the deadman source.
+    master: Option<Subscriber<MasterState>>,
+    /// `sim/truth`, only for a run observer.
+    truth: Option<Subscriber<SimTruth>>,
     state: StatePublisher,
     last_teleop_seq: Option<u64>,
+    last_master_seq: Option<u64>,
 }
 
 impl Channels {
     /// Open the heartbeat channel of every one of `services`, the teleop
-    /// command and `system/state`.
-    pub fn open(node: &SystemNode, services: &[String]) -> Result<Self, String> {
+    /// command and `system/state`; the master's state when `deadman` is
+    /// [`DeadmanSource::Master`]; `sim/truth` when `truth` is set.
+    pub fn open(
+        node: &SystemNode,
+        services: &[String],
+        deadman: DeadmanSource,
+        truth: bool,
+    ) -> Result<Self, String> {
         let mut health = Vec::with_capacity(services.len());
         for s in services {
             let channel = channel_name::<Health>(node, Some(s)).map_err(|e| e.to_string())?;
             health.push(Subscriber::<Health>::on(node, &channel).map_err(|e| e.to_string())?);
         }
         let teleop = Subscriber::<TeleopCommand>::new(node).map_err(|e| e.to_string())?;
+        let master = match deadman {
+            DeadmanSource::Master => {
+                Some(Subscriber::<MasterState>::new(node).map_err(|e| e.to_string())?)
+            }
+            DeadmanSource::Teleop => None,
+        };
+        let truth = if truth {
+            Some(Subscriber::<SimTruth>::new(node).map_err(|e| e.to_string())?)
+        } else {
+            None
+        };
         let state = StatePublisher::open(node)?;
         Ok(Self {
             health,
             teleop,
+            master,
+            truth,
             state,
             last_teleop_seq: None,
+            last_master_seq: None,
         })
+    }
+
+    /// The newest master state's deadman switch, if a new state arrived
+    /// (always `None` unless the master is the deadman source).
+    pub fn master_deadman(&mut self) -> Option<bool> {
+        let sub = self.master.as_mut()?;
+        let m = match sub.latest() {
+            Ok(Some(m)) => *m,
+            Ok(None) => return None,
+            Err(e) => {
+                tracing::warn!(error = %e, "master state receive failed");
+                return None;
+            }
+        };
+        if self.last_master_seq == Some(m.header.seq) {
+            return None;
+        }
+        self.last_master_seq = Some(m.header.seq);
+        Some(m.deadman)
+    }
+
+    /// Hand every `sim/truth` sample that arrived since the last call to `f`,
+    /// in order (nothing without a truth subscription).
+    pub fn truth(&mut self, f: impl FnMut(&SimTruth)) {
+        if let Some(sub) = self.truth.as_mut()
+            && let Err(e) = sub.drain(f)
+        {
+            tracing::warn!(error = %e, "sim truth receive failed");
+        }
     }
 
     /// Every heartbeat that arrived since the last call, per service index.

@@ -16,5 +16,6 @@ pub mod status;
 pub mod supervision;
 
 pub use crate::supervision::{Command, NotEngaged, RunOutcome, RunReport};
-pub use run::{RunError, RunOptions, run};
+pub use run::{RunError, RunObserver, RunOptions, run, run_observed};
+pub use state::DeadmanSource;
 pub use status::StatusReport;

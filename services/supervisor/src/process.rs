@@ -1,12 +1,15 @@
 //! Child processes: spawn (own process group, SIGTERM when the supervisor dies),
 //! signal, and reap with `waitpid`. A child's stderr passes through the
-//! supervisor, which keeps the last error line so that an exit can say why.
+//! supervisor, which keeps the last error line so that an exit can say why,
+//! and passes on every line or, with [`StderrSink::Filtered`], only the
+//! warnings and errors (the rest is in the service's log file).
 
 use std::collections::HashMap;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
@@ -36,13 +39,82 @@ struct Running {
     stderr: Option<JoinHandle<Option<String>>>,
 }
 
+/// A function that writes one line of a child's stderr (newline included)
+/// where the operator sees it.
+pub type LineWriter = Arc<dyn Fn(&[u8]) + Send + Sync>;
+
+/// Where the children's stderr lines go.
+#[derive(Clone, Default)]
+pub enum StderrSink {
+    /// Every line to this process's stderr, as written.
+    #[default]
+    Passthrough,
+    /// Only the lines [`reaches_terminal`] admits, each through the writer
+    /// (e.g. one that clears a progress line first).
+    Filtered(LineWriter),
+}
+
+impl std::fmt::Debug for StderrSink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Passthrough => "Passthrough",
+            Self::Filtered(_) => "Filtered",
+        })
+    }
+}
+
+impl StderrSink {
+    fn write(&self, line: &[u8]) {
+        match self {
+            // Our own stderr being gone must not stop the child's from draining.
+            Self::Passthrough => {
+                let _ = std::io::stderr().write_all(line);
+            }
+            Self::Filtered(writer) => {
+                if reaches_terminal(&String::from_utf8_lossy(line)) {
+                    writer(line);
+                }
+            }
+        }
+    }
+}
+
+/// Whether a child's stderr line reaches the terminal when the sink is
+/// filtered: tracing's WARN and ERROR lines, and every line that is not a
+/// tracing line (a panic, a usage error); not TRACE, DEBUG or INFO, which the
+/// service's JSON log file holds.
+pub fn reaches_terminal(line: &str) -> bool {
+    let line = strip_ansi(line);
+    let mut words = line.split_whitespace();
+    match (words.next(), words.next()) {
+        // tracing's text format: `<RFC 3339 UTC timestamp> <LEVEL> <message>`.
+        (Some(stamp), Some(level))
+            if stamp.ends_with('Z')
+                && stamp.contains('T')
+                && stamp.starts_with(|c: char| c.is_ascii_digit()) =>
+        {
+            !matches!(level, "TRACE" | "DEBUG" | "INFO")
+        }
+        _ => true,
+    }
+}
+
 /// The supervisor's children, by pid.
 #[derive(Default)]
 pub struct Children {
     children: HashMap<u32, Running>,
+    sink: StderrSink,
 }
 
 impl Children {
+    /// No children yet; their stderr lines will go to `sink`.
+    pub fn with_sink(sink: StderrSink) -> Self {
+        Self {
+            children: HashMap::new(),
+            sink,
+        }
+    }
+
     /// Start `spec` in its own process group; its stderr goes through ours.
     pub fn spawn(&mut self, spec: &LaunchSpec) -> std::io::Result<u32> {
         let mut cmd = Command::new(&spec.program);
@@ -75,9 +147,10 @@ impl Children {
         let pid = child.id();
         let stderr = match child.stderr.take() {
             Some(pipe) => {
+                let sink = self.sink.clone();
                 let forward = std::thread::Builder::new()
                     .name(format!("stderr-{pid}"))
-                    .spawn(move || forward_stderr(pipe, std::io::stderr()));
+                    .spawn(move || forward_stderr(pipe, |line| sink.write(line)));
                 match forward {
                     Ok(handle) => Some(handle),
                     Err(e) => {
@@ -160,8 +233,8 @@ fn last_error_of(handle: JoinHandle<Option<String>>) -> Option<String> {
     handle.join().ok().flatten()
 }
 
-/// Copy `pipe` to `out` line by line until its end; the last error line seen.
-fn forward_stderr(pipe: impl Read, mut out: impl Write) -> Option<String> {
+/// Hand `pipe` to `out` line by line until its end; the last error line seen.
+fn forward_stderr(pipe: impl Read, mut out: impl FnMut(&[u8])) -> Option<String> {
     let mut reader = BufReader::new(pipe);
     let mut tail = ErrorTail::default();
     let mut line = Vec::new();
@@ -170,8 +243,7 @@ fn forward_stderr(pipe: impl Read, mut out: impl Write) -> Option<String> {
         match reader.read_until(b'\n', &mut line) {
             Ok(0) | Err(_) => break,
             Ok(_) => {
-                // Our own stderr being gone must not stop the child's from draining.
-                let _ = out.write_all(&line);
+                out(&line);
                 tail.push(&String::from_utf8_lossy(&line));
             }
         }
@@ -319,7 +391,7 @@ mod tests {
 
     fn last_error(text: &str) -> Option<String> {
         let mut forwarded = Vec::new();
-        let last = forward_stderr(text.as_bytes(), &mut forwarded);
+        let last = forward_stderr(text.as_bytes(), |line| forwarded.extend_from_slice(line));
         assert_eq!(forwarded, text.as_bytes(), "every byte is passed on");
         last
     }
@@ -366,6 +438,48 @@ mod tests {
         let got = last_error(&long).expect("an error line");
         assert_eq!(got.chars().count(), ERROR_LINE_MAX + 1);
         assert!(got.ends_with('…'));
+    }
+
+    #[test]
+    fn a_filtered_sink_passes_warnings_errors_and_other_lines_only() {
+        let coloured = |level: &str, msg: &str| {
+            format!(
+                "\u{1b}[2m2026-01-01T00:00:00.000001Z\u{1b}[0m \u{1b}[32m{level}\u{1b}[0m {msg}\n"
+            )
+        };
+        assert!(!reaches_terminal(&coloured(" INFO", "spawned")));
+        assert!(!reaches_terminal(&coloured("DEBUG", "tick")));
+        assert!(!reaches_terminal(&coloured("TRACE", "tick")));
+        assert!(!reaches_terminal(
+            "2026-01-01T00:00:00.000001Z  INFO plain\n"
+        ));
+        assert!(reaches_terminal(&coloured(" WARN", "late input")));
+        assert!(reaches_terminal(&coloured("ERROR", "service failed")));
+        assert!(reaches_terminal(
+            "thread 'main' panicked at src/main.rs:2:5:\n"
+        ));
+        assert!(reaches_terminal("boom\n"));
+        assert!(reaches_terminal("error: unknown argument `--bogus`\n"));
+
+        let seen = Arc::new(std::sync::Mutex::new(Vec::<u8>::new()));
+        let sink = {
+            let seen = Arc::clone(&seen);
+            StderrSink::Filtered(Arc::new(move |line: &[u8]| {
+                seen.lock().unwrap().extend_from_slice(line)
+            }))
+        };
+        let text = format!(
+            "{}{}",
+            coloured(" INFO", "hidden"),
+            coloured(" WARN", "shown")
+        );
+        let last = forward_stderr(text.as_bytes(), |line| sink.write(line));
+        assert_eq!(last, None);
+        let seen = String::from_utf8(seen.lock().unwrap().clone()).unwrap();
+        assert!(
+            seen.contains("shown") && !seen.contains("hidden"),
+            "{seen:?}"
+        );
     }
 
     #[test]

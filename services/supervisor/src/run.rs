@@ -13,7 +13,8 @@ use reflex_runtime::node::{SystemContext, SystemNode};
 
 use crate::control::{ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive};
 use crate::ipc::Channels;
-use crate::process::{Children, LaunchSpec};
+use crate::process::{Children, LaunchSpec, StderrSink};
+use crate::state::{DeadmanSource, SystemStateMachine};
 use crate::supervision::{
     Action, Event, HealthReport, Reply, RunReport, ShutdownCause, SupervisorCore,
 };
@@ -41,6 +42,36 @@ pub struct RunOptions {
     pub self_exe: PathBuf,
     /// Called once when every service is healthy.
     pub on_ready: Option<Box<dyn FnOnce()>>,
+    /// Whose deadman the engage rule follows (the scenario's command source).
+    pub deadman_source: DeadmanSource,
+    /// Where the services' stderr lines go.
+    pub stderr: StderrSink,
+}
+
+/// Watches a run from inside the supervisor's loop, read-only: the samples a
+/// progress line and an end-of-run summary need. Called between the loop's
+/// other work, so each call must be quick (no blocking, no I/O waits).
+pub trait RunObserver {
+    /// Whether to subscribe to `sim/truth` for [`RunObserver::truth`].
+    fn wants_truth(&self) -> bool {
+        true
+    }
+
+    /// One `sim/truth` sample; every one, in order.
+    fn truth(&mut self, _truth: &reflex_msgs::SimTruth) {}
+
+    /// Once per loop round (every few ms), after the round's events, with
+    /// the system state.
+    fn round(&mut self, _system: &SystemStateMachine) {}
+}
+
+/// An observer that watches nothing.
+struct Unobserved;
+
+impl RunObserver for Unobserved {
+    fn wants_truth(&self) -> bool {
+        false
+    }
 }
 
 /// Why a run could not be carried out.
@@ -99,8 +130,16 @@ pub fn launch_spec(opts: &RunOptions, i: usize) -> LaunchSpec {
 /// ended: the outcome (exit code), why a start-up failed, and why the system
 /// never engaged if it did not.
 pub fn run(opts: RunOptions) -> Result<RunReport, RunError> {
+    run_observed(opts, &mut Unobserved)
+}
+
+/// [`run()`], with `observer` shown what the run does as it goes.
+pub fn run_observed(
+    opts: RunOptions,
+    observer: &mut dyn RunObserver,
+) -> Result<RunReport, RunError> {
     let ctx = SystemContext::from_config(&opts.config, opts.clock);
-    let result = run_system(opts, &ctx);
+    let result = run_system(opts, &ctx, observer);
     if !matches!(result, Err(RunError::AnotherSupervisor { .. })) {
         // Every node of the run is gone now (a CLI still connected keeps them).
         match reflex_runtime::node::remove_system_files(&ctx) {
@@ -128,7 +167,11 @@ pub fn effective_watchdogs(mut cfg: SystemConfig, clock: ClockMode) -> SystemCon
     cfg
 }
 
-fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunReport, RunError> {
+fn run_system(
+    mut opts: RunOptions,
+    ctx: &SystemContext,
+    observer: &mut dyn RunObserver,
+) -> Result<RunReport, RunError> {
     let cfg = effective_watchdogs(opts.config.clone(), opts.clock);
     if let Some(pid) = supervisor_alive(&cfg).map_err(RunError::Setup)? {
         return Err(RunError::AnotherSupervisor {
@@ -159,16 +202,17 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunReport, Ru
         .iter()
         .map(|&i| cfg.services[i].name.clone())
         .collect();
-    let mut channels = Channels::open(&node, &names).map_err(RunError::Setup)?;
+    let mut channels = Channels::open(&node, &names, opts.deadman_source, observer.wants_truth())
+        .map_err(RunError::Setup)?;
     let started = Instant::now();
-    let mut core = SupervisorCore::from_config(&cfg, &opts.enabled, started);
+    let mut core = SupervisorCore::from_config(&cfg, &opts.enabled, opts.deadman_source, started);
     let node_to_service: HashMap<String, usize> = names
         .iter()
         .enumerate()
         .map(|(k, n)| (format!("reflex-{n}"), k))
         .collect();
 
-    let mut children = Children::default();
+    let mut children = Children::with_sink(opts.stderr.clone());
     let mut pending = HashMap::new();
     let mut next_request: u64 = 0;
     let mut events: Vec<Event> = Vec::new();
@@ -177,7 +221,13 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunReport, Ru
     let mut next_state = started;
     let mut next_scan = started;
     let mut shutdown_sent = false;
-    tracing::info!(prefix = %cfg.prefix, clock = %opts.clock, services = %names.join(", "), "supervisor up");
+    tracing::info!(
+        prefix = %cfg.prefix,
+        clock = %opts.clock,
+        services = %names.join(", "),
+        deadman = ?opts.deadman_source,
+        "supervisor up"
+    );
 
     let outcome = loop {
         let now = Instant::now();
@@ -197,9 +247,15 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunReport, Ru
             next_scan = now + scan_period;
             scan_nodes(&cfg, &node_to_service, &mut events);
         }
+        // The master's switch before the command of the same tick: a press
+        // is judged by the command at rest that preceded it.
+        if let Some(pressed) = channels.master_deadman() {
+            events.push(Event::MasterDeadman(pressed));
+        }
         if let Some(t) = channels.teleop() {
             events.push(Event::Teleop(t));
         }
+        channels.truth(|t| observer.truth(t));
         loop {
             match server.receive() {
                 Ok(Some(active)) => {
@@ -280,6 +336,7 @@ fn run_system(mut opts: RunOptions, ctx: &SystemContext) -> Result<RunReport, Ru
             }
             actions = core.step(now, feedback);
         }
+        observer.round(core.system());
         if let Some(o) = exit {
             break o;
         }

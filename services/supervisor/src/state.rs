@@ -24,6 +24,75 @@ impl TeleopInput {
     };
 }
 
+/// Where the operator's deadman comes from (the scenario's `[command] source`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum DeadmanSource {
+    /// The teleop command's own flag (`teleop/<slave>/command`): the script,
+    /// or any source that is not the master.
+    #[default]
+    Teleop,
+    /// The master's debounced switch (`master/<master>/state`): the
+    /// exoskeleton is the command source.
+    Master,
+}
+
+/// The operator input the engage rule sees: the deadman from its
+/// [`DeadmanSource`], the commanded rates always from the teleop command
+/// (engage needs them near zero whoever holds the deadman).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatorInputs {
+    source: DeadmanSource,
+    master_deadman: bool,
+    /// The latest teleop command's rates; none before the first command.
+    rates: Option<(f64, f64)>,
+}
+
+impl OperatorInputs {
+    /// Nothing received yet: deadman released.
+    pub fn new(source: DeadmanSource) -> Self {
+        Self {
+            source,
+            master_deadman: false,
+            rates: None,
+        }
+    }
+
+    /// Where the deadman comes from.
+    pub fn source(&self) -> DeadmanSource {
+        self.source
+    }
+
+    /// A new teleop command: the input to apply (its deadman replaced by the
+    /// master's when the master is the source).
+    pub fn teleop(&mut self, t: TeleopInput) -> TeleopInput {
+        self.rates = Some((t.linear_rate, t.angular_rate));
+        match self.source {
+            DeadmanSource::Teleop => t,
+            DeadmanSource::Master => TeleopInput {
+                deadman: self.master_deadman,
+                ..t
+            },
+        }
+    }
+
+    /// A new master state with its deadman switch: the input to apply, if
+    /// any. None when the teleop command holds the deadman (the master's
+    /// switch is not the rule's then), or before the first teleop command
+    /// (nothing to judge the rates by; that command applies it).
+    pub fn master_deadman(&mut self, pressed: bool) -> Option<TeleopInput> {
+        if self.source != DeadmanSource::Master {
+            return None;
+        }
+        self.master_deadman = pressed;
+        let (linear_rate, angular_rate) = self.rates?;
+        Some(TeleopInput {
+            deadman: pressed,
+            linear_rate,
+            angular_rate,
+        })
+    }
+}
+
 /// Thresholds of the engage rule.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct EngageLimits {
@@ -61,6 +130,8 @@ pub struct SystemStateMachine {
     limits: EngageLimits,
     /// A fault was latched at some point of this run (for the exit code).
     ever_faulted: bool,
+    /// Every reason latched this run, in order (one per latch, not per trip).
+    faults: Vec<String>,
 }
 
 impl SystemStateMachine {
@@ -73,6 +144,7 @@ impl SystemStateMachine {
             transition: 0,
             limits,
             ever_faulted: false,
+            faults: Vec::new(),
         }
     }
 
@@ -99,6 +171,12 @@ impl SystemStateMachine {
     /// A fault was latched at some point of this run (decides the exit code).
     pub fn ever_faulted(&self) -> bool {
         self.ever_faulted
+    }
+
+    /// The reason of every fault latched this run, in order (a trip while
+    /// already in fault adds none).
+    pub fn faults(&self) -> &[String] {
+        &self.faults
     }
 
     fn set(&mut self, mode: SystemMode) -> bool {
@@ -135,6 +213,7 @@ impl SystemStateMachine {
             return false;
         }
         self.fault = Some(reason.to_string());
+        self.faults.push(reason.to_string());
         self.set(SystemMode::Fault)
     }
 
@@ -222,6 +301,7 @@ mod tests {
         assert!(!sm.trip("service b heartbeat late"));
         assert_eq!(sm.mode(), SystemMode::Fault);
         assert_eq!(sm.fault(), Some("service a exited"));
+        assert_eq!(sm.faults(), ["service a exited"]);
         // Teleop cannot leave fault, neither release nor press.
         assert!(!sm.on_teleop(teleop(false, 0.0, 0.0)));
         assert!(!sm.on_teleop(teleop(true, 0.0, 0.0)));
@@ -247,6 +327,12 @@ mod tests {
         // A fresh press is needed to engage again.
         assert!(sm.on_teleop(teleop(true, 0.0, 0.0)));
         assert_eq!(sm.mode(), SystemMode::Engaged);
+        // A second latch after the reset adds to the run's list.
+        assert!(sm.trip("service b heartbeat late"));
+        assert_eq!(
+            sm.faults(),
+            ["service a exited", "service b heartbeat late"]
+        );
     }
 
     #[test]
@@ -254,6 +340,42 @@ mod tests {
         let mut sm = SystemStateMachine::new(LIMITS);
         assert_eq!(sm.reset(None), Ok(false));
         assert!(!sm.ever_faulted());
+    }
+
+    #[test]
+    fn the_teleop_source_ignores_the_master_switch() {
+        let mut inputs = OperatorInputs::new(DeadmanSource::Teleop);
+        assert_eq!(
+            inputs.teleop(teleop(true, 0.001, 0.0)),
+            teleop(true, 0.001, 0.0)
+        );
+        assert_eq!(inputs.master_deadman(false), None);
+        assert_eq!(
+            inputs.teleop(teleop(false, 0.0, 0.0)),
+            teleop(false, 0.0, 0.0)
+        );
+        assert_eq!(inputs.master_deadman(true), None);
+    }
+
+    #[test]
+    fn the_master_source_takes_the_deadman_from_the_master_and_the_rates_from_the_command() {
+        let mut inputs = OperatorInputs::new(DeadmanSource::Master);
+        // No command yet: a press has no rates to be judged by.
+        assert_eq!(inputs.master_deadman(true), None);
+        // The command's own flag does not count; the master's press does.
+        assert_eq!(
+            inputs.teleop(teleop(false, 0.002, 0.003)),
+            teleop(true, 0.002, 0.003)
+        );
+        assert_eq!(
+            inputs.master_deadman(false),
+            Some(teleop(false, 0.002, 0.003))
+        );
+        assert_eq!(
+            inputs.teleop(teleop(true, 0.0, 0.0)),
+            teleop(false, 0.0, 0.0)
+        );
+        assert_eq!(inputs.master_deadman(true), Some(teleop(true, 0.0, 0.0)));
     }
 
     #[test]

@@ -11,6 +11,7 @@ use std::sync::Mutex;
 
 use tracing_subscriber::EnvFilter;
 use tracing_subscriber::fmt;
+use tracing_subscriber::fmt::writer::BoxMakeWriter;
 use tracing_subscriber::layer::SubscriberExt;
 use tracing_subscriber::util::SubscriberInitExt;
 
@@ -77,15 +78,39 @@ pub fn run_dir_under(root: &Path) -> PathBuf {
     root.join(run_id())
 }
 
+/// Which human-readable lines a process writes, and where.
+#[derive(Default)]
+pub enum StderrLog {
+    /// To stderr, the same selection as the log file (`RUST_LOG`, default `info`).
+    #[default]
+    All,
+    /// Only warnings and errors, through this writer (e.g. one that keeps a
+    /// terminal's progress line intact); the log file still gets everything.
+    WarningsTo(BoxMakeWriter),
+}
+
 /// Installs the process's tracing subscriber. With `run_dir` (the run's own
 /// directory, e.g. `runs/<run>`, as the supervisor passes with `--run-dir`),
 /// JSON lines also go to `<run_dir>/<service>.log`; returns that path.
 pub fn init(service: &str, run_dir: Option<&Path>) -> Result<Option<PathBuf>, LoggingError> {
+    init_with(service, run_dir, StderrLog::All)
+}
+
+/// [`init`] with the human-readable lines chosen by `human`.
+pub fn init_with(
+    service: &str,
+    run_dir: Option<&Path>,
+    human: StderrLog,
+) -> Result<Option<PathBuf>, LoggingError> {
     let filter = || EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    let (writer, human_filter) = match human {
+        StderrLog::All => (BoxMakeWriter::new(std::io::stderr), filter()),
+        StderrLog::WarningsTo(writer) => (writer, EnvFilter::new("warn")),
+    };
     let stderr = fmt::layer()
-        .with_writer(std::io::stderr)
+        .with_writer(writer)
         .with_target(false)
-        .with_filter_fn(filter());
+        .with_filter_fn(human_filter);
     let (json, path) = match run_dir {
         Some(dir) => {
             let path = dir.join(format!("{service}.log"));

@@ -108,6 +108,9 @@ pub enum Event {
     },
     /// A new teleop command arrived.
     Teleop(TeleopInput),
+    /// A new master state arrived with this deadman switch (pressed = true);
+    /// it counts only when the master is the deadman source.
+    MasterDeadman(bool),
     /// An operator request over `system/control`.
     Request {
         /// Names the reply.

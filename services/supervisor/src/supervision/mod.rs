@@ -19,7 +19,9 @@ use std::time::{Duration, Instant};
 
 use reflex_runtime::config::SystemConfig;
 
-use crate::state::{EngageLimits, SystemStateMachine, mode_name};
+use crate::state::{
+    DeadmanSource, EngageLimits, OperatorInputs, SystemStateMachine, TeleopInput, mode_name,
+};
 use crate::status::{ServiceStatus, StatusReport, SystemStatus};
 
 pub use commands::Command;
@@ -39,6 +41,8 @@ pub struct CoreSettings {
     pub stop_grace: Duration,
     /// Thresholds of the engage rule.
     pub engage: EngageLimits,
+    /// Where the deadman comes from (the scenario's command source).
+    pub deadman_source: DeadmanSource,
 }
 
 /// How the run ended, with what its end tells the operator.
@@ -51,6 +55,10 @@ pub struct RunReport {
     pub startup_failure: Option<String>,
     /// Set when the system never engaged during the run, with why.
     pub never_engaged: Option<NotEngaged>,
+    /// The reason of every fault latched during the run, in order.
+    pub faults: Vec<String>,
+    /// Every service's status at the end (cycles, deadline misses, restarts).
+    pub services: Vec<ServiceStatus>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -72,6 +80,7 @@ pub struct SupervisorCore {
     startup_failure: Option<String>,
     system: SystemStateMachine,
     engage: EngageWatch,
+    operator: OperatorInputs,
 }
 
 impl SupervisorCore {
@@ -84,6 +93,7 @@ impl SupervisorCore {
     ) -> Self {
         let slots = specs.into_iter().map(|spec| Slot::new(spec, now)).collect();
         let system = SystemStateMachine::new(settings.engage);
+        let operator = OperatorInputs::new(settings.deadman_source);
         Self {
             slots,
             start_order,
@@ -94,11 +104,18 @@ impl SupervisorCore {
             startup_failure: None,
             system,
             engage: EngageWatch::default(),
+            operator,
         }
     }
 
-    /// Build from a validated config; `enabled` selects the services of this run.
-    pub fn from_config(cfg: &SystemConfig, enabled: &[bool], now: Instant) -> Self {
+    /// Build from a validated config; `enabled` selects the services of this
+    /// run, `deadman_source` says whose deadman the engage rule follows.
+    pub fn from_config(
+        cfg: &SystemConfig,
+        enabled: &[bool],
+        deadman_source: DeadmanSource,
+        now: Instant,
+    ) -> Self {
         let mut new_index = vec![None; cfg.services.len()];
         let mut specs = Vec::new();
         for (i, s) in cfg.services.iter().enumerate() {
@@ -133,6 +150,7 @@ impl SupervisorCore {
                 max_linear_rate: cfg.safety.engage_max_linear_rate,
                 max_angular_rate: cfg.safety.engage_max_angular_rate,
             },
+            deadman_source,
         };
         Self::new(specs, order, settings, now)
     }
@@ -201,6 +219,8 @@ impl SupervisorCore {
             outcome: self.outcome(),
             startup_failure: self.startup_failure.clone(),
             never_engaged: self.engage.not_engaged(),
+            faults: self.system.faults().to_vec(),
+            services: self.status().services,
         }
     }
 
@@ -265,14 +285,12 @@ impl SupervisorCore {
                 }
             }
             Event::Teleop(t) => {
-                if self.system.on_teleop(t) {
-                    out.push(Action::PublishState);
-                }
-                let refusal = self
-                    .engage
-                    .observe(t, self.system.mode(), self.settings.engage);
-                if let Some(r) = refusal {
-                    tracing::warn!("not engaging: {r}");
+                let t = self.operator.teleop(t);
+                self.on_operator(t, out);
+            }
+            Event::MasterDeadman(pressed) => {
+                if let Some(t) = self.operator.master_deadman(pressed) {
+                    self.on_operator(t, out);
                 }
             }
             Event::Request { id, command } => {
@@ -283,6 +301,19 @@ impl SupervisorCore {
                 tracing::info!(?cause, "shutting down");
                 self.begin_shutdown();
             }
+        }
+    }
+
+    /// The engage rule on the operator input (deadman from its source).
+    fn on_operator(&mut self, t: TeleopInput, out: &mut Vec<Action>) {
+        if self.system.on_teleop(t) {
+            out.push(Action::PublishState);
+        }
+        let refusal = self
+            .engage
+            .observe(t, self.system.mode(), self.settings.engage);
+        if let Some(r) = refusal {
+            tracing::warn!("not engaging: {r}");
         }
     }
 

@@ -32,7 +32,15 @@ use serde::Deserialize;
 /// Names of the services built into the `reflex` executable (`reflex service NAME`).
 /// A service entry without `exe` must name one of these; later issues add theirs here
 /// and in the dispatcher (tools/reflex/service.rs) together.
-pub const BUILTIN_SERVICES: &[&str] = &["logger", "sim", "jr3-reader", "script", "merlin-link"];
+pub const BUILTIN_SERVICES: &[&str] = &[
+    "logger",
+    "sim",
+    "jr3-reader",
+    "script",
+    "merlin-link",
+    "master-rt",
+    "force-reflection",
+];
 
 /// Heartbeats go out at this rate (docs/architecture.md §3, `system/health/<service>`); a heartbeat
 /// bound must leave room for at least one period.

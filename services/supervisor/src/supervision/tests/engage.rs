@@ -125,3 +125,95 @@ fn a_deadman_held_only_in_fault_is_reported_as_such() {
         Some(NotEngaged::HeldOnlyInFault)
     );
 }
+
+fn master_bench() -> Bench {
+    let settings = CoreSettings {
+        deadman_source: DeadmanSource::Master,
+        ..settings()
+    };
+    let mut b = Bench::with_settings(
+        vec![spec("master-rt", &[], RestartMode::Never, None)],
+        vec![0],
+        settings,
+    );
+    b.bring_up();
+    b
+}
+
+#[test]
+fn with_the_master_as_source_the_deadman_is_the_masters_switch() {
+    let mut b = master_bench();
+    // The teleop command's own flag does not engage.
+    b.step(vec![teleop(true, 0.0, 0.0)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    assert!(!b.core.system().deadman());
+    // The master's press does, with the command at rest.
+    let a = b.step(vec![Event::MasterDeadman(true)]);
+    assert!(a.contains(&Action::PublishState), "{a:?}");
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+    assert!(b.core.system().deadman());
+    // A command whose flag says released does not disengage…
+    b.step(vec![teleop(false, 0.2, 0.0)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+    // …the master's release does.
+    b.step(vec![Event::MasterDeadman(false)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    assert_eq!(b.core.report().never_engaged, None);
+}
+
+#[test]
+fn with_the_master_as_source_engage_still_needs_the_command_at_rest() {
+    let mut b = master_bench();
+    // A press before any command has no rates to be judged by.
+    b.step(vec![Event::MasterDeadman(true)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    assert_eq!(b.core.report().never_engaged, Some(NotEngaged::NoTeleop));
+    // 8 mm/s commanded while the master's deadman is held: refused.
+    b.step(vec![teleop(false, 0.008, 0.0)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    assert!(
+        matches!(
+            b.core.report().never_engaged,
+            Some(NotEngaged::CommandNotAtRest(r)) if r.linear_rate == 0.008
+        ),
+        "{:?}",
+        b.core.report().never_engaged
+    );
+    // The command comes to rest: engaged (the master's switch still held).
+    b.step(vec![teleop(false, 0.001, 0.0)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+}
+
+#[test]
+fn with_the_teleop_command_as_source_the_masters_switch_is_ignored() {
+    let mut b = Bench::new(vec![spec("src", &[], RestartMode::Never, None)], vec![0]);
+    b.bring_up();
+    b.step(vec![teleop(false, 0.0, 0.0)]);
+    b.step(vec![Event::MasterDeadman(true)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    b.step(vec![teleop(true, 0.0, 0.0)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+    b.step(vec![Event::MasterDeadman(false)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+}
+
+#[test]
+fn a_fault_latches_whatever_the_master_switch_does() {
+    let mut b = master_bench();
+    b.step(vec![teleop(false, 0.0, 0.0), Event::MasterDeadman(true)]);
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+    let pid = b.pid(0);
+    b.step(vec![Event::NodeDead { service: 0, pid }]);
+    assert_eq!(b.core.system().mode(), SystemMode::Fault);
+    b.step(vec![
+        Event::MasterDeadman(false),
+        Event::MasterDeadman(true),
+    ]);
+    assert_eq!(b.core.system().mode(), SystemMode::Fault);
+    // A reset needs the master's deadman released.
+    let r = reply(&b.step(vec![req(1, Command::Reset)]), 1);
+    assert!(
+        matches!(r, Reply::Err(ref m) if m.contains("deadman")),
+        "{r:?}"
+    );
+}

@@ -7,7 +7,7 @@ use reflex_msgs::SystemMode;
 use reflex_runtime::config::{RestartMode, RestartPolicy, WatchdogBounds};
 
 use super::*;
-use crate::state::TeleopInput;
+use crate::state::{DeadmanSource, TeleopInput};
 
 const MS: Duration = Duration::from_millis(1);
 
@@ -36,6 +36,7 @@ fn settings() -> CoreSettings {
             max_linear_rate: 0.005,
             max_angular_rate: 0.01,
         },
+        deadman_source: DeadmanSource::Teleop,
     }
 }
 
@@ -89,9 +90,13 @@ struct Bench {
 
 impl Bench {
     fn new(specs: Vec<ServiceSpec>, order: Vec<usize>) -> Self {
+        Self::with_settings(specs, order, settings())
+    }
+
+    fn with_settings(specs: Vec<ServiceSpec>, order: Vec<usize>, settings: CoreSettings) -> Self {
         let now = Instant::now();
         Self {
-            core: SupervisorCore::new(specs, order, settings(), now),
+            core: SupervisorCore::new(specs, order, settings, now),
             now,
             next_pid: 100,
         }

@@ -1,0 +1,405 @@
+//! The end-of-run summary of `reflex up`: peak and steady contact force, the
+//! force at the operator's hand and its ratio to the contact force, faults,
+//! deadline misses per service and the recording. Pure arithmetic and text
+//! over samples handed in (from `sim/truth` and the supervisor's report), so
+//! it is tested without a system and can be fed from a recording as well.
+
+use std::collections::VecDeque;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// The steady values are the mean over this last stretch of simulated time.
+pub const STEADY_WINDOW_S: f64 = 1.0;
+
+/// Below this steady contact force (N) there is no contact to compare the
+/// hand's force with: the ratio is not given.
+pub const MIN_CONTACT_FOR_RATIO_N: f64 = 0.5;
+
+/// Force magnitudes over a run, accumulated one `sim/truth` sample at a time.
+#[derive(Debug, Clone)]
+pub struct ForceTrack {
+    window_ns: u64,
+    /// (stamp ns, |contact force| N, |hand force| N) of the last window.
+    recent: VecDeque<(u64, f64, f64)>,
+    first_ns: Option<u64>,
+    last_ns: u64,
+    peak_contact: f64,
+    peak_hand: f64,
+    samples: u64,
+    skipped: u64,
+}
+
+/// What a [`ForceTrack`] found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Forces {
+    /// Simulated time from the first sample to the last, s.
+    pub span_s: f64,
+    /// Samples taken.
+    pub samples: u64,
+    /// Samples with a non-finite force, left out.
+    pub skipped: u64,
+    /// Largest |contact force| (the environment on the tool), N.
+    pub peak_contact_n: f64,
+    /// Mean |contact force| over the last [`Forces::steady_window_s`], N.
+    pub steady_contact_n: f64,
+    /// Largest |force the grip applies to the hand|, N.
+    pub peak_hand_n: f64,
+    /// Mean |force at the hand| over the same window, N.
+    pub steady_hand_n: f64,
+    /// The stretch the steady means cover, s (shorter than
+    /// [`STEADY_WINDOW_S`] when the run was).
+    pub steady_window_s: f64,
+}
+
+impl Forces {
+    /// Steady force at the hand per steady contact force (the reflection's
+    /// effective scale), when there is contact to speak of.
+    pub fn hand_ratio(&self) -> Option<f64> {
+        (self.steady_contact_n >= MIN_CONTACT_FOR_RATIO_N)
+            .then(|| self.steady_hand_n / self.steady_contact_n)
+    }
+}
+
+fn norm(v: [f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+impl Default for ForceTrack {
+    fn default() -> Self {
+        Self::new(STEADY_WINDOW_S)
+    }
+}
+
+impl ForceTrack {
+    /// Steady values over the last `window_s` seconds of simulated time.
+    pub fn new(window_s: f64) -> Self {
+        Self {
+            window_ns: (window_s.max(0.0) * 1e9) as u64,
+            recent: VecDeque::new(),
+            first_ns: None,
+            last_ns: 0,
+            peak_contact: 0.0,
+            peak_hand: 0.0,
+            samples: 0,
+            skipped: 0,
+        }
+    }
+
+    /// One sample at simulated time `stamp_ns`: the contact force (the
+    /// environment on the tool) and the force the grip applies to the hand.
+    pub fn push(&mut self, stamp_ns: u64, contact_force: [f64; 3], hand_force: [f64; 3]) {
+        let (contact, hand) = (norm(contact_force), norm(hand_force));
+        if !(contact.is_finite() && hand.is_finite()) {
+            self.skipped += 1;
+            return;
+        }
+        if stamp_ns < self.last_ns {
+            // Time went back (a restarted clock): the window starts over.
+            self.recent.clear();
+        }
+        self.first_ns.get_or_insert(stamp_ns);
+        self.last_ns = stamp_ns;
+        self.samples += 1;
+        self.peak_contact = self.peak_contact.max(contact);
+        self.peak_hand = self.peak_hand.max(hand);
+        self.recent.push_back((stamp_ns, contact, hand));
+        while let Some(&(t, _, _)) = self.recent.front() {
+            if stamp_ns - t >= self.window_ns && self.recent.len() > 1 {
+                self.recent.pop_front();
+            } else {
+                break;
+            }
+        }
+    }
+
+    /// The newest sample's simulated time (s) and force magnitudes (N).
+    pub fn latest(&self) -> Option<(f64, f64, f64)> {
+        self.recent.back().map(|&(t, c, h)| (t as f64 * 1e-9, c, h))
+    }
+
+    /// The figures so far; `None` before the first good sample.
+    pub fn forces(&self) -> Option<Forces> {
+        let first = self.first_ns?;
+        let n = self.recent.len() as f64;
+        let (sum_c, sum_h) = self
+            .recent
+            .iter()
+            .fold((0.0, 0.0), |(c, h), &(_, ci, hi)| (c + ci, h + hi));
+        // n samples one tick apart stand for n ticks: the spread between the
+        // first and the last plus one tick.
+        let spread =
+            (self.last_ns - self.recent.front().map_or(self.last_ns, |r| r.0)) as f64 * 1e-9;
+        let steady_window_s = if n > 1.0 { spread * n / (n - 1.0) } else { 0.0 };
+        Some(Forces {
+            span_s: (self.last_ns - first) as f64 * 1e-9,
+            samples: self.samples,
+            skipped: self.skipped,
+            peak_contact_n: self.peak_contact,
+            steady_contact_n: sum_c / n,
+            peak_hand_n: self.peak_hand,
+            steady_hand_n: sum_h / n,
+            steady_window_s,
+        })
+    }
+}
+
+/// One service's deadline misses at the end of the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServiceMisses {
+    /// The service's name.
+    pub name: String,
+    /// Deadline misses from its latest heartbeat.
+    pub misses: u64,
+}
+
+/// Everything the summary says.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSummary {
+    /// Force figures; `None` when no `sim/truth` sample arrived.
+    pub forces: Option<Forces>,
+    /// Whether the run had an operator at the master (a hand to feel forces).
+    pub has_master: bool,
+    /// Every fault latched during the run, in order.
+    pub faults: Vec<String>,
+    /// Deadline misses per service.
+    pub misses: Vec<ServiceMisses>,
+    /// The MCAP file, if the run was recorded.
+    pub recording: Option<std::path::PathBuf>,
+}
+
+impl RunSummary {
+    /// The summary as a few lines of text for the operator.
+    pub fn render(&self) -> String {
+        let mut s = String::from("run summary\n");
+        match &self.forces {
+            Some(f) => {
+                let _ = writeln!(
+                    s,
+                    "  simulated time  {:.2} s ({} samples of sim/truth)",
+                    f.span_s, f.samples
+                );
+                let _ = writeln!(
+                    s,
+                    "  contact force   peak {:.2} N, steady {:.2} N (mean of the last {:.2} s)",
+                    f.peak_contact_n, f.steady_contact_n, f.steady_window_s
+                );
+                if self.has_master {
+                    let ratio = match f.hand_ratio() {
+                        Some(r) => format!("{r:.3} × the contact force"),
+                        None => "no contact to compare with".to_string(),
+                    };
+                    let _ = writeln!(
+                        s,
+                        "  force at hand   peak {:.2} N, steady {:.2} N, {ratio}",
+                        f.peak_hand_n, f.steady_hand_n
+                    );
+                }
+                if f.skipped > 0 {
+                    let _ = writeln!(s, "  non-finite      {} samples left out", f.skipped);
+                }
+            }
+            None => s.push_str("  forces          no sim/truth sample arrived\n"),
+        }
+        if self.faults.is_empty() {
+            s.push_str("  faults          none\n");
+        } else {
+            for (i, f) in self.faults.iter().enumerate() {
+                let label = if i == 0 { "faults" } else { "" };
+                let _ = writeln!(s, "  {label:<15} {f}");
+            }
+        }
+        let missed: Vec<String> = self
+            .misses
+            .iter()
+            .filter(|m| m.misses > 0)
+            .map(|m| format!("{} {}", m.name, m.misses))
+            .collect();
+        let _ = writeln!(
+            s,
+            "  deadline misses {}",
+            if missed.is_empty() {
+                "none".to_string()
+            } else {
+                missed.join(", ")
+            }
+        );
+        match &self.recording {
+            Some(p) => {
+                let _ = writeln!(s, "  recording       {}", display(p));
+            }
+            None => s.push_str("  recording       none (--no-record)\n"),
+        }
+        s
+    }
+}
+
+fn display(p: &Path) -> String {
+    p.display().to_string()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MS: u64 = 1_000_000;
+
+    #[test]
+    fn peak_and_steady_over_the_last_second() {
+        let mut t = ForceTrack::new(1.0);
+        // 0–2 s: contact rises linearly to 30 N at 1 s, then holds 20 N;
+        // the hand feels half of it.
+        for k in 0..=2000u64 {
+            let c = if k <= 1000 { 0.03 * k as f64 } else { 20.0 };
+            t.push(k * MS, [0.0, 0.0, c], [0.0, 0.0, -0.5 * c]);
+        }
+        let f = t.forces().expect("samples");
+        assert_eq!(f.samples, 2001);
+        assert!((f.span_s - 2.0).abs() < 1e-9, "{}", f.span_s);
+        assert!((f.peak_contact_n - 30.0).abs() < 1e-9);
+        assert!((f.peak_hand_n - 15.0).abs() < 1e-9);
+        // The last 1.0 s: samples 1001..=2000, all at 20 N.
+        assert!(
+            (f.steady_contact_n - 20.0).abs() < 1e-9,
+            "{}",
+            f.steady_contact_n
+        );
+        assert!((f.steady_hand_n - 10.0).abs() < 1e-9);
+        assert!(
+            (f.steady_window_s - 1.0).abs() < 2e-3,
+            "{}",
+            f.steady_window_s
+        );
+        assert!((f.hand_ratio().expect("in contact") - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_steady_mean_is_the_mean_of_the_window() {
+        let mut t = ForceTrack::new(0.010);
+        // Magnitudes of 3-vectors, alternating 3 N and 5 N every ms.
+        for k in 0..100u64 {
+            let v = if k % 2 == 0 {
+                [3.0, 0.0, 0.0]
+            } else {
+                [0.0, 3.0, 4.0]
+            };
+            t.push(k * MS, v, [0.0; 3]);
+        }
+        let f = t.forces().expect("samples");
+        // 10 samples in the last 10 ms (90..=99): five of each.
+        assert!(
+            (f.steady_contact_n - 4.0).abs() < 1e-12,
+            "{}",
+            f.steady_contact_n
+        );
+        assert!((f.peak_contact_n - 5.0).abs() < 1e-12);
+        assert_eq!(f.hand_ratio(), Some(0.0));
+    }
+
+    #[test]
+    fn no_contact_gives_no_ratio_and_no_samples_no_forces() {
+        let t = ForceTrack::default();
+        assert_eq!(t.forces(), None);
+        assert_eq!(t.latest(), None);
+        let mut t = ForceTrack::default();
+        t.push(0, [0.0, 0.0, 0.1], [0.0, 0.0, 0.05]);
+        t.push(MS, [0.0, 0.0, 0.1], [0.0, 0.0, 0.05]);
+        let f = t.forces().expect("samples");
+        assert_eq!(f.hand_ratio(), None, "0.1 N is not contact");
+        assert_eq!(t.latest(), Some((1e-3, 0.1, 0.05)));
+    }
+
+    #[test]
+    fn non_finite_samples_are_left_out_and_counted() {
+        let mut t = ForceTrack::default();
+        t.push(0, [0.0, 0.0, 10.0], [0.0; 3]);
+        t.push(MS, [f64::NAN, 0.0, 0.0], [0.0; 3]);
+        t.push(2 * MS, [0.0, 0.0, 10.0], [f64::INFINITY, 0.0, 0.0]);
+        let f = t.forces().expect("samples");
+        assert_eq!((f.samples, f.skipped), (1, 2));
+        assert_eq!(f.peak_contact_n, 10.0);
+        assert!(f.peak_hand_n.is_finite());
+    }
+
+    #[test]
+    fn a_clock_that_restarts_starts_the_window_over() {
+        let mut t = ForceTrack::new(1.0);
+        for k in 0..500u64 {
+            t.push(k * MS, [0.0, 0.0, 50.0], [0.0; 3]);
+        }
+        for k in 0..100u64 {
+            t.push(k * MS, [0.0, 0.0, 10.0], [0.0; 3]);
+        }
+        let f = t.forces().expect("samples");
+        assert!((f.steady_contact_n - 10.0).abs() < 1e-12);
+        assert_eq!(f.peak_contact_n, 50.0);
+    }
+
+    fn summary(forces: Option<Forces>, has_master: bool) -> RunSummary {
+        RunSummary {
+            forces,
+            has_master,
+            faults: Vec::new(),
+            misses: vec![
+                ServiceMisses {
+                    name: "sim".into(),
+                    misses: 0,
+                },
+                ServiceMisses {
+                    name: "master-rt".into(),
+                    misses: 3,
+                },
+            ],
+            recording: Some("runs/20261216T180000Z.mcap".into()),
+        }
+    }
+
+    #[test]
+    fn the_text_names_every_figure() {
+        let mut t = ForceTrack::new(1.0);
+        for k in 0..=3000u64 {
+            t.push(k * MS, [0.0, 0.0, 20.0], [0.0, 0.0, 10.0]);
+        }
+        let mut s = summary(t.forces(), true);
+        let text = s.render();
+        assert!(text.contains("simulated time  3.00 s"), "{text}");
+        assert!(text.contains("peak 20.00 N, steady 20.00 N"), "{text}");
+        assert!(
+            text.contains(
+                "force at hand   peak 10.00 N, steady 10.00 N, 0.500 × the contact force"
+            ),
+            "{text}"
+        );
+        assert!(text.contains("faults          none"), "{text}");
+        assert!(text.contains("deadline misses master-rt 3\n"), "{text}");
+        assert!(
+            text.contains("recording       runs/20261216T180000Z.mcap"),
+            "{text}"
+        );
+
+        s.faults = vec!["service sim exited".into(), "service x late".into()];
+        s.misses[1].misses = 0;
+        s.recording = None;
+        s.has_master = false;
+        let text = s.render();
+        assert!(
+            text.contains("faults          service sim exited\n"),
+            "{text}"
+        );
+        assert!(
+            text.contains("                  service x late\n"),
+            "{text}"
+        );
+        assert!(text.contains("deadline misses none"), "{text}");
+        assert!(text.contains("recording       none"), "{text}");
+        assert!(
+            !text.contains("force at hand"),
+            "no master, no hand: {text}"
+        );
+    }
+
+    #[test]
+    fn without_truth_the_text_says_so() {
+        let text = summary(None, true).render();
+        assert!(text.contains("no sim/truth sample arrived"), "{text}");
+    }
+}
