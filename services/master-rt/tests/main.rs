@@ -1,4 +1,9 @@
 //! The integration tests of reflex-master-rt, one binary: every other file of
-//! tests/ is a module of it (`autotests = false`).
+//! tests/ is a module of it (`autotests = false`; one binary links far
+//! faster than one per file).
+
+reflex_test_kit::counting_allocator!();
+
+mod lockstep;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));
