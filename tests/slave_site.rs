@@ -18,16 +18,19 @@ use support::TempSystem;
 /// Lockstep runs of several simulated seconds on a loaded 2-core machine.
 const RUN_LIMIT: Duration = Duration::from_secs(300);
 
-/// `reflex up` to its end; its exit code and stderr.
+/// `reflex up` to its end; its exit code, stderr and stdout (the summary).
 struct Run {
     code: Option<i32>,
     log: String,
+    summary: String,
 }
 
 fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
     let _turn = support::lockstep_system_turn();
     let log_path = sys.dir.join("up.stderr");
     let stderr = std::fs::File::create(&log_path).expect("create log");
+    let summary_path = sys.dir.join("up.stdout");
+    let stdout = std::fs::File::create(&summary_path).expect("create stdout file");
     let mut child: Child = Command::new(support::reflex_exe())
         .arg("up")
         .arg("--config")
@@ -37,7 +40,7 @@ fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
         .arg("--record")
         .arg(record)
         .stdin(Stdio::null())
-        .stdout(Stdio::null())
+        .stdout(stdout)
         .stderr(stderr)
         .spawn()
         .expect("spawn reflex up");
@@ -57,6 +60,7 @@ fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
     Run {
         code,
         log: std::fs::read_to_string(&log_path).unwrap_or_default(),
+        summary: std::fs::read_to_string(&summary_path).unwrap_or_default(),
     }
 }
 
@@ -187,6 +191,67 @@ fn wall_contact_session_tracks_free_motion_then_holds_the_ntrfc_force() {
     assert!(
         (t63 - 0.1).abs() <= 0.03,
         "63 % rise after {t63:.3} s, τ = 0.100 s"
+    );
+
+    // A scripted scenario starts no master service, though the shipped
+    // config has them.
+    let up_line = run
+        .log
+        .lines()
+        .find(|l| l.contains("supervisor up"))
+        .unwrap_or_else(|| panic!("no `supervisor up` line: {}", run.log));
+    assert!(up_line.contains("script"), "{up_line}");
+    assert!(
+        !up_line.contains("master-rt") && !up_line.contains("force-reflection"),
+        "{up_line}"
+    );
+
+    // The run's summary on stdout: the same peak and steady (last second,
+    // 8–9 s) contact force as the recording, no fault, the recording's path.
+    let figure = |label: &str| -> f64 {
+        let line = run
+            .summary
+            .lines()
+            .find(|l| l.trim_start().starts_with("contact force"))
+            .unwrap_or_else(|| panic!("no contact force line: {}", run.summary));
+        let at = line
+            .find(label)
+            .unwrap_or_else(|| panic!("no {label} in {line}"));
+        line[at + label.len()..]
+            .split_whitespace()
+            .next()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or_else(|| panic!("no number after {label} in {line}"))
+    };
+    let peak_all = contact
+        .iter()
+        .map(|(_, w)| (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt())
+        .fold(0.0, f64::max);
+    assert!(
+        (figure("peak ") - peak_all).abs() <= 0.01,
+        "summary peak vs recording {peak_all:.3} N: {}",
+        run.summary
+    );
+    assert!(
+        (figure("steady ") - fz_true).abs() <= 0.05,
+        "summary steady vs recording {fz_true:.3} N: {}",
+        run.summary
+    );
+    assert!(
+        run.summary.contains("simulated time  9.00 s"),
+        "{}",
+        run.summary
+    );
+    assert!(
+        run.summary.contains("faults          none"),
+        "{}",
+        run.summary
+    );
+    assert!(
+        run.summary
+            .contains(&format!("recording       {}", record.display())),
+        "{}",
+        run.summary
     );
 }
 
