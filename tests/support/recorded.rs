@@ -16,12 +16,14 @@ use super::TempSystem;
 /// Lockstep runs of several simulated seconds on a loaded 2-core machine.
 pub const RUN_LIMIT: Duration = Duration::from_secs(300);
 
-/// `reflex up` to its end; its exit code and stderr.
+/// `reflex up` to its end; its exit code, stderr and stdout (the summary).
 pub struct Run {
     /// The exit code (`None`: killed at [`RUN_LIMIT`] or by a signal).
     pub code: Option<i32>,
     /// Everything it wrote to stderr.
     pub log: String,
+    /// Everything it wrote to stdout: the end-of-run summary.
+    pub summary: String,
 }
 
 /// `reflex up --config SYS [--scenario S] [--record R] EXTRA`, one whole
@@ -35,6 +37,8 @@ pub fn run_up_with(
     let _turn = super::lockstep_system_turn();
     let log_path = sys.dir.join("up.stderr");
     let stderr = std::fs::File::create(&log_path).expect("create log");
+    let summary_path = sys.dir.join("up.stdout");
+    let stdout = std::fs::File::create(&summary_path).expect("create stdout file");
     let mut cmd = Command::new(super::reflex_exe());
     cmd.arg("up").arg("--config").arg(&sys.config);
     if let Some(s) = scenario {
@@ -46,7 +50,7 @@ pub fn run_up_with(
     let mut child: Child = cmd
         .args(extra)
         .stdin(Stdio::null())
-        .stdout(Stdio::null())
+        .stdout(stdout)
         .stderr(stderr)
         .spawn()
         .expect("spawn reflex up");
@@ -66,6 +70,7 @@ pub fn run_up_with(
     Run {
         code,
         log: std::fs::read_to_string(&log_path).unwrap_or_default(),
+        summary: std::fs::read_to_string(&summary_path).unwrap_or_default(),
     }
 }
 
