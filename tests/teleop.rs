@@ -466,10 +466,17 @@ fn pose_mode_clutch_holds_the_slave_and_resumes_without_a_jump() {
     let held = mrf(5.0);
     for t in [5.5, 6.0, 6.5, 7.0, 7.5] {
         let d = norm3(sub(mrf(t), held));
-        assert!(d < 1e-3, "slave moved {:.2} mm while clutched (t = {t})", d * 1e3);
+        assert!(
+            d < 1e-3,
+            "slave moved {:.2} mm while clutched (t = {t})",
+            d * 1e3
+        );
     }
     let returned = sub(grip_at(7.5), grip_at(5.0));
-    assert!(returned[1] < -0.02, "the grip went back {returned:?} while clutched");
+    assert!(
+        returned[1] < -0.02,
+        "the grip went back {returned:?} while clutched"
+    );
     // After the release it goes on from where it was: from the release on,
     // its displacement is again the grip's.
     let moved = sub(mrf(11.5), held);
@@ -686,4 +693,114 @@ impl Drop for Cleanup {
         reflex_test_kit::iox::remove_leftovers(&self.prefix);
         let _ = std::fs::remove_dir_all(&self.dir);
     }
+}
+
+/// A rate-mode scenario in free space: engage at rest, then the hand takes
+/// the grip to `offset` (World, m) over 1 s; `after` is the rest of the
+/// operator timeline and the `[control.master]` table.
+fn rate_scenario(duration_s: f64, offset: [f64; 3], after: &str) -> String {
+    format!(
+        r#"duration_s = {duration_s}
+clock = "lockstep"
+[world.merlin]
+initial_q_deg = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0]
+[world.freflex]
+initial_q_deg = [-5.0, 40.0, 10.0, -90.0, 10.0, 100.0, 0.0]
+[command]
+source = "master"
+[operator]
+hand_stiffness_n_per_m = 400.0
+hand_damping_ns_per_m = 25.0
+hand_rot_stiffness_nm_per_rad = 8.0
+hand_rot_damping_nms_per_rad = 0.3
+[[operator.segment]]
+duration_s = 0.5
+hand_offset_m = [0.0, 0.0, 0.0]
+deadman = false
+[[operator.segment]]
+duration_s = 0.5
+hand_offset_m = [0.0, 0.0, 0.0]
+[[operator.segment]]
+duration_s = 1.0
+hand_offset_m = [{}, {}, {}]
+{after}"#,
+        offset[0], offset[1], offset[2]
+    )
+}
+
+/// Grip offset from its reference (World, m) and the hand wrench's force,
+/// averaged over `[from, to)`.
+fn offset_and_hand(topics: &Topics, from: f64, to: f64) -> ([f64; 3], [f64; 3]) {
+    let states: Vec<MasterState> = support::recorded::samples(topics, "/master/freflex/state");
+    let (mut d, mut n) = ([0.0; 3], 0.0);
+    for s in states.iter().filter(|s| (from..to).contains(&s.header.t())) {
+        let o = sub(s.grip_pose.position, s.reference_pose.position);
+        for i in 0..3 {
+            d[i] += o[i];
+        }
+        n += 1.0;
+    }
+    assert!(n > 0.0, "no master state in [{from}, {to})");
+    let (_, hand) = mean_forces(&truth(topics), from, to);
+    (d.map(|v| v / n), hand)
+}
+
+/// Rate mode, measured through the loop: the virtual walls push back off
+/// the dominant axis with the configured stiffness (force per displacement
+/// within 10 %), and a released grip returns to its reference under the
+/// return-to-centre force.
+#[test]
+fn walls_have_their_stiffness_and_a_released_grip_returns_to_centre() {
+    // Walls: the hand holds the grip 3 cm down and 8 mm off along x; with
+    // return-to-centre off the grip's x offset is held by the wall alone.
+    let walls = rate_scenario(
+        3.5,
+        [0.008, 0.0, -0.03],
+        "[[operator.segment]]\nduration_s = 1.5\nhand_offset_m = [0.008, 0.0, -0.03]\n\
+         [control.master]\nmode = \"rate\"\nrtc_force_n = 0.0\nwall_stiffness_n_per_m = 300.0\n",
+    );
+    let topics = run_text("walls", &walls);
+    let (offset, hand) = offset_and_hand(&topics, 3.0, 3.5);
+    let stiffness = -hand[0] / offset[0];
+    println!(
+        "wall: grip {:.3} mm off the z axis, hand pushed {:.4} N back: {stiffness:.1} N/m (configured 300)",
+        offset[0] * 1e3,
+        hand[0]
+    );
+    assert!(
+        offset[0] > 0.001,
+        "the grip is not off the axis: {offset:?}"
+    );
+    assert!(
+        (stiffness - 300.0).abs() <= 30.0,
+        "wall stiffness {stiffness:.1} N/m"
+    );
+
+    // Return-to-centre: the hand pulls the grip 3 cm along x, then lets go
+    // with the deadman still held (a foot pedal, say).
+    let rtc = rate_scenario(
+        6.0,
+        [0.03, 0.0, 0.0],
+        "[[operator.segment]]\nduration_s = 0.5\nhand_offset_m = [0.03, 0.0, 0.0]\n\
+         [[operator.segment]]\nduration_s = 3.5\ngrasp = false\n\
+         [control.master]\nmode = \"rate\"\n",
+    );
+    let topics = run_text("rtc", &rtc);
+    let (before, _) = offset_and_hand(&topics, 2.4, 2.5);
+    let (after, _) = offset_and_hand(&topics, 5.9, 6.0);
+    println!(
+        "return to centre: grip {:.2} mm from its reference when let go, {:.2} mm 3.5 s later",
+        norm3(before) * 1e3,
+        norm3(after) * 1e3
+    );
+    assert!(
+        norm3(before) > 0.02,
+        "the hand did not displace the grip: {before:?}"
+    );
+    // Inside the blend radius (config/control.toml rtc_radius_m = 5 mm).
+    assert!(
+        norm3(after) < 0.005,
+        "the grip stayed {:.2} mm away",
+        norm3(after) * 1e3
+    );
 }
