@@ -1,9 +1,10 @@
-//! The master site's control cores (paper Fig. 8): [`MasterRt`], the master
-//! real-time unit's law (pots → joints → grip pose → teleop command; torque
-//! command → motor torques, with its own gravity-only fallback), and
-//! [`ForceReflection`], the force-reflection processor's law (slave wrench →
-//! grip wrench → joint torques, plus gravity, return-to-centre, walls and
-//! damping, ramped and rate limited). Pure: no I/O, no heap in `step`.
+//! The master site's control cores (paper Fig. 8): [`MasterRt`](rt::MasterRt),
+//! the master real-time unit's law (pots → joints → grip pose → teleop
+//! command; torque command → motor torques, with its own gravity-only
+//! fallback), and [`ForceReflection`](reflection::ForceReflection), the
+//! force-reflection processor's law (slave wrench → grip wrench → joint
+//! torques, plus gravity, return-to-centre, walls and damping, ramped and
+//! rate limited). Pure: no I/O, no heap in `step`.
 //!
 //! Frames: World (z up); the FreFlex Base, whose axes are the "master axes"
 //! (parallel to World in the shipped arm file); the slave's CRF. R, the

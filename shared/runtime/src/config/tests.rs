@@ -182,7 +182,7 @@ fn watchdog_bounds_must_exceed_the_period() {
 fn unknown_builtin_is_rejected() {
     let e = err(&BASE.replace("name = \"logger\"", "name = \"logr\""));
     assert!(
-        e.starts_with("config/system.toml: services[2].name: expected a built-in service (logger, sim, jr3-reader, script, merlin-link)"),
+        e.starts_with("config/system.toml: services[2].name: expected a built-in service (logger, sim, jr3-reader, script, merlin-link, master-rt, force-reflection)"),
         "{e}"
     );
     let e = err(&BASE.replace("name = \"logger\"", "name = \"rec\"\nbuiltin = \"nope\""));
