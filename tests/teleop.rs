@@ -208,15 +208,14 @@ fn assert_steady_contact(truth: &[SimTruth], from: f64, to: f64, what: &str) -> 
 fn assert_torque_rate_limited(torques: &[MasterTorque], what: &str) {
     for pair in torques.windows(2) {
         let dt = (pair[1].header.t() - pair[0].header.t()).max(DT);
-        for j in 0..7 {
+        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
             let step = (pair[1].tau[j] - pair[0].tau[j]).abs();
             assert!(
-                step <= TORQUE_RATE_LIMIT_NM_S[j] * dt * (1.0 + 1e-9) + 1e-12,
+                step <= limit * dt * (1.0 + 1e-9) + 1e-12,
                 "{what}: joint {} torque stepped {step:.5} N·m in {dt:.4} s at t = {:.3} s \
-                 (limit {} N·m/s)",
+                 (limit {limit} N·m/s)",
                 j + 1,
                 pair[1].header.t(),
-                TORQUE_RATE_LIMIT_NM_S[j]
             );
         }
     }
