@@ -1,13 +1,15 @@
-//! Every shipped scenario (config/scenarios/*.toml) parses through the one
-//! scenario schema every service reads — its header, `[world]`,
-//! `[control.slave]` and `[command]` — and does what its comments claim
-//! under ideal resolved-rate kinematics.
+//! Every shipped scripted scenario (config/scenarios/*.toml with `[command]
+//! source = "script"`) parses through the one scenario schema every service
+//! reads — its header, `[world]`, `[control.slave]` and `[command]` — and does
+//! what its comments claim under ideal resolved-rate kinematics. (The
+//! full-loop scenarios, `source = "master"`, are checked by the scenario
+//! crate and run end to end in tests/teleop.rs.)
 
 use std::path::PathBuf;
 
 use nalgebra::{IsometryMatrix3, Matrix6, SVector, Vector6};
 use reflex_kinematics::{ArmSpec, PreparedChain, rotate_jacobian};
-use reflex_scenario::Scenario;
+use reflex_scenario::{CommandSource, Scenario};
 use reflex_script::{CommandScript, ScriptPlayer};
 use reflex_sim::{PlanePlacement, SurfaceShape, WorldConfig};
 
@@ -54,6 +56,7 @@ fn every_shipped_scenario_parses_everywhere() {
         .unwrap()
         .map(|e| e.unwrap().path())
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .filter(|p| Scenario::load(p).is_ok_and(|s| s.command_source() == CommandSource::Script))
         .map(|p| p.file_stem().unwrap().to_string_lossy().into_owned())
         .collect();
     found.sort();

@@ -183,9 +183,16 @@ fn errors_name_the_file_and_key() {
             && e.contains("expected true or false"),
         "{e}"
     );
+    let e = parse("[command]\nsource = \"chair\"\n").unwrap_err();
+    assert!(
+        e.starts_with("config/scenarios/x.toml: command.source: expected \"script\" or \"master\""),
+        "{e}"
+    );
     let e = parse("[command]\nsource = \"master\"\n").unwrap_err();
     assert!(
-        e.starts_with("config/scenarios/x.toml: command.source: expected \"script\""),
+        e.starts_with(
+            "config/scenarios/x.toml: command.source: source = \"master\" needs an [operator]"
+        ),
         "{e}"
     );
     let e = parse("duration_s = 1.0\n").unwrap_err();
