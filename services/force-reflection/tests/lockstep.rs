@@ -6,8 +6,6 @@
 //! is felt upward at the grip; and a step, counted by the kit's per-thread
 //! allocator, never allocates in the steady state.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector6;
@@ -16,9 +14,7 @@ use reflex_force_reflection::ForceReflectionService;
 use reflex_master_rt::service::pose;
 use reflex_master_rt::{MasterArgs, load};
 use reflex_msgs::{Health, MasterState, MasterTorque, SystemMode, SystemState, Wrench, Wrench6};
-use reflex_runtime::harness::{
-    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
-};
+use reflex_runtime::harness::{AllocCounted, HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_test_kit::alloc::allocations;
@@ -28,35 +24,6 @@ const TICKS: u64 = 600;
 /// Steps not counted: channel connections are made on the first sends.
 const WARMUP: u64 = 50;
 const Q0_DEG: [f64; 7] = [-5.0, 40.0, 10.0, -90.0, 10.0, 100.0, 0.0];
-
-/// Counts the allocations of the wrapped service's steps after warm-up.
-struct Counted<S> {
-    inner: S,
-    steps: u64,
-    allocs: Arc<AtomicUsize>,
-}
-
-impl<S: Service> Service for Counted<S> {
-    fn trigger(&mut self) -> Trigger<'_> {
-        self.inner.trigger()
-    }
-    fn inputs_ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
-        self.inner.inputs_ready(tick)
-    }
-    fn idle(&mut self) -> Result<(), ServiceError> {
-        self.inner.idle()
-    }
-    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
-        let before = allocations();
-        let r = self.inner.step(cx);
-        if self.steps >= WARMUP {
-            self.allocs
-                .fetch_add(allocations() - before, Ordering::Relaxed);
-        }
-        self.steps += 1;
-        r
-    }
-}
 
 fn setup() -> reflex_master_rt::MasterSetup {
     let files = MasterArgs::default().files(
@@ -69,11 +36,10 @@ fn setup() -> reflex_master_rt::MasterSetup {
 #[test]
 fn each_master_state_gives_its_torque_and_steps_never_allocate() {
     let ctx = SystemContext::new(unique_prefix("fr"), ClockMode::Lockstep);
-    let allocs = Arc::new(AtomicUsize::new(0));
+    let allocs;
     {
         let thread = {
             let ctx = ctx.clone();
-            let allocs = allocs.clone();
             std::thread::spawn(move || {
                 let before = allocations();
                 drop(std::hint::black_box(vec![1u8; 16]));
@@ -84,12 +50,9 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
                 let mut runner = Runner::new(options).unwrap();
                 let core = setup().force_reflection(1000.0).unwrap();
                 let service = ForceReflectionService::new(runner.node(), core, Some(1)).unwrap();
-                let mut counted = Counted {
-                    inner: service,
-                    steps: 0,
-                    allocs,
-                };
-                runner.run(&mut counted).unwrap()
+                let mut counted = AllocCounted::new(service, allocations, WARMUP);
+                let stats = runner.run(&mut counted).unwrap();
+                (stats, counted.allocations())
             })
         };
         let mrt = SystemNode::new(&ctx, "master-rt-stub").unwrap();
@@ -173,7 +136,8 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
             assert_eq!(t.reflection_scale, e.reflection_scale);
             last = Some(e);
         }
-        let stats = thread.join().unwrap();
+        let (stats, counted) = thread.join().unwrap();
+        allocs = counted;
         assert_eq!(stats.cycles, TICKS);
         // Ramped in (0.3 s): the grip pushes the hand up with force_scale × 20 N.
         let last = last.unwrap();
@@ -185,9 +149,5 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
         );
     }
     remove_system_files(&ctx).unwrap();
-    assert_eq!(
-        allocs.load(Ordering::Relaxed),
-        0,
-        "force-reflection steps allocated after warm-up"
-    );
+    assert_eq!(allocs, 0, "force-reflection steps allocated after warm-up");
 }

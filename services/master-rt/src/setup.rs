@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use anyhow::Context;
 use reflex_control::MasterConfig;
 use reflex_kinematics::ArmSpec;
+use reflex_runtime::config::{arm_file_name, file_beside};
 use reflex_scenario::Scenario;
 
 /// The service's own arguments (after the supervisor's):
@@ -36,16 +37,9 @@ impl MasterArgs {
 
     /// The files, defaults resolved beside `system_config`.
     pub fn files(&self, system_config: &Path, master: &str) -> MasterFiles {
-        let dir = system_config.parent().unwrap_or_else(|| Path::new("."));
         MasterFiles {
-            control: self
-                .control
-                .clone()
-                .unwrap_or_else(|| dir.join("control.toml")),
-            arm: self
-                .arm
-                .clone()
-                .unwrap_or_else(|| dir.join("arms").join(format!("{master}.toml"))),
+            control: file_beside(system_config, self.control.as_ref(), "control.toml"),
+            arm: file_beside(system_config, self.arm.as_ref(), arm_file_name(master)),
         }
     }
 }

@@ -6,8 +6,6 @@
 //! tick's torque command once the start-up ramp is done; and a step, counted
 //! by the kit's per-thread allocator, never allocates in the steady state.
 
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
 use reflex_control::Joints;
@@ -16,9 +14,7 @@ use reflex_msgs::{
     FreflexIo, Health, MasterState, MasterTorque, MotorCommand, Sample, SystemMode, SystemState,
     TeleopCommand,
 };
-use reflex_runtime::harness::{
-    HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
-};
+use reflex_runtime::harness::{AllocCounted, HarnessOptions, Runner};
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_test_kit::alloc::allocations;
@@ -28,35 +24,6 @@ const TICKS: u64 = 600;
 /// Steps not counted: channel connections are made on the first sends.
 const WARMUP: u64 = 50;
 const Q0_DEG: [f64; 7] = [-5.0, 40.0, 10.0, -90.0, 10.0, 100.0, 0.0];
-
-/// Counts the allocations of the wrapped service's steps after warm-up.
-struct Counted<S> {
-    inner: S,
-    steps: u64,
-    allocs: Arc<AtomicUsize>,
-}
-
-impl<S: Service> Service for Counted<S> {
-    fn trigger(&mut self) -> Trigger<'_> {
-        self.inner.trigger()
-    }
-    fn inputs_ready(&mut self, tick: u64) -> Result<bool, ServiceError> {
-        self.inner.inputs_ready(tick)
-    }
-    fn idle(&mut self) -> Result<(), ServiceError> {
-        self.inner.idle()
-    }
-    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
-        let before = allocations();
-        let r = self.inner.step(cx);
-        if self.steps >= WARMUP {
-            self.allocs
-                .fetch_add(allocations() - before, Ordering::Relaxed);
-        }
-        self.steps += 1;
-        r
-    }
-}
 
 fn setup() -> reflex_master_rt::MasterSetup {
     let files = MasterArgs::default().files(
@@ -85,11 +52,10 @@ fn next<T: Sample>(sub: &mut Subscriber<T>, health: &mut Subscriber<Health>, k: 
 #[test]
 fn each_io_tick_gives_state_command_and_motor_and_steps_never_allocate() {
     let ctx = SystemContext::new(unique_prefix("mrt"), ClockMode::Lockstep);
-    let allocs = Arc::new(AtomicUsize::new(0));
+    let allocs;
     {
         let thread = {
             let ctx = ctx.clone();
-            let allocs = allocs.clone();
             std::thread::spawn(move || {
                 let before = allocations();
                 drop(std::hint::black_box(vec![1u8; 16]));
@@ -101,12 +67,9 @@ fn each_io_tick_gives_state_command_and_motor_and_steps_never_allocate() {
                 let core = setup().master_rt(1000.0).unwrap();
                 let device = SimFreflexIo::new(runner.node()).unwrap();
                 let service = MasterRtService::new(runner.node(), device, core).unwrap();
-                let mut counted = Counted {
-                    inner: service,
-                    steps: 0,
-                    allocs,
-                };
-                runner.run(&mut counted).unwrap()
+                let mut counted = AllocCounted::new(service, allocations, WARMUP);
+                let stats = runner.run(&mut counted).unwrap();
+                (stats, counted.allocations())
             })
         };
         let sim = SystemNode::new(&ctx, "sim-stub").unwrap();
@@ -177,13 +140,10 @@ fn each_io_tick_gives_state_command_and_motor_and_steps_never_allocate() {
             }
             torque.publish(stamp, |t| t.tau = tau.into()).unwrap();
         }
-        let stats = thread.join().unwrap();
+        let (stats, counted) = thread.join().unwrap();
+        allocs = counted;
         assert_eq!(stats.cycles, TICKS);
     }
     remove_system_files(&ctx).unwrap();
-    assert_eq!(
-        allocs.load(Ordering::Relaxed),
-        0,
-        "master-rt steps allocated after warm-up"
-    );
+    assert_eq!(allocs, 0, "master-rt steps allocated after warm-up");
 }

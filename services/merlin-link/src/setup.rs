@@ -10,6 +10,7 @@ use nalgebra::Vector6;
 use reflex_control::{SlaveConfig, SlaveController};
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_proto::{LinkBudget, LinkConfig, check_link_rate};
+use reflex_runtime::config::{arm_file_name, file_beside};
 use reflex_scenario::Scenario;
 
 /// The service's own arguments (after the supervisor's):
@@ -40,20 +41,10 @@ impl LinkArgs {
 
     /// The files, defaults resolved beside `system_config`.
     pub fn files(&self, system_config: &Path, slave: &str) -> LinkFiles {
-        let dir = system_config.parent().unwrap_or_else(|| Path::new("."));
         LinkFiles {
-            link: self
-                .link
-                .clone()
-                .unwrap_or_else(|| dir.join("merlin-link.toml")),
-            control: self
-                .control
-                .clone()
-                .unwrap_or_else(|| dir.join("control.toml")),
-            arm: self
-                .arm
-                .clone()
-                .unwrap_or_else(|| dir.join("arms").join(format!("{slave}.toml"))),
+            link: file_beside(system_config, self.link.as_ref(), "merlin-link.toml"),
+            control: file_beside(system_config, self.control.as_ref(), "control.toml"),
+            arm: file_beside(system_config, self.arm.as_ref(), arm_file_name(slave)),
         }
     }
 }

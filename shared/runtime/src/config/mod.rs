@@ -227,3 +227,25 @@ impl SystemConfig {
 pub fn iceoryx2_prefix(system_prefix: &str) -> String {
     format!("iox2_{system_prefix}_")
 }
+
+/// Where a service finds a file it reads: `explicit` (its own `--FLAG FILE`)
+/// when given, else `default`, relative to the directory of the system config
+/// `system_config` (so a copied config directory brings its files along).
+pub fn file_beside(
+    system_config: &Path,
+    explicit: Option<&PathBuf>,
+    default: impl AsRef<Path>,
+) -> PathBuf {
+    match explicit {
+        Some(path) => path.clone(),
+        None => system_config
+            .parent()
+            .unwrap_or_else(|| Path::new("."))
+            .join(default),
+    }
+}
+
+/// The arm file of instance `name` beside the system config: `arms/<name>.toml`.
+pub fn arm_file_name(name: &str) -> PathBuf {
+    Path::new("arms").join(format!("{name}.toml"))
+}

@@ -46,6 +46,7 @@
 //!   heap allocation (tested with a counting allocator).
 
 mod any;
+mod counted;
 mod heartbeat;
 mod lockstep;
 mod realtime;
@@ -56,6 +57,7 @@ use std::time::Duration;
 use reflex_msgs::{ReasonText, SystemMode, SystemState};
 
 pub use any::ANY_WAIT_SLICE;
+pub use counted::AllocCounted;
 pub use trigger::{Trigger, TriggerInput, TriggerSet};
 
 use crate::channel::{ChannelError, Stamp, Subscriber};
