@@ -11,5 +11,6 @@ mod supervisor;
 mod support;
 mod tare;
 mod teleop;
+mod teleop_safety;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));
