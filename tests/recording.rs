@@ -3,6 +3,8 @@
 //! The MCAP is opened with the mcap crate's reader (schemas, topics, counts,
 //! seq continuity), then checked independently by Python's `mcap` +
 //! `mcap-ros2-support` (tests/python/check_mcap.py) when those are installed.
+//! A lockstep run of the shipped system is checked for its one clock and
+//! its ROS 2 profile details (QoS metadata, `/tf_static`).
 
 use crate::support;
 
@@ -262,5 +264,69 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
             "notice: python3 with the PyPI packages mcap and mcap-ros2-support is not available; \
              skipping the independent decode (pip install mcap mcap-ros2-support)"
         );
+    }
+}
+
+/// A lockstep run of the shipped system (`let-go.toml`: 3 s, both arms
+/// moving) is on one clock, physics time, and carries the ROS 2 profile's
+/// details; checked by the independent Python readers.
+#[test]
+fn lockstep_recording_is_on_physics_time_with_the_ros2_profile() {
+    let sys = support::shipped_system("onetime", |s| s);
+    let record = sys.dir.join("let-go.mcap");
+    let scenario = reflex_test_kit::repo::path("config/scenarios/let-go.toml");
+    let run = support::recorded::run_up(&sys, &scenario, &record);
+    assert_eq!(run.code, Some(0), "reflex up: {}", run.log);
+
+    // The same with the mcap crate alone, so this holds without Python too.
+    let bytes = std::fs::read(&record).expect("recording");
+    let (mut first, mut last) = (u64::MAX, 0);
+    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let m = m.expect("every message decodes");
+        assert_eq!(m.log_time, m.publish_time, "{}", m.channel.topic);
+        assert!(
+            m.channel.metadata.contains_key("offered_qos_profiles"),
+            "{}",
+            m.channel.topic
+        );
+        if !m.channel.topic.starts_with("/system/") {
+            first = first.min(m.log_time);
+            last = last.max(m.log_time);
+        }
+    }
+    // 3 s of 1 ms ticks, from tick 0.
+    assert_eq!(first, 0);
+    assert!(
+        (2_999_000_000..=3_000_000_000).contains(&last),
+        "last log_time {last} ns"
+    );
+
+    if python_with_mcap() {
+        let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/python/check_mcap.py");
+        let out = Command::new("python3")
+            .arg(&script)
+            .arg(&record)
+            .args([
+                "--lockstep-duration",
+                "3.0",
+                "--tick-s",
+                "0.001",
+                "--tf-tree",
+            ])
+            .args(["--view", "/tf", "--view", "/tf_static"])
+            .output()
+            .expect("run python3");
+        assert!(
+            out.status.success(),
+            "check_mcap.py failed:\n{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    } else {
+        assert!(
+            std::env::var_os("REFLEX_REQUIRE_PYTHON_MCAP").is_none(),
+            "REFLEX_REQUIRE_PYTHON_MCAP is set but python3 cannot import mcap and mcap_ros2"
+        );
+        println!("notice: python3 with mcap and mcap-ros2-support is not available; skipping");
     }
 }

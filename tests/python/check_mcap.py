@@ -11,10 +11,19 @@ exits non-zero on any problem:
   --min-events events, and each one is well-formed;
 - every standard view present (JointState, PoseStamped, WrenchStamped,
   TwistStamped, TFMessage) decodes, with its frame ids and array lengths
-  as docs/architecture.md §8 says; the views named with --view must hold messages.
+  as docs/architecture.md §8 says; the views named with --view must hold messages;
+- every channel has the ros2 profile's `offered_qos_profiles` metadata
+  (transient local on `/tf_static`);
+- with --lockstep-duration S (a lockstep recording, one clock): every
+  message's log_time equals its publish_time and its header stamp; the last
+  log_time minus the first is S within one tick (--tick-s); `/system/*` lies
+  in that range;
+- with --tf-tree: `/tf_static` holds each fixed frame once, `/tf` only the
+  moving ones, and together they form one tree rooted at `world`.
 
 Usage:
     python3 tests/python/check_mcap.py FILE [--view TOPIC]... [--min-events N]
+        [--lockstep-duration S [--tick-s T]] [--tf-tree]
 
 Prints a JSON summary (message count per topic) on success.
 """
@@ -128,6 +137,63 @@ def check_view(topic, schema, msg, problems):
         problems.add(f"{topic}: frame_id {msg.header.frame_id!r}, expected {expected!r}")
 
 
+def stamp_ns(t):
+    return t.sec * 1_000_000_000 + t.nanosec
+
+
+def header_stamps(schema, decoded):
+    """The stamps a message carries (ns): its header's, every transform's."""
+    if schema == "tf2_msgs/msg/TFMessage":
+        return [stamp_ns(t.header.stamp) for t in decoded.transforms]
+    if schema == "reflex_msgs/msg/SystemEvent":
+        return [stamp_ns(decoded.stamp)]
+    header = getattr(decoded, "header", None)
+    if header is None:
+        return []
+    if hasattr(header, "stamp_ns"):  # reflex_msgs Header
+        return [header.stamp_ns]
+    return [stamp_ns(header.stamp)]
+
+
+class TfEdges:
+    """Every transform of /tf_static and /tf, for the one-tree check."""
+
+    def __init__(self):
+        self.static = Counter()   # child -> times sent on /tf_static
+        self.moving = set()       # children sent on /tf
+        self.parent = {}          # child -> parent (either topic)
+
+    def add(self, topic, msg, problems):
+        for tr in msg.transforms:
+            child, parent = tr.child_frame_id, tr.header.frame_id
+            if self.parent.setdefault(child, parent) != parent:
+                problems.add(f"{topic}: {child} has two parents: "
+                             f"{self.parent[child]!r} and {parent!r}")
+            if topic == "/tf_static":
+                self.static[child] += 1
+            else:
+                self.moving.add(child)
+
+    def check(self, problems):
+        if not self.static or not self.moving:
+            problems.add(f"tf: /tf_static holds {len(self.static)} frames, "
+                         f"/tf {len(self.moving)}: expected both")
+        for child, n in self.static.items():
+            if n != 1:
+                problems.add(f"/tf_static: {child} sent {n} times, expected once")
+        both = self.moving & set(self.static)
+        if both:
+            problems.add(f"fixed frames on /tf too: {sorted(both)}")
+        for child in self.parent:
+            seen, frame = set(), child
+            while frame != "world":
+                if frame in seen or frame not in self.parent:
+                    problems.add(f"tf: {child} does not reach world (stuck at {frame!r})")
+                    break
+                seen.add(frame)
+                frame = self.parent[frame]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("file")
@@ -137,10 +203,25 @@ def main():
                     help="fewest /system/events messages accepted (default 1)")
     ap.add_argument("--allow-unfinished", action="store_true",
                     help="accept a file without summary (a killed logger)")
+    ap.add_argument("--lockstep-duration", type=float, default=None,
+                    help="a lockstep recording of this many seconds: check its one clock")
+    ap.add_argument("--tick-s", type=float, default=0.001,
+                    help="the tick period of --lockstep-duration (default 0.001 s)")
+    ap.add_argument("--tf-tree", action="store_true",
+                    help="check /tf_static and /tf: fixed frames once, one tree")
     args = ap.parse_args()
 
     problems = Problems()
     counts = Counter()
+    tf = TfEdges()
+    # log_time range of the data topics, and of /system/*, in ns.
+    data_range = [None, None]
+    system_range = [None, None]
+
+    def widen(r, t):
+        r[0] = t if r[0] is None else min(r[0], t)
+        r[1] = t if r[1] is None else max(r[1], t)
+
     with open(args.file, "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         header = None
@@ -162,6 +243,18 @@ def main():
             header = reader.get_header()
         if header.profile != "ros2":
             problems.add(f"profile {header.profile!r}, expected 'ros2'")
+        if summary is not None:
+            for ch in summary.channels.values():
+                qos = ch.metadata.get("offered_qos_profiles")
+                if not qos:
+                    problems.add(f"{ch.topic}: no offered_qos_profiles metadata")
+                    continue
+                durability = "1" if ch.topic == "/tf_static" else "2"
+                for line in ("- history: ", "  reliability: 1\n",
+                             f"  durability: {durability}\n"):
+                    if line not in qos:
+                        problems.add(f"{ch.topic}: offered_qos_profiles lacks {line.strip()!r}: "
+                                     f"{qos!r}")
         try:
             # File order: a cut-off file yields everything before the cut.
             for schema, channel, message, decoded in reader.iter_decoded_messages(
@@ -175,6 +268,17 @@ def main():
                     continue
                 if not message.data.startswith(CDR_HEADER):
                     problems.add(f"{topic}: message {message.sequence} lacks the CDR header")
+                if args.lockstep_duration is not None:
+                    lt = message.log_time
+                    if message.publish_time != lt:
+                        problems.add(f"{topic}: publish_time {message.publish_time} != "
+                                     f"log_time {lt}")
+                    for st in header_stamps(schema.name, decoded):
+                        if st != lt:
+                            problems.add(f"{topic}: header stamp {st} != log_time {lt}")
+                    widen(system_range if topic.startswith("/system/") else data_range, lt)
+                if topic in ("/tf", "/tf_static"):
+                    tf.add(topic, decoded, problems)
                 if topic == "/system/events":
                     if schema.name != "reflex_msgs/msg/SystemEvent":
                         problems.add(f"{topic}: schema {schema.name}")
@@ -193,6 +297,22 @@ def main():
     for view in args.view:
         if counts[view] == 0:
             problems.add(f"{view}: no messages")
+    if args.lockstep_duration is not None:
+        first, last = data_range
+        if first is None:
+            problems.add("no data messages")
+        else:
+            span = (last - first) / 1e9
+            if abs(span - args.lockstep_duration) > args.tick_s * 1.000001:
+                problems.add(f"log_time spans {span:.6f} s, expected "
+                             f"{args.lockstep_duration} s within one tick")
+            lo, hi = system_range
+            if lo is None:
+                problems.add("no /system/* messages")
+            elif lo < first or hi > last:
+                problems.add(f"/system/* log_time {lo}..{hi} outside the data's {first}..{last}")
+    if args.tf_tree:
+        tf.check(problems)
 
     if problems:
         for p in problems.items:

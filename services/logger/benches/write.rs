@@ -62,7 +62,7 @@ fn bench_write(c: &mut Criterion) {
         b.iter(|| {
             k += 1;
             state.q[1] = k as f64 * 1e-3;
-            let js = views.joint_states(black_box(&state));
+            let js = views.joint_states(black_box(&state), k);
             rec.write(t_js, k, k, js, Instant::now()).expect("write");
         })
     });

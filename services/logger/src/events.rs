@@ -14,7 +14,7 @@ pub const SCHEMA_NAME: &str = "reflex_msgs/msg/SystemEvent";
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "SystemEvent")]
 pub struct SystemEvent {
-    /// Stamp of the sample the event was seen in.
+    /// Time of the sample the event was seen in, on the recording's time base.
     pub stamp: Time,
     /// Control tick of the sample the event was seen in.
     pub tick: u64,
@@ -75,8 +75,8 @@ impl EventTracker {
     }
 
     /// An event when `s` changes the system state (the first sample counts
-    /// as a change from `unknown`).
-    pub fn system_state(&mut self, s: &SystemState) -> Option<SystemEvent> {
+    /// as a change from `unknown`), stamped `time_ns` (the recording's time base).
+    pub fn system_state(&mut self, s: &SystemState, time_ns: u64) -> Option<SystemEvent> {
         let mode = s.mode();
         let previous = self.state;
         let changed = match previous {
@@ -100,7 +100,7 @@ impl EventTracker {
             String::new()
         };
         Some(SystemEvent {
-            stamp: Time::from_ns(s.header.stamp_ns),
+            stamp: Time::from_ns(time_ns),
             tick: s.header.tick,
             kind: if mode == SystemMode::Fault {
                 "fault"
@@ -119,8 +119,15 @@ impl EventTracker {
         })
     }
 
-    /// An event when service `index` (named `service`) reports a new fault text.
-    pub fn health(&mut self, index: usize, service: &str, h: &Health) -> Option<SystemEvent> {
+    /// An event when service `index` (named `service`) reports a new fault
+    /// text, stamped `time_ns` (the recording's time base).
+    pub fn health(
+        &mut self,
+        index: usize,
+        service: &str,
+        h: &Health,
+        time_ns: u64,
+    ) -> Option<SystemEvent> {
         let text = h.last_fault.as_str();
         let slot = self.service_faults.get_mut(index)?;
         if text.is_empty() || slot == text {
@@ -130,7 +137,7 @@ impl EventTracker {
         slot.push_str(text);
         let state = self.state.map_or("unknown", |s| mode_name(s.mode));
         Some(SystemEvent {
-            stamp: Time::from_ns(h.header.stamp_ns),
+            stamp: Time::from_ns(time_ns),
             tick: h.header.tick,
             kind: "service_fault".to_string(),
             source: service.to_string(),
@@ -160,42 +167,52 @@ mod tests {
     #[test]
     fn every_transition_once_with_reason() {
         let mut t = EventTracker::new(1);
-        let e = t.system_state(&state(SystemMode::Disabled, 0, "")).unwrap();
+        let e = t
+            .system_state(&state(SystemMode::Disabled, 0, ""), 0)
+            .unwrap();
         assert_eq!(
             (e.previous_state.as_str(), e.state.as_str()),
             ("unknown", "disabled")
         );
         assert!(
-            t.system_state(&state(SystemMode::Disabled, 0, ""))
+            t.system_state(&state(SystemMode::Disabled, 0, ""), 0)
                 .is_none()
         );
-        let e = t.system_state(&state(SystemMode::Engaged, 1, "")).unwrap();
+        let e = t
+            .system_state(&state(SystemMode::Engaged, 1, ""), 0)
+            .unwrap();
         assert_eq!((e.kind.as_str(), e.state.as_str()), ("state", "engaged"));
         let e = t
-            .system_state(&state(SystemMode::Fault, 4, "watchdog: jr3 heartbeat late"))
+            .system_state(
+                &state(SystemMode::Fault, 4, "watchdog: jr3 heartbeat late"),
+                0,
+            )
             .unwrap();
         assert_eq!(e.kind, "fault");
         assert_eq!(e.previous_state, "engaged");
         assert_eq!(e.reason, "watchdog: jr3 heartbeat late");
         assert_eq!(e.missed_transitions, 2);
-        assert!(t.system_state(&state(SystemMode::Fault, 4, "x")).is_none());
+        assert!(
+            t.system_state(&state(SystemMode::Fault, 4, "x"), 0)
+                .is_none()
+        );
     }
 
     #[test]
     fn service_fault_reported_once_per_new_text() {
         let mut t = EventTracker::new(2);
         let mut h = Health::default();
-        assert!(t.health(1, "sim", &h).is_none());
+        assert!(t.health(1, "sim", &h, 0).is_none());
         h.last_fault.set("pty closed");
-        let e = t.health(1, "sim", &h).unwrap();
+        let e = t.health(1, "sim", &h, 0).unwrap();
         assert_eq!(
             (e.kind.as_str(), e.source.as_str()),
             ("service_fault", "sim")
         );
         assert_eq!(e.reason, "pty closed");
-        assert!(t.health(1, "sim", &h).is_none());
-        assert!(t.health(0, "other", &h).is_some());
-        assert!(t.health(5, "bad index", &h).is_none());
+        assert!(t.health(1, "sim", &h, 0).is_none());
+        assert!(t.health(0, "other", &h, 0).is_some());
+        assert!(t.health(5, "bad index", &h, 0).is_none());
     }
 
     #[test]

@@ -4,14 +4,14 @@
 use crate::events::EventTracker;
 use crate::recorder::{RecordError, Recorder, TopicId};
 use crate::records::{Rec, Recordable};
-use crate::tf::TfTree;
+use crate::tf::{TfOut, TfTree};
 use crate::views::{MasterViews, SlaveViews};
 use reflex_msgs::{
     FreflexIo, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque, MotorCommand, Sample,
     SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
 };
-use reflex_runtime::TriggerInput;
 use reflex_runtime::channel::{ChannelError, Subscriber};
+use reflex_runtime::{ClockMode, TriggerInput};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -35,8 +35,10 @@ pub struct ViewTopics {
     pub sim_contact_wrench: TopicId,
     /// `/sim/hand_wrench`: wrench on the operator's hand, World axes (sim only).
     pub sim_hand_wrench: TopicId,
-    /// `/tf`: the frame tree of each arm seen.
+    /// `/tf`: the moving frames (`0 → wrist`) of each arm seen.
     pub tf: TopicId,
+    /// `/tf_static` (transient local): the fixed frames of each arm seen, once.
+    pub tf_static: TopicId,
     /// `/system/events`: state changes and faults with their reasons.
     pub events: TopicId,
 }
@@ -55,13 +57,57 @@ pub struct Sink {
     pub tf: TfTree,
     /// Turns `system/state` and health samples into `/system/events` entries.
     pub events: EventTracker,
-    /// Receive time of the sample being handled (CLOCK_REALTIME, ns).
-    pub log_time: u64,
+    /// The recording's time base.
+    pub time_base: TimeBase,
+    /// Time of the sample being handled on [`Sink::time_base`] (ns): its
+    /// messages' `log_time`, `publish_time` and header stamps.
+    pub time: u64,
     /// Monotonic time of the current recording pass; drives the chunk timer.
     pub now: Instant,
 }
 
-/// Receive time as MCAP readers expect it: ns since the Unix epoch.
+/// The one clock of a recording: every message's `log_time`, `publish_time`
+/// and the header stamp of its ROS view are the sample's time on it, so the
+/// timeline plays at the speed the samples were produced. The reflex types
+/// keep their own `stamp_ns` (CLOCK_MONOTONIC in realtime, for latency).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum TimeBase {
+    /// Lockstep: physics time, a sample's `stamp_ns` (tick × period) as it is.
+    Physics,
+    /// Realtime: UTC (CLOCK_REALTIME, ns since the Unix epoch), a sample's
+    /// CLOCK_MONOTONIC `stamp_ns` plus this offset (CLOCK_REALTIME −
+    /// CLOCK_MONOTONIC, measured when the recording started; a later step of
+    /// the wall clock does not move it, so the timeline stays continuous).
+    WallClock {
+        /// CLOCK_REALTIME − CLOCK_MONOTONIC, ns.
+        offset_ns: i64,
+    },
+}
+
+impl TimeBase {
+    /// The time base of a recording of a system on `clock`, measured now.
+    pub fn for_clock(clock: ClockMode) -> TimeBase {
+        match clock {
+            ClockMode::Lockstep => TimeBase::Physics,
+            ClockMode::Realtime => {
+                let (wall, mono) = (realtime_ns(), reflex_runtime::clock::monotonic_ns());
+                TimeBase::WallClock {
+                    offset_ns: wall as i64 - mono as i64,
+                }
+            }
+        }
+    }
+
+    /// A sample's `stamp_ns` on this time base (ns).
+    pub fn time_ns(self, stamp_ns: u64) -> u64 {
+        match self {
+            TimeBase::Physics => stamp_ns,
+            TimeBase::WallClock { offset_ns } => stamp_ns.saturating_add_signed(offset_ns),
+        }
+    }
+}
+
+/// CLOCK_REALTIME now: ns since the Unix epoch.
 pub fn realtime_ns() -> u64 {
     let mut ts = libc::timespec {
         tv_sec: 0,
@@ -73,15 +119,15 @@ pub fn realtime_ns() -> u64 {
 }
 
 impl Sink {
+    /// Writes `msg` with `log_time` = `publish_time` = `time`.
     fn view<M: Serialize + ?Sized>(
         recorder: &mut Recorder,
         topic: TopicId,
-        stamp_ns: u64,
-        log_time: u64,
+        time: u64,
         now: Instant,
         msg: &M,
     ) -> Result<(), RecordError> {
-        recorder.write(topic, stamp_ns, log_time, msg, now)
+        recorder.write(topic, time, time, msg, now)
     }
 }
 
@@ -100,70 +146,50 @@ impl Derive for Jr3Command {}
 
 impl Derive for SlaveState {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
-        let (t, lt, now, stamp) = (sink.topics, sink.log_time, sink.now, self.header.stamp_ns);
+        let (t, time, now) = (sink.topics, sink.time, sink.now);
         let r = &mut sink.recorder;
-        Sink::view(
-            r,
-            t.slave_joint_states,
-            stamp,
-            lt,
-            now,
-            sink.slave.joint_states(self),
-        )?;
-        Sink::view(
-            r,
-            t.slave_mrf_pose,
-            stamp,
-            lt,
-            now,
-            sink.slave.mrf_pose(self),
-        )?;
-        if let Some(tf) = sink.tf.slave_q(&self.q, stamp) {
-            Sink::view(r, t.tf, stamp, lt, now, &tf)?;
-        }
-        Ok(())
+        let js = sink.slave.joint_states(self, time);
+        Sink::view(r, t.slave_joint_states, time, now, js)?;
+        let pose = sink.slave.mrf_pose(self, time);
+        Sink::view(r, t.slave_mrf_pose, time, now, pose)?;
+        write_tf(r, &t, time, now, sink.tf.slave_q(&self.q, time))
     }
+}
+
+/// Writes what a joint sample added to the frame tree.
+fn write_tf(
+    r: &mut Recorder,
+    t: &ViewTopics,
+    time: u64,
+    now: Instant,
+    out: TfOut<'_>,
+) -> Result<(), RecordError> {
+    if let Some(fixed) = out.fixed {
+        Sink::view(r, t.tf_static, time, now, &fixed)?;
+    }
+    if let Some(moving) = out.moving {
+        Sink::view(r, t.tf, time, now, &moving)?;
+    }
+    Ok(())
 }
 
 impl Derive for Wrench {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
-        let msg = sink.slave.wrench_crf(self);
+        let msg = sink.slave.wrench_crf(self, sink.time);
         let t = sink.topics.slave_wrench_crf;
-        Sink::view(
-            &mut sink.recorder,
-            t,
-            self.header.stamp_ns,
-            sink.log_time,
-            sink.now,
-            msg,
-        )
+        Sink::view(&mut sink.recorder, t, sink.time, sink.now, msg)
     }
 }
 
 impl Derive for MasterState {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
-        let (t, lt, now, stamp) = (sink.topics, sink.log_time, sink.now, self.header.stamp_ns);
+        let (t, time, now) = (sink.topics, sink.time, sink.now);
         let r = &mut sink.recorder;
-        Sink::view(
-            r,
-            t.master_joint_states,
-            stamp,
-            lt,
-            now,
-            sink.master.joint_states(self),
-        )?;
-        Sink::view(
-            r,
-            t.master_grip_pose,
-            stamp,
-            lt,
-            now,
-            sink.master.grip_pose(self),
-        )?;
-        if let Some(tf) = sink.tf.master_q(&self.q, stamp) {
-            Sink::view(r, t.tf, stamp, lt, now, &tf)?;
-        }
-        Ok(())
+        let js = sink.master.joint_states(self, time);
+        Sink::view(r, t.master_joint_states, time, now, js)?;
+        let grip = sink.master.grip_pose(self, time);
+        Sink::view(r, t.master_grip_pose, time, now, grip)?;
+        write_tf(r, &t, time, now, sink.tf.master_q(&self.q, time))
     }
 }
 
@@ -176,52 +202,32 @@ impl Derive for MasterTorque {
 
 impl Derive for TeleopCommand {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
-        let msg = sink.slave.twist(self);
+        let msg = sink.slave.twist(self, sink.time);
         let t = sink.topics.teleop_twist;
-        Sink::view(
-            &mut sink.recorder,
-            t,
-            self.header.stamp_ns,
-            sink.log_time,
-            sink.now,
-            msg,
-        )
+        Sink::view(&mut sink.recorder, t, sink.time, sink.now, msg)
     }
 }
 
 impl Derive for SimTruth {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
-        let (t, lt, now, stamp) = (sink.topics, sink.log_time, sink.now, self.header.stamp_ns);
+        let (t, time, now) = (sink.topics, sink.time, sink.now);
         let r = &mut sink.recorder;
-        Sink::view(
-            r,
-            t.sim_contact_wrench,
-            stamp,
-            lt,
-            now,
-            sink.slave.contact_wrench(self),
-        )?;
-        Sink::view(
-            r,
-            t.sim_hand_wrench,
-            stamp,
-            lt,
-            now,
-            sink.slave.hand_wrench(self),
-        )
+        let contact = sink.slave.contact_wrench(self, time);
+        Sink::view(r, t.sim_contact_wrench, time, now, contact)?;
+        let hand = sink.slave.hand_wrench(self, time);
+        Sink::view(r, t.sim_hand_wrench, time, now, hand)
     }
 }
 
 impl Derive for SystemState {
     fn derive(&self, sink: &mut Sink, _: usize, _: &str) -> Result<(), RecordError> {
-        if let Some(event) = sink.events.system_state(self) {
+        if let Some(event) = sink.events.system_state(self, sink.time) {
             tracing::info!(
                 kind = %event.kind, from = %event.previous_state, to = %event.state,
                 reason = %event.reason, "system event"
             );
             let t = sink.topics.events;
-            sink.recorder
-                .write(t, self.header.stamp_ns, sink.log_time, &event, sink.now)?;
+            Sink::view(&mut sink.recorder, t, sink.time, sink.now, &event)?;
         }
         Ok(())
     }
@@ -229,11 +235,10 @@ impl Derive for SystemState {
 
 impl Derive for Health {
     fn derive(&self, sink: &mut Sink, index: usize, source: &str) -> Result<(), RecordError> {
-        if let Some(event) = sink.events.health(index, source, self) {
+        if let Some(event) = sink.events.health(index, source, self, sink.time) {
             tracing::info!(service = %source, reason = %event.reason, "service fault recorded");
             let t = sink.topics.events;
-            sink.recorder
-                .write(t, self.header.stamp_ns, sink.log_time, &event, sink.now)?;
+            Sink::view(&mut sink.recorder, t, sink.time, sink.now, &event)?;
         }
         Ok(())
     }
@@ -302,10 +307,14 @@ where
             let Some(sample) = self.subscriber.try_recv()? else {
                 break;
             };
-            sink.log_time = realtime_ns();
-            let stamp = sample.header().stamp_ns;
-            sink.recorder
-                .write(self.topic, stamp, sink.log_time, &Rec(&sample), sink.now)?;
+            sink.time = sink.time_base.time_ns(sample.header().stamp_ns);
+            Sink::view(
+                &mut sink.recorder,
+                self.topic,
+                sink.time,
+                sink.now,
+                &Rec(&sample),
+            )?;
             sample.derive(sink, self.index, &self.source)?;
             n += 1;
         }
@@ -322,5 +331,27 @@ where
 
     fn received(&self) -> u64 {
         self.subscriber.received()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn lockstep_is_physics_time_and_realtime_is_utc() {
+        assert_eq!(
+            TimeBase::for_clock(ClockMode::Lockstep).time_ns(2_500_000),
+            2_500_000
+        );
+        let base = TimeBase::for_clock(ClockMode::Realtime);
+        let mono = reflex_runtime::clock::monotonic_ns();
+        let utc = base.time_ns(mono);
+        let wall = realtime_ns();
+        // A monotonic stamp of now is now in UTC (well after 2020).
+        assert!(utc > 1_577_836_800_000_000_000, "{utc}");
+        assert!(wall.abs_diff(utc) < 100_000_000, "{wall} vs {utc}");
+        // Stamps keep their spacing.
+        assert_eq!(base.time_ns(mono + 1_000) - utc, 1_000);
     }
 }

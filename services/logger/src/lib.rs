@@ -3,11 +3,12 @@
 //! Every registry channel is written to one MCAP file per run with a
 //! `reflex_msgs/msg/<Type>` schema (topic `/a/b/c` for channel `a/b/c`),
 //! beside standard ROS 2 views that any Foxglove or ROS 2 user reads without
-//! our schemas (joint states, poses, wrenches, twist, `/tf`) and
-//! `/system/events`. Bodies are CDR (little-endian, with the encapsulation
-//! header `00 01 00 00`), schemas `ros2msg`, chunks zstd and ended at least
-//! every 100 ms; `publish_time` is the sample's `stamp_ns`, `log_time` the
-//! receive time (CLOCK_REALTIME, ns since the Unix epoch).
+//! our schemas (joint states, poses, wrenches, twist, `/tf`, `/tf_static`)
+//! and `/system/events`. Bodies are CDR (little-endian, with the
+//! encapsulation header `00 01 00 00`), schemas `ros2msg`, chunks zstd and
+//! ended at least every 100 ms. Every message's `log_time`, `publish_time`
+//! and view header stamp are on one clock ([`inputs::TimeBase`]): physics
+//! time in lockstep, UTC in realtime.
 //!
 //! Entry points for `reflex service logger`: [`run_invocation`] with the
 //! supervisor's [`Invocation`] (honours `--clock`), or [`run`] with

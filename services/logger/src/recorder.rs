@@ -162,12 +162,33 @@ impl Recorder {
     }
 
     /// Registers a CDR topic with a ros2msg schema (schemas with the same
-    /// name and text are shared).
+    /// name and text are shared), offered reliable and volatile.
     pub fn add_topic(
         &mut self,
         topic: &str,
         schema_name: &str,
         schema_text: &str,
+    ) -> Result<TopicId, RecordError> {
+        self.add_topic_with(topic, schema_name, schema_text, Durability::Volatile)
+    }
+
+    /// [`Recorder::add_topic`] offered reliable and transient local, as
+    /// `/tf_static` is: a late subscriber (and `ros2 bag play`) gets what was sent.
+    pub fn add_latched_topic(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_text: &str,
+    ) -> Result<TopicId, RecordError> {
+        self.add_topic_with(topic, schema_name, schema_text, Durability::TransientLocal)
+    }
+
+    fn add_topic_with(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_text: &str,
+        durability: Durability,
     ) -> Result<TopicId, RecordError> {
         if self.finished {
             return Err(RecordError::Finished {
@@ -180,7 +201,7 @@ impl Recorder {
             .map_err(|e| self.mcap_err(e))?;
         let channel_id = self
             .writer
-            .add_channel(schema_id, topic, "cdr", &BTreeMap::new())
+            .add_channel(schema_id, topic, "cdr", &channel_metadata(durability))
             .map_err(|e| self.mcap_err(e))?;
         self.topics.push(Topic {
             name: topic.to_string(),
@@ -191,8 +212,8 @@ impl Recorder {
         Ok(TopicId(self.topics.len() - 1))
     }
 
-    /// Writes one message: `publish_time` is the sample's own stamp,
-    /// `log_time` the time the logger received it (both ns).
+    /// Writes one message with its `publish_time` and `log_time` (ns; the
+    /// logger gives both the sample's time on the recording's time base).
     pub fn write<T: Serialize + ?Sized>(
         &mut self,
         id: TopicId,
@@ -297,6 +318,36 @@ impl Drop for Recorder {
     }
 }
 
+/// DDS durability of a topic's offered QoS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Durability {
+    /// Samples go to the subscribers present when they are sent.
+    Volatile,
+    /// The last samples are kept for late subscribers (`/tf_static`).
+    TransientLocal,
+}
+
+/// The ros2 profile's channel metadata: `offered_qos_profiles`, one
+/// publisher's QoS as the YAML list rosbag2 (Humble) writes, with its enum
+/// numbers (history 3 = unknown, depth 0: rosbag2 records no history of an
+/// offered profile; reliability 1 = reliable; durability 1 = transient local,
+/// 2 = volatile; liveliness 1 = automatic; durations "infinite").
+/// `topic_type_hash` is left out: it is the RIHS01 hash of the type
+/// description, which this logger does not compute.
+pub fn channel_metadata(durability: Durability) -> BTreeMap<String, String> {
+    let durability = match durability {
+        Durability::TransientLocal => 1,
+        Durability::Volatile => 2,
+    };
+    let infinite = "\n    sec: 2147483647\n    nsec: 4294967295";
+    let qos = format!(
+        "- history: 3\n  depth: 0\n  reliability: 1\n  durability: {durability}\n  \
+         deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: 1\n  \
+         liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false"
+    );
+    BTreeMap::from([("offered_qos_profiles".to_string(), qos)])
+}
+
 /// `runs/<UTC timestamp>.mcap`, e.g. `runs/2026-12-14T09-30-00Z.mcap`
 /// (no `:` so the name is valid everywhere).
 pub fn default_path(runs_dir: &Path, unix_ns: u128) -> PathBuf {
@@ -314,6 +365,18 @@ pub fn default_path(runs_dir: &Path, unix_ns: u128) -> PathBuf {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn qos_metadata_is_rosbag2_yaml() {
+        let m = channel_metadata(Durability::TransientLocal);
+        let qos = &m["offered_qos_profiles"];
+        assert!(qos.starts_with("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n"), "{qos}");
+        assert!(qos.ends_with("  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions: false"), "{qos}");
+        assert!(
+            channel_metadata(Durability::Volatile)["offered_qos_profiles"]
+                .contains("  durability: 2\n")
+        );
+    }
 
     #[test]
     fn default_path_is_utc_timestamp() {

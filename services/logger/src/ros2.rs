@@ -21,7 +21,7 @@ impl Time {
     /// Splits a stamp in ns into seconds and nanoseconds.
     pub const fn from_ns(ns: u64) -> Time {
         Time {
-            // Truncation after 2^31 s (68 years) of monotonic/sim time: not reachable.
+            // int32 seconds as in ROS 2 itself: physics time, and UTC until 2038.
             sec: (ns / 1_000_000_000) as i32,
             nanosec: (ns % 1_000_000_000) as u32,
         }
@@ -224,14 +224,50 @@ pub trait RosMessage: Serialize {
     /// can be seen by [`msgdef`].
     fn schema_sample() -> Self;
 
-    /// ros2msg schema text, with the package taken from [`Self::SCHEMA_NAME`].
+    /// ros2msg schema text, with the package taken from [`Self::SCHEMA_NAME`]
+    /// and the official default values ([`OFFICIAL_DEFAULTS`]).
     fn schema_text() -> Result<String, MsgDefError>
     where
         Self: Sized,
     {
         let package = Self::SCHEMA_NAME.split('/').next().unwrap_or_default();
-        msgdef::definition_text(package, &Self::schema_sample())
+        let text = msgdef::definition_text(package, &Self::schema_sample())?;
+        Ok(with_official_defaults(
+            &Self::SCHEMA_NAME.replace("/msg/", "/"),
+            &text,
+        ))
     }
+}
+
+/// Default values the official definitions of the types above declare, as
+/// (type, field line, value): the schema text keeps them, as rosbag2 does.
+pub const OFFICIAL_DEFAULTS: &[(&str, &str, &str)] = &[
+    ("geometry_msgs/Quaternion", "float64 x", "0"),
+    ("geometry_msgs/Quaternion", "float64 y", "0"),
+    ("geometry_msgs/Quaternion", "float64 z", "0"),
+    ("geometry_msgs/Quaternion", "float64 w", "1"),
+];
+
+/// `text` (the definition of `root`, `pkg/Name`, with its dependency blocks)
+/// with the default value of every field listed in [`OFFICIAL_DEFAULTS`].
+fn with_official_defaults(root: &str, text: &str) -> String {
+    let mut out = String::with_capacity(text.len() + 16);
+    let mut block = root;
+    for line in text.lines() {
+        if let Some(name) = line.strip_prefix("MSG: ") {
+            block = name;
+        }
+        out.push_str(line);
+        if let Some((_, _, value)) = OFFICIAL_DEFAULTS
+            .iter()
+            .find(|(ty, field, _)| *ty == block && *field == line)
+        {
+            out.push(' ');
+            out.push_str(value);
+        }
+        out.push('\n');
+    }
+    out
 }
 
 macro_rules! fixed_size_ros_message {
@@ -278,7 +314,7 @@ mod tests {
     use super::*;
     use crate::msgdef::SEPARATOR;
 
-    /// The standard definitions (comments and default values stripped).
+    /// The standard definitions (comments stripped).
     #[test]
     fn joint_state_text_is_the_standard_definition() {
         let expected = format!(
@@ -308,7 +344,7 @@ mod tests {
             );
         }
         assert!(text.contains(
-            "MSG: geometry_msgs/Quaternion\nfloat64 x\nfloat64 y\nfloat64 z\nfloat64 w\n"
+            "MSG: geometry_msgs/Quaternion\nfloat64 x 0\nfloat64 y 0\nfloat64 z 0\nfloat64 w 1\n"
         ));
     }
 

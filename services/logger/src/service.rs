@@ -5,7 +5,7 @@
 //! `system/health/<name>`, with the samples it saw lost (seq gaps).
 
 use crate::events::{self, EventTracker};
-use crate::inputs::{Derive, Input, InputError, Sink, TypedInput, ViewTopics};
+use crate::inputs::{Derive, Input, InputError, Sink, TimeBase, TypedInput, ViewTopics};
 use crate::recorder::{DEFAULT_CHUNK_PERIOD, RecordError, Recorder};
 use crate::records::{self, Rec, Recordable};
 use crate::ros2::{JointState, PoseStamped, RosMessage, TfMessage, TwistStamped, WrenchStamped};
@@ -336,7 +336,8 @@ impl Recording {
                 master: MasterViews::new(master),
                 tf,
                 events: EventTracker::new(plan.services.len()),
-                log_time: 0,
+                time_base: TimeBase::for_clock(node.clock()),
+                time: 0,
                 now: Instant::now(),
             },
             summary: None,
@@ -424,6 +425,7 @@ fn view_topics(
         type_name: events::SCHEMA_NAME,
         source,
     })?;
+    let tf_static = recorder.add_latched_topic("/tf_static", TfMessage::SCHEMA_NAME, &tf)?;
     let mut add = |topic: String, name: &str, text: &str| recorder.add_topic(&topic, name, text);
     let topic_js = JointState::SCHEMA_NAME;
     let topic_pose = PoseStamped::SCHEMA_NAME;
@@ -442,6 +444,7 @@ fn view_topics(
         sim_contact_wrench: add("/sim/contact_wrench_crf".into(), topic_wrench, &wrench)?,
         sim_hand_wrench: add("/sim/hand_wrench".into(), topic_wrench, &wrench)?,
         tf: add("/tf".into(), TfMessage::SCHEMA_NAME, &tf)?,
+        tf_static,
         events: add("/system/events".into(), events::SCHEMA_NAME, &ev)?,
     })
 }

@@ -4,8 +4,9 @@
 //! Tree (parent → child), `<s>` the slave and `<m>` the master instance:
 //! `world → <s>/base → <s>/0 → <s>/wrist → {<s>/mrf, <s>/s, <s>/l}`,
 //! `world → crf`, `world → <m>/base → <m>/0 → <m>/wrist → <m>/grip`.
-//! Every message carries the whole tree of each arm whose joint angles have
-//! been seen, so a reader needs no `/tf_static`.
+//! The frames that never change (all but `0 → wrist`) go once per arm on
+//! `/tf_static`, with the arm's first joint sample; `/tf` carries the
+//! moving `0 → wrist` of each arm; together they are one tree.
 
 use crate::ros2::{Header, Quaternion, Time, Transform, TransformStamped, Vector3};
 use crate::views::{CRF_FRAME, WORLD_FRAME};
@@ -14,11 +15,11 @@ use reflex_kinematics::arm::{ArmChain, ArmSpec};
 use serde::Serialize;
 
 /// `tf2_msgs/msg/TFMessage` over borrowed transforms (same layout as
-/// [`crate::ros2::TfMessage`], whose schema text it uses).
+/// [`crate::ros2::TfMessage`], whose schema text it uses), for `/tf` and `/tf_static`.
 #[derive(Serialize)]
 #[serde(rename = "tf2_msgs/TFMessage")]
 pub struct TfView<'a> {
-    /// Every edge of the tree of each arm seen.
+    /// Parent → child edges of the frame tree.
     pub transforms: &'a [TransformStamped],
 }
 
@@ -69,42 +70,90 @@ fn frame(parent: &str, child: &str, t: &Isometry3<f64>) -> TransformStamped {
     }
 }
 
-/// One arm's frames: fixed ones filled at construction, the FK one per sample.
+/// One arm's frames: the fixed ones (for `/tf_static`) and the one its joint
+/// angles move (`0 → wrist`, for `/tf`).
 struct ArmTf<const N: usize> {
     chain: reflex_kinematics::Chain<N>,
-    /// Index (within the arm's slice) of the `0 → wrist` transform.
-    wrist_index: usize,
-    frames: Vec<TransformStamped>,
-    seen: bool,
+    fixed: Vec<TransformStamped>,
+    /// `[0 → wrist]`, a slice of one so it is a `TFMessage` as it stands.
+    moving: [TransformStamped; 1],
+    fixed_sent: bool,
+    last_emit_ns: Option<u64>,
+}
+
+/// What one joint sample adds to the frame tree.
+#[derive(Default)]
+pub struct TfOut<'a> {
+    /// The arm's fixed frames, with its first sample only: one `/tf_static` message.
+    pub fixed: Option<TfView<'a>>,
+    /// The arm's moving frames when a `/tf` message is due.
+    pub moving: Option<TfView<'a>>,
 }
 
 impl<const N: usize> ArmTf<N> {
-    fn update(&mut self, q: &[f64; N], stamp: Time) {
-        let wrist = self.chain.fk(&SVector::<f64, N>::from(*q));
-        self.frames[self.wrist_index].transform = ros_transform(&wrist);
-        for f in &mut self.frames {
-            f.header.stamp = stamp;
+    fn new(chain: reflex_kinematics::Chain<N>, mut fixed: Vec<TransformStamped>) -> Self {
+        // frame() order: world → base, base → 0, 0 → wrist, then the tool frames.
+        let moving = fixed.remove(2);
+        ArmTf {
+            chain,
+            fixed,
+            moving: [moving],
+            fixed_sent: false,
+            last_emit_ns: None,
         }
-        self.seen = true;
+    }
+
+    fn update(&mut self, q: &[f64; N], stamp_ns: u64, period_ns: u64) -> TfOut<'_> {
+        let stamp = Time::from_ns(stamp_ns);
+        let fixed = if self.fixed_sent {
+            None
+        } else {
+            self.fixed_sent = true;
+            for f in &mut self.fixed {
+                f.header.stamp = stamp;
+            }
+            Some(TfView {
+                transforms: &self.fixed,
+            })
+        };
+        let due = match self.last_emit_ns {
+            None => true,
+            // Only a jump back of more than a second (a restarted sim)
+            // starts the spacing anew.
+            Some(last) => {
+                stamp_ns.saturating_add(RESTART_JUMP_NS) < last
+                    || stamp_ns >= last.saturating_add(period_ns)
+            }
+        };
+        let moving = if due {
+            self.last_emit_ns = Some(stamp_ns);
+            let wrist = self.chain.fk(&SVector::<f64, N>::from(*q));
+            self.moving[0].transform = ros_transform(&wrist);
+            self.moving[0].header.stamp = stamp;
+            Some(TfView {
+                transforms: &self.moving,
+            })
+        } else {
+            None
+        };
+        TfOut { fixed, moving }
     }
 }
 
 /// A stamp this far behind the last `/tf` one means the clock restarted.
 const RESTART_JUMP_NS: u64 = 1_000_000_000;
 
-/// Builds `/tf` messages at a fixed rate of sample time.
+/// Builds the `/tf_static` and `/tf` messages of both arms, `/tf` per arm at
+/// a fixed rate of sample time.
 pub struct TfTree {
     slave: Option<ArmTf<6>>,
     master: Option<ArmTf<7>>,
-    /// Both arms' frames back to back (slave first), rebuilt on emit.
-    all: Vec<TransformStamped>,
     period_ns: u64,
-    last_emit_ns: Option<u64>,
 }
 
 impl TfTree {
     /// `slave`/`master` are the arm files (either may be absent: its frames
-    /// are then left out). `period_ns` spaces messages in sample time.
+    /// are then left out). `period_ns` spaces one arm's `/tf` messages in sample time.
     pub fn new(
         slave: Option<(&str, &ArmSpec)>,
         master: Option<(&str, &ArmSpec)>,
@@ -118,14 +167,10 @@ impl TfTree {
             None => None,
             Some((name, spec)) => Some(master_tf(name, spec)?),
         };
-        let capacity = slave.as_ref().map_or(0, |a| a.frames.len())
-            + master.as_ref().map_or(0, |a| a.frames.len());
         Ok(TfTree {
             slave,
             master,
-            all: Vec::with_capacity(capacity),
             period_ns,
-            last_emit_ns: None,
         })
     }
 
@@ -134,52 +179,22 @@ impl TfTree {
         self.slave.is_some() || self.master.is_some()
     }
 
-    /// Records the slave's measured joint angles; returns a message when one is due.
-    pub fn slave_q(&mut self, q: &[f64; 6], stamp_ns: u64) -> Option<TfView<'_>> {
-        let arm = self.slave.as_mut()?;
-        arm.update(q, Time::from_ns(stamp_ns));
-        self.emit_if_due(stamp_ns)
+    /// Records the slave's measured joint angles stamped `stamp_ns` (the
+    /// recording's time base).
+    pub fn slave_q(&mut self, q: &[f64; 6], stamp_ns: u64) -> TfOut<'_> {
+        let period = self.period_ns;
+        self.slave
+            .as_mut()
+            .map_or_else(TfOut::default, |a| a.update(q, stamp_ns, period))
     }
 
-    /// Records the master's joint angles; returns a message when one is due.
-    pub fn master_q(&mut self, q: &[f64; 7], stamp_ns: u64) -> Option<TfView<'_>> {
-        let arm = self.master.as_mut()?;
-        arm.update(q, Time::from_ns(stamp_ns));
-        self.emit_if_due(stamp_ns)
-    }
-
-    fn emit_if_due(&mut self, stamp_ns: u64) -> Option<TfView<'_>> {
-        if let Some(last) = self.last_emit_ns {
-            // Samples of the two arms arrive interleaved, a little out of
-            // stamp order; only a jump back of more than a second (a
-            // restarted sim) starts the spacing anew.
-            let restarted = stamp_ns.saturating_add(RESTART_JUMP_NS) < last;
-            if !restarted && stamp_ns < last.saturating_add(self.period_ns) {
-                return None;
-            }
-        }
-        self.last_emit_ns = Some(stamp_ns);
-        // clone_from reuses the Strings already in `all`: no allocation once
-        // both arms have been seen.
-        let mut n = 0;
-        let slave = self.slave.iter().filter(|a| a.seen).flat_map(|a| &a.frames);
-        let master = self
-            .master
-            .iter()
-            .filter(|a| a.seen)
-            .flat_map(|a| &a.frames);
-        for f in slave.chain(master) {
-            if n < self.all.len() {
-                self.all[n].clone_from(f);
-            } else {
-                self.all.push(f.clone());
-            }
-            n += 1;
-        }
-        self.all.truncate(n);
-        Some(TfView {
-            transforms: &self.all,
-        })
+    /// Records the master's joint angles stamped `stamp_ns` (the recording's
+    /// time base).
+    pub fn master_q(&mut self, q: &[f64; 7], stamp_ns: u64) -> TfOut<'_> {
+        let period = self.period_ns;
+        self.master
+            .as_mut()
+            .map_or_else(TfOut::default, |a| a.update(q, stamp_ns, period))
     }
 }
 
@@ -215,12 +230,7 @@ fn slave_tf(name: &str, spec: &ArmSpec) -> Result<ArmTf<6>, TfError> {
     if let Some(crf) = f.crf_in_world {
         frames.push(frame(WORLD_FRAME, CRF_FRAME, &crf));
     }
-    Ok(ArmTf {
-        chain,
-        wrist_index: 2,
-        frames,
-        seen: false,
-    })
+    Ok(ArmTf::new(chain, frames))
 }
 
 fn master_tf(name: &str, spec: &ArmSpec) -> Result<ArmTf<7>, TfError> {
@@ -246,12 +256,7 @@ fn master_tf(name: &str, spec: &ArmSpec) -> Result<ArmTf<7>, TfError> {
     if let Some(g) = f.grip_in_wrist {
         frames.push(frame(&wrist, &format!("{name}/grip"), &g));
     }
-    Ok(ArmTf {
-        chain,
-        wrist_index: 2,
-        frames,
-        seen: false,
-    })
+    Ok(ArmTf::new(chain, frames))
 }
 
 #[cfg(test)]
@@ -275,45 +280,61 @@ mod tests {
         )
         .unwrap();
         let q = [0.1, -0.4, 0.3, 0.2, -0.5, 0.6];
-        let msg = tree.slave_q(&q, 0).expect("first sample emits");
-        // Only the slave has been seen.
-        assert!(
-            msg.transforms
+        let mut fixed: Vec<TransformStamped> = Vec::new();
+        let mut moving: Vec<TransformStamped> = Vec::new();
+        let out = tree.slave_q(&q, 0);
+        fixed.extend(
+            out.fixed
+                .expect("first sample: the fixed frames")
+                .transforms
                 .iter()
-                .all(|t| !t.child_frame_id.starts_with("freflex/"))
+                .cloned(),
         );
-        let wrist = msg
-            .transforms
-            .iter()
-            .find(|t| t.child_frame_id == "merlin/wrist")
-            .unwrap();
+        let msg = out.moving.expect("first sample emits");
+        // Only the moving frame on /tf.
+        assert_eq!(msg.transforms.len(), 1);
+        let wrist = &msg.transforms[0];
+        assert_eq!(wrist.child_frame_id, "merlin/wrist");
         assert_eq!(wrist.header.frame_id, "merlin/0");
         let expected = merlin.chain.as_six().unwrap().fk(&SVector::from(q));
         let p = expected.translation.vector;
         assert!((wrist.transform.translation.x - p.x).abs() < 1e-12);
         assert!((wrist.transform.translation.z - p.z).abs() < 1e-12);
-        // 5 ms later: not due; 10 ms later: due and holds both arms.
-        assert!(tree.master_q(&[0.0; 7], 5_000_000).is_none());
-        let msg = tree.master_q(&[0.0; 7], 10_000_000).unwrap();
+        moving.extend(msg.transforms.iter().cloned());
+        // Only the slave has been seen.
+        assert!(
+            fixed
+                .iter()
+                .all(|t| !t.child_frame_id.starts_with("freflex/"))
+        );
+        // 5 ms later: not due, and the fixed frames went out once; 10 ms later: due.
+        let out = tree.slave_q(&q, 5_000_000);
+        assert!(out.fixed.is_none() && out.moving.is_none());
+        assert!(tree.slave_q(&q, 10_000_000).moving.is_some());
+        let out = tree.master_q(&[0.0; 7], 10_000_000);
+        fixed.extend(out.fixed.unwrap().transforms.iter().cloned());
+        moving.extend(out.moving.unwrap().transforms.iter().cloned());
+        assert!(tree.master_q(&[0.0; 7], 11_000_000).fixed.is_none());
         for child in [
             "merlin/base",
             "merlin/0",
-            "merlin/wrist",
             "merlin/mrf",
             "merlin/s",
             "merlin/l",
             "crf",
             "freflex/base",
             "freflex/0",
-            "freflex/wrist",
             "freflex/grip",
         ] {
-            assert!(
-                msg.transforms.iter().any(|t| t.child_frame_id == child),
-                "{child} missing"
+            assert_eq!(
+                fixed.iter().filter(|t| t.child_frame_id == child).count(),
+                1,
+                "{child} once in the fixed frames"
             );
         }
-        for t in msg.transforms {
+        let children: Vec<_> = moving.iter().map(|t| t.child_frame_id.as_str()).collect();
+        assert_eq!(children, ["merlin/wrist", "freflex/wrist"]);
+        for t in fixed.iter().chain(&moving) {
             let expected_ns = if t.child_frame_id.starts_with("freflex/") {
                 10_000_000
             } else {

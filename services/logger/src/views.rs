@@ -1,5 +1,7 @@
 //! Standard ROS 2 views of the samples (docs/architecture.md §8 table), built in place in
 //! messages that are kept between samples, so a view costs no allocation.
+//! Each view's header stamp is the `time_ns` it is given: the sample's time
+//! on the recording's one time base ([`crate::inputs::TimeBase`]).
 
 use crate::ros2::{
     Header, JointState, PoseStamped, Quaternion, Time, Twist, TwistStamped, Vector3, Wrench,
@@ -84,33 +86,33 @@ impl SlaveViews {
     }
 
     /// Measured q (rad) and q̇ (rad/s); no effort is measured on the slave.
-    pub fn joint_states(&mut self, s: &SlaveState) -> &JointState {
+    pub fn joint_states(&mut self, s: &SlaveState, time_ns: u64) -> &JointState {
         let js = &mut self.joint_states;
-        js.header.stamp = Time::from_ns(s.header.stamp_ns);
+        js.header.stamp = Time::from_ns(time_ns);
         js.position.copy_from_slice(&s.q);
         js.velocity.copy_from_slice(&s.qd);
         js
     }
 
     /// MRF in CRF, frame_id `crf`.
-    pub fn mrf_pose(&mut self, s: &SlaveState) -> &PoseStamped {
-        self.mrf_pose.header.stamp = Time::from_ns(s.header.stamp_ns);
+    pub fn mrf_pose(&mut self, s: &SlaveState, time_ns: u64) -> &PoseStamped {
+        self.mrf_pose.header.stamp = Time::from_ns(time_ns);
         self.mrf_pose.pose = ros_pose(&s.mrf_pose);
         &self.mrf_pose
     }
 
     /// The measured wrench the slave exerts on the environment, CRF axes,
     /// about the MRF origin.
-    pub fn wrench_crf(&mut self, w: &reflex_msgs::Wrench) -> &WrenchStamped {
-        self.wrench_crf.header.stamp = Time::from_ns(w.header.stamp_ns);
+    pub fn wrench_crf(&mut self, w: &reflex_msgs::Wrench, time_ns: u64) -> &WrenchStamped {
+        self.wrench_crf.header.stamp = Time::from_ns(time_ns);
         self.wrench_crf.wrench = ros_wrench(&w.crf);
         &self.wrench_crf
     }
 
     /// Commanded Cartesian rate in CRF; zero whenever the command is invalid
     /// (deadman released, stale, fault), as the slave treats it.
-    pub fn twist(&mut self, c: &TeleopCommand) -> &TwistStamped {
-        self.twist.header.stamp = Time::from_ns(c.header.stamp_ns);
+    pub fn twist(&mut self, c: &TeleopCommand, time_ns: u64) -> &TwistStamped {
+        self.twist.header.stamp = Time::from_ns(time_ns);
         self.twist.twist = if c.valid {
             Twist {
                 linear: Vector3::from_slice(&c.twist.linear),
@@ -123,15 +125,15 @@ impl SlaveViews {
     }
 
     /// True contact wrench (CRF axes, about the MRF origin).
-    pub fn contact_wrench(&mut self, t: &SimTruth) -> &WrenchStamped {
-        self.contact_wrench.header.stamp = Time::from_ns(t.header.stamp_ns);
+    pub fn contact_wrench(&mut self, t: &SimTruth, time_ns: u64) -> &WrenchStamped {
+        self.contact_wrench.header.stamp = Time::from_ns(time_ns);
         self.contact_wrench.wrench = ros_wrench(&t.contact_wrench_crf);
         &self.contact_wrench
     }
 
     /// Wrench the master grip applies to the operator's hand, World axes.
-    pub fn hand_wrench(&mut self, t: &SimTruth) -> &WrenchStamped {
-        self.hand_wrench.header.stamp = Time::from_ns(t.header.stamp_ns);
+    pub fn hand_wrench(&mut self, t: &SimTruth, time_ns: u64) -> &WrenchStamped {
+        self.hand_wrench.header.stamp = Time::from_ns(time_ns);
         self.hand_wrench.wrench = ros_wrench(&t.hand_wrench);
         &self.hand_wrench
     }
@@ -165,9 +167,9 @@ impl MasterViews {
     }
 
     /// q, q̇ and effort = the latest commanded joint torque.
-    pub fn joint_states(&mut self, s: &MasterState) -> &JointState {
+    pub fn joint_states(&mut self, s: &MasterState, time_ns: u64) -> &JointState {
         let js = &mut self.joint_states;
-        js.header.stamp = Time::from_ns(s.header.stamp_ns);
+        js.header.stamp = Time::from_ns(time_ns);
         js.position.copy_from_slice(&s.q);
         js.velocity.copy_from_slice(&s.qd);
         js.effort.clear();
@@ -178,8 +180,8 @@ impl MasterViews {
     }
 
     /// Grip in World, frame_id `world`.
-    pub fn grip_pose(&mut self, s: &MasterState) -> &PoseStamped {
-        self.grip_pose.header.stamp = Time::from_ns(s.header.stamp_ns);
+    pub fn grip_pose(&mut self, s: &MasterState, time_ns: u64) -> &PoseStamped {
+        self.grip_pose.header.stamp = Time::from_ns(time_ns);
         self.grip_pose.pose = ros_pose(&s.grip_pose);
         &self.grip_pose
     }
@@ -197,7 +199,7 @@ mod tests {
         c.twist.angular = [0.0, 0.0, 0.5];
         c.valid = true;
         c.header.stamp_ns = 2_500_000_000;
-        let t = v.twist(&c).clone();
+        let t = v.twist(&c, c.header.stamp_ns).clone();
         assert_eq!(t.twist.linear.y, 0.2);
         assert_eq!(t.twist.angular.z, 0.5);
         assert_eq!(
@@ -209,7 +211,7 @@ mod tests {
         );
         assert_eq!(t.header.frame_id, "crf");
         c.valid = false;
-        assert_eq!(v.twist(&c).twist, Twist::default());
+        assert_eq!(v.twist(&c, 0).twist, Twist::default());
     }
 
     #[test]
@@ -217,11 +219,11 @@ mod tests {
         let mut v = MasterViews::new("freflex");
         let mut s = MasterState::default();
         s.q[6] = 0.7;
-        assert!(v.joint_states(&s).effort.is_empty());
+        assert!(v.joint_states(&s, 0).effort.is_empty());
         let mut t = MasterTorque::default();
         t.tau[2] = -1.25;
         v.note_torque(&t);
-        let js = v.joint_states(&s);
+        let js = v.joint_states(&s, 0);
         assert_eq!(js.effort.len(), 7);
         assert_eq!(js.effort[2], -1.25);
         assert_eq!(js.position[6], 0.7);
@@ -234,18 +236,18 @@ mod tests {
         let mut w = reflex_msgs::Wrench::default();
         w.crf.force = [1.0, 2.0, 3.0];
         w.s.force = [9.0, 9.0, 9.0];
-        let m = v.wrench_crf(&w).clone();
+        let m = v.wrench_crf(&w, 0).clone();
         assert_eq!((m.wrench.force.x, m.wrench.force.z), (1.0, 3.0));
         assert_eq!(m.header.frame_id, "crf");
         let mut s = SlaveState::default();
         s.mrf_pose.position = [0.5, 0.0, 0.25];
         s.mrf_pose.orientation = [0.0, 0.0, 0.0, 1.0];
-        let p = v.mrf_pose(&s);
+        let p = v.mrf_pose(&s, 0);
         assert_eq!(p.pose.position.x, 0.5);
         assert_eq!(p.pose.orientation.w, 1.0);
         let mut truth = SimTruth::default();
         truth.hand_wrench.torque = [0.0, -4.0, 0.0];
-        assert_eq!(v.hand_wrench(&truth).wrench.torque.y, -4.0);
-        assert_eq!(v.hand_wrench(&truth).header.frame_id, "world");
+        assert_eq!(v.hand_wrench(&truth, 0).wrench.torque.y, -4.0);
+        assert_eq!(v.hand_wrench(&truth, 0).header.frame_id, "world");
     }
 }

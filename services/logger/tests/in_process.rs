@@ -152,10 +152,13 @@ fn publisher_threads_are_recorded_completely() {
     let mut last_seq: BTreeMap<String, u64> = BTreeMap::new();
     let mut events = Vec::new();
     let mut twists = Vec::new();
-    let mut tf_frames = 0;
+    // Children of the /tf and /tf_static messages: how many times each was sent.
+    let mut tf_frames: BTreeMap<String, u64> = BTreeMap::new();
+    let mut tf_static_frames: BTreeMap<String, u64> = BTreeMap::new();
     let mut master_effort = None;
     for m in mcap::MessageStream::new(&bytes).unwrap() {
         let m = m.unwrap();
+        assert_eq!(m.log_time, m.publish_time, "{}", m.channel.topic);
         let topic = m.channel.topic.clone();
         *counts.entry(topic.clone()).or_default() += 1;
         let schema = m.channel.schema.as_ref().unwrap().name.clone();
@@ -170,7 +173,20 @@ fn publisher_threads_are_recorded_completely() {
         match topic.as_str() {
             "/system/events" => events.push(cdr::decode::<SystemEvent>(&m.data).unwrap()),
             "/teleop/merlin/twist" => twists.push(cdr::decode::<TwistStamped>(&m.data).unwrap()),
-            "/tf" => tf_frames = cdr::decode::<TfMessage>(&m.data).unwrap().transforms.len(),
+            "/tf" | "/tf_static" => {
+                let into = if topic == "/tf" {
+                    &mut tf_frames
+                } else {
+                    &mut tf_static_frames
+                };
+                for t in cdr::decode::<TfMessage>(&m.data).unwrap().transforms {
+                    // One time base: lockstep stamps are the sample times.
+                    let ns =
+                        t.header.stamp.sec as u64 * 1_000_000_000 + t.header.stamp.nanosec as u64;
+                    assert_eq!(ns, m.log_time, "{topic} {}", t.child_frame_id);
+                    *into.entry(t.child_frame_id).or_default() += 1;
+                }
+            }
             "/master/freflex/joint_states" => {
                 master_effort = Some(cdr::decode::<JointState>(&m.data).unwrap().effort)
             }
@@ -216,7 +232,18 @@ fn publisher_threads_are_recorded_completely() {
     // count depends on how their stamps interleave).
     let tf = counts["/tf"];
     assert!((N / 10 - 1..=2 * N).contains(&tf), "/tf count {tf}");
-    assert_eq!(tf_frames, 11);
+    // The 11 frames of both arms: the fixed ones once on /tf_static, the
+    // moving ones (0 → wrist) on /tf.
+    assert_eq!(counts.get("/tf_static"), Some(&2));
+    assert_eq!(tf_frames.len() + tf_static_frames.len(), 11);
+    assert!(
+        tf_static_frames.values().all(|&n| n == 1),
+        "{tf_static_frames:?}"
+    );
+    assert_eq!(
+        tf_frames.keys().map(String::as_str).collect::<Vec<_>>(),
+        ["freflex/wrist", "merlin/wrist"]
+    );
     // Invalid commands read as zero twist.
     assert_eq!(twists[1].twist.linear.x, 0.0);
     assert_eq!(twists[2].twist.linear.x, 0.01);

@@ -2,9 +2,8 @@
 //! the master's state (when its deadman is the rule's) and, for a run
 //! observer, `sim/truth` in; `system/state` out.
 
-use std::time::Instant;
-
 use reflex_msgs::{Health, MasterState, SimTruth, SystemState, TeleopCommand};
+use reflex_runtime::ClockMode;
 use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::node::SystemNode;
 use reflex_runtime::{Publisher, Stamp, Subscriber, channel::channel_name};
@@ -18,22 +17,29 @@ use crate::supervision::HealthReport;
 /// watchdog that is about to flag it.
 struct StatePublisher {
     publisher: Publisher<SystemState>,
-    started: Instant,
+    clock: ClockMode,
+    tick_period_ns: u64,
 }
 
 impl StatePublisher {
     fn open(node: &SystemNode) -> Result<Self, String> {
         Ok(Self {
             publisher: Publisher::never_blocking(node).map_err(|e| e.to_string())?,
-            started: Instant::now(),
+            clock: node.clock(),
+            tick_period_ns: node.context().tick_period_ns(),
         })
     }
 
-    fn publish(&mut self, sm: &SystemStateMachine) {
-        let stamp_ns = monotonic_ns();
+    /// Publishes `sm` as belonging to `tick`, the newest tick the supervisor
+    /// has seen: stamped like a service's sample of that tick in lockstep
+    /// (tick × period, the recording's time base), CLOCK_MONOTONIC in realtime.
+    fn publish(&mut self, sm: &SystemStateMachine, tick: u64) {
+        let stamp_ns = match self.clock {
+            ClockMode::Lockstep => tick.saturating_mul(self.tick_period_ns),
+            ClockMode::Realtime => monotonic_ns(),
+        };
         let stamp = Stamp {
-            // The supervisor has no control tick; its run time in ms stands in.
-            tick: self.started.elapsed().as_millis() as u64,
+            tick,
             stamp_ns,
             source_stamp_ns: stamp_ns,
         };
@@ -62,6 +68,9 @@ pub struct Channels {
     state: StatePublisher,
     last_teleop_seq: Option<u64>,
     last_master_seq: Option<u64>,
+    /// The newest control tick of any sample received: the tick
+    /// `system/state` is published as belonging to.
+    newest_tick: u64,
 }
 
 impl Channels {
@@ -100,6 +109,7 @@ impl Channels {
             state,
             last_teleop_seq: None,
             last_master_seq: None,
+            newest_tick: 0,
         })
     }
 
@@ -119,14 +129,19 @@ impl Channels {
             return None;
         }
         self.last_master_seq = Some(m.header.seq);
+        self.newest_tick = self.newest_tick.max(m.header.tick);
         Some(m.deadman)
     }
 
     /// Hand every `sim/truth` sample that arrived since the last call to `f`,
     /// in order (nothing without a truth subscription).
-    pub fn truth(&mut self, f: impl FnMut(&SimTruth)) {
+    pub fn truth(&mut self, mut f: impl FnMut(&SimTruth)) {
+        let newest = &mut self.newest_tick;
         if let Some(sub) = self.truth.as_mut()
-            && let Err(e) = sub.drain(f)
+            && let Err(e) = sub.drain(|t| {
+                *newest = (*newest).max(t.header.tick);
+                f(t)
+            })
         {
             tracing::warn!(error = %e, "sim truth receive failed");
         }
@@ -136,7 +151,11 @@ impl Channels {
     pub fn heartbeats(&mut self) -> Vec<(usize, HealthReport)> {
         let mut out = Vec::new();
         for (k, sub) in self.health.iter_mut().enumerate() {
-            let drained = sub.drain(|h| out.push((k, report_of(h))));
+            let newest = &mut self.newest_tick;
+            let drained = sub.drain(|h| {
+                *newest = (*newest).max(h.header.tick);
+                out.push((k, report_of(h)))
+            });
             if let Err(e) = drained {
                 tracing::warn!(error = %e, "health receive failed");
             }
@@ -158,6 +177,7 @@ impl Channels {
             return None;
         }
         self.last_teleop_seq = Some(t.header.seq);
+        self.newest_tick = self.newest_tick.max(t.header.tick);
         let norm = |v: [f64; 3]| (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
         Some(TeleopInput {
             deadman: t.deadman,
@@ -166,8 +186,8 @@ impl Channels {
         })
     }
 
-    /// Publish the system state now.
+    /// Publish the system state now, as belonging to the newest tick seen.
     pub fn publish_state(&mut self, sm: &SystemStateMachine) {
-        self.state.publish(sm);
+        self.state.publish(sm, self.newest_tick);
     }
 }
