@@ -31,7 +31,7 @@ use std::time::{Duration, Instant};
 /// channel's turn, so a busy channel cannot starve (and, in lockstep,
 /// block) the others.
 const BATCH: usize = 64;
-/// `/tf` spacing in sample time.
+/// Spacing of one arm's `/tf` messages in sample time.
 pub const TF_PERIOD_NS: u64 = 10_000_000;
 
 /// Why the logger could not record.
