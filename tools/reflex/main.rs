@@ -13,6 +13,7 @@ mod exit;
 mod kin;
 mod preflight;
 mod progress;
+mod report;
 mod service;
 mod summary;
 mod tare;
@@ -49,6 +50,8 @@ enum Command {
     Reset(ctl::ConfigArgs),
     /// Tare the JR3 now (arm unloaded) and wait until the reader completed it.
     Tare(tare::TareArgs),
+    /// Plots and summary of a recording: PNGs, report.html, the run summary.
+    Report(report::ReportArgs),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -77,6 +80,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
+        Command::Report(args) => report::run(args),
         // These report through their own documented exit codes.
         Command::Up(args) => return up::run(args),
         Command::Status(args) => return ctl::status(args),

@@ -2,7 +2,8 @@
 //! force at the operator's hand and its ratio to the contact force, faults,
 //! deadline misses per service and the recording. Pure arithmetic and text
 //! over samples handed in (from `sim/truth` and the supervisor's report), so
-//! it is tested without a system and can be fed from a recording as well.
+//! it is tested without a system and is fed from a recording by
+//! `reflex report` as well.
 
 use std::collections::VecDeque;
 use std::fmt::Write as _;
@@ -10,6 +11,10 @@ use std::path::Path;
 
 /// The steady values are the mean over this last stretch of simulated time.
 pub const STEADY_WINDOW_S: f64 = 1.0;
+
+/// The contact force has settled once it stays within this fraction of its
+/// steady value to the end of the run.
+pub const SETTLING_BAND: f64 = 0.05;
 
 /// Below this steady contact force (N) there is no contact to compare the
 /// hand's force with: the ratio is not given.
@@ -152,8 +157,38 @@ pub struct ServiceMisses {
     pub misses: u64,
 }
 
-/// Everything the summary says.
+/// When `series` (time s, |contact force| N, in order) settled: the time from
+/// its first sample at or above [`MIN_CONTACT_FOR_RATIO_N`] (first contact)
+/// until it entered [`SETTLING_BAND`] around `steady_n` for good, s. `None`
+/// without contact or when the last sample is still outside the band.
+pub fn settling_time_s(series: &[(f64, f64)], steady_n: f64) -> Option<f64> {
+    if steady_n < MIN_CONTACT_FOR_RATIO_N {
+        return None;
+    }
+    let onset = series.iter().find(|s| s.1 >= MIN_CONTACT_FOR_RATIO_N)?.0;
+    let band = SETTLING_BAND * steady_n;
+    let outside = |s: &&(f64, f64)| (s.1 - steady_n).abs() > band;
+    let settled_at = match series.iter().rposition(|s| outside(&s)) {
+        Some(i) if i + 1 == series.len() => return None,
+        Some(i) => series[i + 1].0,
+        None => series.first()?.0,
+    };
+    Some((settled_at - onset).max(0.0))
+}
+
+/// Missing sequence numbers on one recorded channel.
 #[derive(Debug, Clone, PartialEq)]
+pub struct SeqGaps {
+    /// The channel's topic.
+    pub topic: String,
+    /// Samples recorded.
+    pub samples: u64,
+    /// Sequence numbers skipped between consecutive samples.
+    pub missing: u64,
+}
+
+/// Everything the summary says.
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct RunSummary {
     /// Force figures; `None` when no `sim/truth` sample arrived.
     pub forces: Option<Forces>,
@@ -165,6 +200,14 @@ pub struct RunSummary {
     pub misses: Vec<ServiceMisses>,
     /// The MCAP file, if the run was recorded.
     pub recording: Option<std::path::PathBuf>,
+    /// Settling time of the contact force ([`settling_time_s`]), when known
+    /// (from a recording, which holds the whole force history).
+    pub settling_s: Option<f64>,
+    /// The steady contact force the scenario implies (K_R v / K_F), when it
+    /// implies one.
+    pub expected_contact_n: Option<f64>,
+    /// Sequence gaps per channel; `None` when not counted (live runs).
+    pub seq_gaps: Option<Vec<SeqGaps>>,
 }
 
 impl RunSummary {
@@ -183,6 +226,20 @@ impl RunSummary {
                     "  contact force   peak {:.2} N, steady {:.2} N (mean of the last {:.2} s)",
                     f.peak_contact_n, f.steady_contact_n, f.steady_window_s
                 );
+                if let Some(t) = self.settling_s {
+                    let _ = writeln!(
+                        s,
+                        "  settling time   {t:.3} s from first contact to within {:.0} % of steady",
+                        SETTLING_BAND * 100.0
+                    );
+                }
+                if let Some(e) = self.expected_contact_n {
+                    let _ = writeln!(
+                        s,
+                        "  expected steady {e:.2} N (K_R v / K_F), measured {:+.1} %",
+                        (f.steady_contact_n / e - 1.0) * 100.0
+                    );
+                }
                 if self.has_master {
                     let ratio = match f.hand_ratio() {
                         Some(r) => format!("{r:.3} × the contact force"),
@@ -223,6 +280,22 @@ impl RunSummary {
                 missed.join(", ")
             }
         );
+        if let Some(gaps) = &self.seq_gaps {
+            let gapped: Vec<String> = gaps
+                .iter()
+                .filter(|g| g.missing > 0)
+                .map(|g| format!("{} {}", g.topic, g.missing))
+                .collect();
+            let _ = writeln!(
+                s,
+                "  seq gaps        {}",
+                if gapped.is_empty() {
+                    "none".to_string()
+                } else {
+                    gapped.join(", ")
+                }
+            );
+        }
         match &self.recording {
             Some(p) => {
                 let _ = writeln!(s, "  recording       {}", display(p));
@@ -230,6 +303,40 @@ impl RunSummary {
             None => s.push_str("  recording       none (--no-record)\n"),
         }
         s
+    }
+}
+
+impl RunSummary {
+    /// The same figures as [`RunSummary::render`], as JSON (`reflex report --json`).
+    pub fn to_json(&self) -> serde_json::Value {
+        use serde_json::json;
+        let forces = self.forces.map(|f| {
+            json!({
+                "duration_s": f.span_s,
+                "samples": f.samples,
+                "skipped": f.skipped,
+                "peak_contact_n": f.peak_contact_n,
+                "steady_contact_n": f.steady_contact_n,
+                "steady_window_s": f.steady_window_s,
+                "peak_hand_n": f.peak_hand_n,
+                "steady_hand_n": f.steady_hand_n,
+                "hand_ratio": if self.has_master { f.hand_ratio() } else { None },
+            })
+        });
+        json!({
+            "forces": forces,
+            "settling_s": self.settling_s,
+            "expected_contact_n": self.expected_contact_n,
+            "has_master": self.has_master,
+            "faults": self.faults,
+            "deadline_misses": self.misses.iter()
+                .map(|m| json!({"service": m.name, "misses": m.misses}))
+                .collect::<Vec<_>>(),
+            "seq_gaps": self.seq_gaps.as_ref().map(|g| g.iter()
+                .map(|g| json!({"topic": g.topic, "samples": g.samples, "missing": g.missing}))
+                .collect::<Vec<_>>()),
+            "recording": self.recording.as_ref().map(|p| display(p)),
+        })
     }
 }
 
@@ -350,7 +457,75 @@ mod tests {
                 },
             ],
             recording: Some("runs/20261216T180000Z.mcap".into()),
+            ..RunSummary::default()
         }
+    }
+
+    #[test]
+    fn settling_is_timed_from_first_contact_into_the_band() {
+        // Free until 1 s, then a first-order rise to 20 N with τ = 0.1 s.
+        let series: Vec<(f64, f64)> = (0..=3000)
+            .map(|k| {
+                let t = k as f64 * 1e-3;
+                let f = if t < 1.0 {
+                    0.0
+                } else {
+                    20.0 * (1.0 - (-(t - 1.0) / 0.1).exp())
+                };
+                (t, f)
+            })
+            .collect();
+        let ts = settling_time_s(&series, 20.0).expect("settles");
+        // Within 5 %: e^(-t/τ) <= 0.05, t = τ ln 20 ≈ 0.2996 s, less the
+        // ramp to 0.5 N (≈ 2.5 ms).
+        assert!(
+            (ts - (0.1 * 20f64.ln() - 0.1 * (1.0f64 / 0.975).ln())).abs() < 2e-3,
+            "{ts}"
+        );
+        assert_eq!(settling_time_s(&series, 0.1), None, "no contact");
+        let mut still_moving = series.clone();
+        still_moving.push((3.001, 30.0));
+        assert_eq!(settling_time_s(&still_moving, 20.0), None);
+    }
+
+    #[test]
+    fn the_report_figures_are_in_text_and_json() {
+        let mut t = ForceTrack::new(1.0);
+        for k in 0..=3000u64 {
+            t.push(k * MS, [0.0, 0.0, 19.0], [0.0; 3]);
+        }
+        let mut s = summary(t.forces(), false);
+        s.settling_s = Some(0.3);
+        s.expected_contact_n = Some(20.0);
+        s.seq_gaps = Some(vec![
+            SeqGaps {
+                topic: "/sim/truth".into(),
+                samples: 10,
+                missing: 0,
+            },
+            SeqGaps {
+                topic: "/slave/merlin/wrench".into(),
+                samples: 10,
+                missing: 2,
+            },
+        ]);
+        let text = s.render();
+        assert!(text.contains("settling time   0.300 s"), "{text}");
+        assert!(
+            text.contains("expected steady 20.00 N (K_R v / K_F), measured -5.0 %"),
+            "{text}"
+        );
+        assert!(
+            text.contains("seq gaps        /slave/merlin/wrench 2\n"),
+            "{text}"
+        );
+        let j = s.to_json();
+        assert_eq!(j["forces"]["steady_contact_n"], 19.0);
+        assert_eq!(j["expected_contact_n"], 20.0);
+        assert_eq!(j["seq_gaps"][1]["missing"], 2);
+        assert_eq!(j["deadline_misses"][1]["misses"], 3);
+        assert!(j["forces"]["hand_ratio"].is_null(), "no master");
+        assert!(summary(None, true).to_json()["seq_gaps"].is_null());
     }
 
     #[test]

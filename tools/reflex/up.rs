@@ -209,6 +209,8 @@ pub fn run(args: UpArgs) -> ExitCode {
                         })
                         .collect(),
                     recording: record,
+                    // A live run keeps only the last stretch of forces and counts no gaps.
+                    ..RunSummary::default()
                 };
                 print!("{}", summary.render());
             }
