@@ -1,7 +1,7 @@
 //! Running `reflex up` to its end and reading back what it recorded: the
-//! standard views (WrenchStamped, PoseStamped) and reflex's own sample types,
-//! decoded from CDR by field order (their schemas mirror the structs in
-//! shared/msgs field by field, docs/architecture.md §8).
+//! standard views (WrenchStamped, PoseStamped) and reflex's own sample types
+//! (`reflex_logger::decoded`, by field order: their schemas mirror the
+//! structs in shared/msgs field by field, docs/architecture.md §8).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -155,103 +155,8 @@ pub fn at(samples: &[(f64, [f64; 3])], t: f64) -> (f64, [f64; 3]) {
         .expect("samples")
 }
 
-/// `reflex_msgs/msg/Header`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct Header {
-    pub seq: u64,
-    pub tick: u64,
-    pub stamp_ns: u64,
-    pub source_stamp_ns: u64,
-}
-
-impl Header {
-    /// `stamp_ns` in s (simulated time in lockstep).
-    pub fn t(&self) -> f64 {
-        self.stamp_ns as f64 * 1e-9
-    }
-}
-
-/// `reflex_msgs/msg/Pose`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct Pose {
-    pub position: [f64; 3],
-    pub orientation: [f64; 4],
-}
-
-/// `reflex_msgs/msg/Twist`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct Twist {
-    pub linear: [f64; 3],
-    pub angular: [f64; 3],
-}
-
-/// `reflex_msgs/msg/Wrench6`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct Wrench6 {
-    pub force: [f64; 3],
-    pub torque: [f64; 3],
-}
-
-/// `reflex_msgs/msg/SimTruth`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct SimTruth {
-    pub header: Header,
-    pub contact_wrench_crf: Wrench6,
-    pub hand_wrench: Wrench6,
-    pub merlin_q: [f64; 6],
-    pub merlin_qd: [f64; 6],
-    pub freflex_q: [f64; 7],
-    pub freflex_qd: [f64; 7],
-    pub mrf_pose: Pose,
-    pub in_contact: bool,
-    pub servo_tx_bytes: u64,
-}
-
-/// `reflex_msgs/msg/MasterTorque`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct MasterTorque {
-    pub header: Header,
-    pub tau: [f64; 7],
-    pub task: [f64; 7],
-    pub gravity: [f64; 7],
-    pub return_to_centre: [f64; 7],
-    pub walls: [f64; 7],
-    pub damping: [f64; 7],
-    pub reflection_scale: f64,
-    pub status: u32,
-}
-
-/// `reflex_msgs/msg/MasterState`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct MasterState {
-    pub header: Header,
-    pub q: [f64; 7],
-    pub qd: [f64; 7],
-    pub grip_pose: Pose,
-    pub reference_pose: Pose,
-    pub deadman: bool,
-    pub index: bool,
-    pub reflect: bool,
-}
-
-/// `reflex_msgs/msg/TeleopCommand`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct TeleopCommand {
-    pub header: Header,
-    pub mode: u32,
-    pub twist: Twist,
-    pub pose: Pose,
-    pub deadman: bool,
-    pub valid: bool,
-}
-
-/// `reflex_msgs/msg/MotorCommand`.
-#[derive(Debug, Clone, Copy, Deserialize)]
-pub struct MotorCommand {
-    pub header: Header,
-    pub torque: [f64; 7],
-    pub enable: bool,
-}
+/// The recorded sample types, read back by field order.
+pub use reflex_logger::decoded::{MasterState, MasterTorque, SimTruth, TeleopCommand};
 
 /// Euclidean norm of a 3-vector.
 pub fn norm3(v: [f64; 3]) -> f64 {

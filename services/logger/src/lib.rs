@@ -15,6 +15,7 @@
 //! [`LoggerArgs`] (a `clap::Args`). Both record until SIGINT/SIGTERM.
 
 pub mod cdr;
+pub mod decoded;
 pub mod events;
 pub mod inputs;
 pub mod msgdef;
