@@ -36,7 +36,8 @@ pub fn run(args: ReportArgs) -> Result<()> {
     let rec = Recording::read(&args.file)?;
     let out = args.out.clone().unwrap_or_else(|| default_out(&args.file));
     std::fs::create_dir_all(&out).with_context(|| format!("create {}", out.display()))?;
-    let data = RunData::from_recording(&rec)?;
+    let mut data = RunData::from_recording(&rec)?;
+    data.force_scale = recorded_force_scale(&rec.metadata);
     let expected = expected_contact(&rec.metadata);
     let summary = data.summary(&args.file, expected.as_ref().ok().copied());
     let text = summary.render();
@@ -86,6 +87,9 @@ pub struct RunData {
     pub health: BTreeMap<String, Vec<(f64, decode::Health)>>,
     /// Sequence gaps per reflex channel.
     pub gaps: Vec<SeqGaps>,
+    /// The master's `force_scale` the recorded scenario ran with (none
+    /// without a master, or when the files are not readable now).
+    pub force_scale: Option<f64>,
 }
 
 impl RunData {
@@ -144,6 +148,7 @@ impl RunData {
                 .collect(),
             health,
             gaps,
+            force_scale: None,
         })
     }
 
@@ -213,6 +218,22 @@ fn values<T>(v: Vec<(u64, T)>) -> Vec<T> {
 /// Euclidean norm of a 3-vector.
 pub fn norm(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// `force_scale` of the recorded scenario's master: config/control.toml
+/// `[master]` beside the recorded config with the scenario's
+/// `[control.master]` applied; `None` for a scripted run or unreadable files.
+fn recorded_force_scale(meta: &BTreeMap<String, String>) -> Option<f64> {
+    let sc = reflex_scenario::Scenario::load(meta.get("scenario")?).ok()?;
+    if sc.command_source() != reflex_scenario::CommandSource::Master {
+        return None;
+    }
+    let control = Path::new(meta.get("config")?)
+        .parent()
+        .unwrap_or(Path::new("."))
+        .join("control.toml");
+    let base = reflex_control::MasterConfig::load(&control).ok()?;
+    sc.master_config(&base).ok().map(|c| c.force_scale)
 }
 
 /// The steady contact force the recorded scenario implies under NTRFC:

@@ -308,7 +308,9 @@ pub fn draw_all(out: &Path, d: &RunData, expected: &Result<f64, String>) -> Resu
 
     let title = "Force at the hand and force scale × contact force";
     pngs.push(png(out, "hand_force.png", title, |a| {
-        let scale = d.torque.last().map(|m| m.reflection_scale);
+        // The configured scale, not the ramp factor: in steady reflection
+        // the hand feels force_scale × the contact (plus return-to-centre).
+        let scale = d.force_scale.filter(|_| !d.torque.is_empty());
         let mut lines = vec![line(
             "|hand force| (sim/truth)",
             color(0),
@@ -319,7 +321,7 @@ pub fn draw_all(out: &Path, d: &RunData, expected: &Result<f64, String>) -> Resu
         )];
         match scale {
             Some(k) => lines.push(line(
-                format!("{k:.2} × |contact force|"),
+                format!("force_scale {k:.2} × |contact force|"),
                 color(1),
                 d.truth
                     .iter()
