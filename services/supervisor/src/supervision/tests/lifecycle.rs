@@ -35,8 +35,8 @@ fn starts_in_dependency_order_and_waits_for_heartbeats() {
     assert_eq!(b.core.system().mode(), SystemMode::Disabled);
 }
 
-#[test]
-fn startup_timeout_stops_everything_and_exits_unhealthy() {
+/// Two independent services; `a` has sent its first heartbeat, `b` never will.
+fn a_healthy_b_late() -> Bench {
     let mut b = Bench::new(
         vec![
             spec("a", &[], RestartMode::Never, None),
@@ -47,6 +47,13 @@ fn startup_timeout_stops_everything_and_exits_unhealthy() {
     b.step(vec![]);
     let pa = b.pid(0);
     b.step(vec![hb(0, pa, 0)]);
+    b
+}
+
+#[test]
+fn startup_timeout_stops_everything_and_exits_unhealthy() {
+    let mut b = a_healthy_b_late();
+    let pa = b.pid(0);
     let actions = b.advance(Duration::from_secs(6));
     // Reverse order: b first.
     let pbb = b.core.status().services[1].pid.unwrap();
@@ -465,16 +472,7 @@ fn a_crash_after_the_first_heartbeat_keeps_the_restart_policy_during_startup() {
 
 #[test]
 fn the_startup_timeout_report_names_the_late_services() {
-    let mut b = Bench::new(
-        vec![
-            spec("a", &[], RestartMode::Never, None),
-            spec("b", &[], RestartMode::Never, None),
-        ],
-        vec![0, 1],
-    );
-    b.step(vec![]);
-    let pa = b.pid(0);
-    b.step(vec![hb(0, pa, 0)]);
+    let mut b = a_healthy_b_late();
     b.advance(Duration::from_secs(6));
     assert_eq!(
         b.core.report().startup_failure.as_deref(),
