@@ -247,7 +247,11 @@ impl SupervisorCore {
     fn trip(&mut self, service: Option<usize>, reason: String, out: &mut Vec<Action>) {
         tracing::warn!(%reason, "watchdog trip");
         if let Some(i) = service {
-            self.slots[i].last_fault = Some(reason.clone());
+            let slot = &mut self.slots[i];
+            if !slot.instance_faulted {
+                slot.last_fault = Some(reason.clone());
+                slot.instance_faulted = true;
+            }
         }
         if self.system.trip(&reason) {
             out.push(Action::PublishState);

@@ -102,6 +102,10 @@ pub(super) struct Slot {
     pub(super) misses: u64,
     pub(super) last_cycle_advance: Instant,
     pub(super) last_fault: Option<String>,
+    /// The running instance already has its fault in `last_fault`: one death
+    /// is often seen twice (the node scan and waitpid), and the first
+    /// detection is the one the system latched.
+    pub(super) instance_faulted: bool,
     /// What the latest heartbeat reported as the service's own fault.
     pub(super) reported_fault: Option<String>,
     /// Conditions active at the last evaluation (a new one trips).
@@ -123,6 +127,7 @@ impl Slot {
             misses: 0,
             last_cycle_advance: now,
             last_fault: None,
+            instance_faulted: false,
             reported_fault: None,
             conditions: Vec::new(),
             finished: false,
@@ -170,6 +175,7 @@ impl SupervisorCore {
         slot.state = RunState::Spawning;
         slot.last_heartbeat = None;
         slot.reported_fault = None;
+        slot.instance_faulted = false;
         slot.finished = false;
         slot.conditions.clear();
         out.push(Action::Spawn(i));

@@ -96,3 +96,25 @@ fn node_dead_trips_only_for_the_current_process() {
         Some(format!("service src: node dead (pid {pid})").as_str())
     );
 }
+
+#[test]
+fn one_death_seen_twice_keeps_the_first_reason_the_system_latched() {
+    let mut b = Bench::new(
+        vec![spec("src", &[], RestartMode::OnFailure, None)],
+        vec![0],
+    );
+    b.bring_up();
+    let pid = b.pid(0);
+    b.step(vec![Event::NodeDead { service: 0, pid }]);
+    b.step(vec![Event::Exited {
+        pid,
+        exit: ExitKind::Signal(libc::SIGKILL),
+        error: None,
+    }]);
+    let latched = b.core.system().fault().unwrap().to_string();
+    assert_eq!(latched, format!("service src: node dead (pid {pid})"));
+    assert_eq!(
+        b.core.status().services[0].last_fault.as_deref(),
+        Some(latched.as_str())
+    );
+}
