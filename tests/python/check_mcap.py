@@ -13,7 +13,8 @@ exits non-zero on any problem:
   TwistStamped, TFMessage) decodes, with its frame ids and array lengths
   as docs/architecture.md §8 says; the views named with --view must hold messages;
 - every channel has the ros2 profile's `offered_qos_profiles` metadata
-  (transient local on `/tf_static`);
+  (transient local on `/tf_static`) and a RIHS01 `topic_type_hash`, the
+  official one where this script knows it;
 - with --lockstep-duration S (a lockstep recording, one clock): every
   message's log_time equals its publish_time and its header stamp; the last
   log_time minus the first is S within one tick (--tick-s); `/system/*` lies
@@ -31,6 +32,7 @@ Prints a JSON summary (message count per topic) on success.
 import argparse
 import json
 import math
+import re
 import sys
 from collections import Counter
 
@@ -43,6 +45,19 @@ except ImportError as e:  # pragma: no cover - environment problem
     sys.exit(3)
 
 CDR_HEADER = b"\x00\x01\x00\x00"
+# RIHS01 hashes of standard types as rosidl generates them.
+OFFICIAL_TYPE_HASHES = {
+    "geometry_msgs/msg/PoseStamped":
+        "RIHS01_10f3786d7d40fd2b54367835614bff85d4ad3b5dab62bf8bca0cc232d73b4cd8",
+    "geometry_msgs/msg/WrenchStamped":
+        "RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77",
+    "geometry_msgs/msg/TwistStamped":
+        "RIHS01_5f0fcd4f81d5d06ad9b4c4c63e3ea51b82d6ae4d0558f1d475229b1121db6f64",
+    "sensor_msgs/msg/JointState":
+        "RIHS01_a13ee3a330e346c9d87b5aa18d24e11690752bd33a0350f11c5882bc9179260e",
+    "tf2_msgs/msg/TFMessage":
+        "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087",
+}
 EVENT_KINDS = {"state", "fault", "service_fault"}
 STATES = {"disabled", "engaged", "fault"}
 STANDARD_SCHEMAS = {
@@ -249,6 +264,13 @@ def main():
                 if not qos:
                     problems.add(f"{ch.topic}: no offered_qos_profiles metadata")
                     continue
+                type_hash = ch.metadata.get("topic_type_hash", "")
+                schema_name = summary.schemas[ch.schema_id].name
+                if not re.fullmatch(r"RIHS01_[0-9a-f]{64}", type_hash):
+                    problems.add(f"{ch.topic}: topic_type_hash {type_hash!r}")
+                elif OFFICIAL_TYPE_HASHES.get(schema_name, type_hash) != type_hash:
+                    problems.add(f"{ch.topic}: topic_type_hash {type_hash} is not the official "
+                                 f"{OFFICIAL_TYPE_HASHES[schema_name]} of {schema_name}")
                 durability = "1" if ch.topic == "/tf_static" else "2"
                 for line in ("- history: ", "  reliability: 1\n",
                              f"  durability: {durability}\n"):

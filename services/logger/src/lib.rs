@@ -24,6 +24,7 @@ pub mod records;
 pub mod ros2;
 pub mod service;
 pub mod tf;
+pub mod typehash;
 pub mod views;
 
 pub use service::{Logger, LoggerError, RecordingPlan, RecordingSummary};

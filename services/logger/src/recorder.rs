@@ -201,7 +201,12 @@ impl Recorder {
             .map_err(|e| self.mcap_err(e))?;
         let channel_id = self
             .writer
-            .add_channel(schema_id, topic, "cdr", &channel_metadata(durability))
+            .add_channel(
+                schema_id,
+                topic,
+                "cdr",
+                &channel_metadata(durability, schema_name, schema_text),
+            )
             .map_err(|e| self.mcap_err(e))?;
         self.topics.push(Topic {
             name: topic.to_string(),
@@ -332,9 +337,13 @@ pub enum Durability {
 /// numbers (history 3 = unknown, depth 0: rosbag2 records no history of an
 /// offered profile; reliability 1 = reliable; durability 1 = transient local,
 /// 2 = volatile; liveliness 1 = automatic; durations "infinite").
-/// `topic_type_hash` is left out: it is the RIHS01 hash of the type
-/// description, which this logger does not compute.
-pub fn channel_metadata(durability: Durability) -> BTreeMap<String, String> {
+/// Beside it `topic_type_hash`, the RIHS01 hash of the schema's type
+/// ([`crate::typehash`]), where the schema text yields one.
+pub fn channel_metadata(
+    durability: Durability,
+    schema_name: &str,
+    schema_text: &str,
+) -> BTreeMap<String, String> {
     let durability = match durability {
         Durability::TransientLocal => 1,
         Durability::Volatile => 2,
@@ -345,7 +354,11 @@ pub fn channel_metadata(durability: Durability) -> BTreeMap<String, String> {
          deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: 1\n  \
          liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false"
     );
-    BTreeMap::from([("offered_qos_profiles".to_string(), qos)])
+    let mut metadata = BTreeMap::from([("offered_qos_profiles".to_string(), qos)]);
+    if let Some(hash) = crate::typehash::rihs01(schema_name, schema_text) {
+        metadata.insert("topic_type_hash".to_string(), hash);
+    }
+    metadata
 }
 
 /// `runs/<UTC timestamp>.mcap`, e.g. `runs/2026-12-14T09-30-00Z.mcap`
@@ -368,13 +381,18 @@ mod tests {
 
     #[test]
     fn qos_metadata_is_rosbag2_yaml() {
-        let m = channel_metadata(Durability::TransientLocal);
+        let m = channel_metadata(Durability::TransientLocal, "a/msg/B", "float64 x\n");
         let qos = &m["offered_qos_profiles"];
         assert!(qos.starts_with("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n"), "{qos}");
         assert!(qos.ends_with("  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions: false"), "{qos}");
         assert!(
-            channel_metadata(Durability::Volatile)["offered_qos_profiles"]
+            channel_metadata(Durability::Volatile, "a/msg/B", "float64 x\n")["offered_qos_profiles"]
                 .contains("  durability: 2\n")
+        );
+        assert!(m["topic_type_hash"].starts_with("RIHS01_"), "{m:?}");
+        assert!(
+            !channel_metadata(Durability::Volatile, "a/msg/B", "x/Y y\n")
+                .contains_key("topic_type_hash")
         );
     }
 
