@@ -210,6 +210,21 @@ mod tests {
         "RIHS01_df668c740482bbd48fb39d76a70dfd4bd59db1288021743503259e948f6b1a18";
     const CLOCK_HASH: &str =
         "RIHS01_692f7a66e93a3c83e71765d033b60349ba68023a8c689a79e48078bcb5c58564";
+    #[test]
+    fn official_hashes_of_hand_written_definitions() {
+        assert_eq!(
+            rihs01("std_msgs/msg/String", "string data\n").as_deref(),
+            Some(STRING_HASH)
+        );
+        let clock = "builtin_interfaces/Time clock\n\
+                     ================================================================================\n\
+                     MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n";
+        assert_eq!(
+            rihs01("rosgraph_msgs/msg/Clock", clock).as_deref(),
+            Some(CLOCK_HASH)
+        );
+    }
+
     fn official<T: RosMessage>(hash: &str) {
         let text = T::schema_text().unwrap();
         assert_eq!(
