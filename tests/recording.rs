@@ -4,7 +4,8 @@
 //! seq continuity), then checked independently by Python's `mcap` +
 //! `mcap-ros2-support` (tests/python/check_mcap.py) when those are installed.
 //! A lockstep run of the shipped system is checked for its one clock and
-//! its ROS 2 profile details (QoS metadata, `/tf_static`).
+//! its ROS 2 profile details (QoS metadata, `/tf_static`), and a logger
+//! killed mid-run for what its file keeps.
 
 use crate::support;
 
@@ -26,16 +27,23 @@ struct Up {
 
 impl Up {
     fn start(sys: &TempSystem, record: &Path) -> Up {
+        Self::start_with(sys, record, &[])
+    }
+
+    /// With `extra` arguments; stdout (the summary) goes to `up-record.stdout`.
+    fn start_with(sys: &TempSystem, record: &Path, extra: &[&std::ffi::OsStr]) -> Up {
         let log = sys.dir.join("up-record.stderr");
         let stderr = std::fs::File::create(&log).expect("create log");
+        let stdout = std::fs::File::create(sys.dir.join("up-record.stdout")).expect("stdout");
         let child = Command::new(support::reflex_exe())
             .arg("up")
             .arg("--config")
             .arg(&sys.config)
             .arg("--record")
             .arg(record)
+            .args(extra)
             .stdin(Stdio::null())
-            .stdout(Stdio::null())
+            .stdout(stdout)
             .stderr(stderr)
             .spawn()
             .expect("spawn reflex up");
@@ -328,5 +336,128 @@ fn lockstep_recording_is_on_physics_time_with_the_ros2_profile() {
             "REFLEX_REQUIRE_PYTHON_MCAP is set but python3 cannot import mcap and mcap_ros2"
         );
         println!("notice: python3 with mcap and mcap-ros2-support is not available; skipping");
+    }
+}
+
+/// `kill -9` of the logger mid-run (teleop-wall, lockstep, the shipped
+/// system): the file it leaves is readable up to its last chunk, every
+/// `sim/truth` sample in it without a gap; the restarted logger continues in
+/// `NAME.1.mcap` instead of overwriting it, and that part records the fault
+/// with its reason; `reflex up` lists both parts and what they hold.
+#[test]
+fn a_killed_logger_leaves_a_readable_file_and_the_run_continues_in_a_new_part() {
+    let sys = support::shipped_system("logkill", |s| s);
+    let record = sys.dir.join("teleop.mcap");
+    let scenario = reflex_test_kit::repo::path("config/scenarios/teleop-wall.toml");
+    let _turn = support::lockstep_system_turn();
+    let mut up = Up::start_with(
+        &sys,
+        &record,
+        &["--scenario".as_ref(), scenario.as_os_str()],
+    );
+    // In steady contact (3 s of the 12 s run).
+    let st = sys.wait_status("3 s of simulated time", |st| {
+        support::services(st)
+            .iter()
+            .any(|s| s["name"] == "sim" && s["cycles"].as_u64() >= Some(3000))
+    });
+    let logger = support::service(&st, "logger")["pid"]
+        .as_u64()
+        .expect("logger pid");
+    // SAFETY: kill(2) of a process of this test's system.
+    let killed = unsafe { libc::kill(logger as libc::pid_t, libc::SIGKILL) };
+    assert_eq!(killed, 0, "kill -9 logger (pid {logger})");
+    let code = up.wait_exit(support::recorded::RUN_LIMIT);
+    assert_eq!(
+        code,
+        Some(1),
+        "a dead logger faults the run (exit 1): {}",
+        up.log_text()
+    );
+    let summary = std::fs::read_to_string(sys.dir.join("up-record.stdout")).unwrap_or_default();
+
+    // The cut-off file, with the mcap crate: everything before the cut.
+    let bytes = std::fs::read(&record).expect("the first part stays");
+    let mut seqs = Vec::new();
+    let mut messages = 0u64;
+    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let Ok(m) = m else { break };
+        messages += 1;
+        if m.channel.topic == "/sim/truth" {
+            let t: reflex_logger::decoded::SimTruth =
+                reflex_logger::cdr::decode(&m.data).expect("sim/truth decodes");
+            seqs.push(t.header.seq);
+        }
+    }
+    assert!(
+        seqs.len() >= 2500,
+        "{} sim/truth samples before the kill",
+        seqs.len()
+    );
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "sim/truth without gaps up to the cut"
+    );
+    assert!(
+        summary.contains(&format!(
+            "recording       {} (cut off where its logger died: {messages} messages readable",
+            record.display()
+        )),
+        "{summary}"
+    );
+    let next = sys.dir.join("teleop.1.mcap");
+    assert!(
+        summary.contains(&format!("                  {} (", next.display())),
+        "{summary}"
+    );
+    let part = reflex_logger::parts::inspect(&next).expect("the continuation");
+    assert!(part.complete, "the restarted logger finished its part");
+    let mut fault = None;
+    let bytes = std::fs::read(&next).expect("continuation");
+    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+        let m = m.expect("a finished part decodes whole");
+        if m.channel.topic == "/system/events" {
+            let e: reflex_logger::events::SystemEvent =
+                reflex_logger::cdr::decode(&m.data).expect("event decodes");
+            if e.kind == "fault" {
+                fault = Some(e.reason);
+            }
+        }
+    }
+    assert_eq!(
+        fault.as_deref(),
+        Some("service logger exited: killed by signal 9 (SIGKILL)")
+    );
+
+    // Python's reader, independently: the cut-off file up to its last chunk.
+    if python_with_mcap() {
+        let script = r#"
+import sys
+from mcap.stream_reader import StreamReader
+from mcap.records import Message
+n = 0
+try:
+    for r in StreamReader(open(sys.argv[1], "rb")).records:
+        n += isinstance(r, Message)
+except Exception:
+    pass  # the cut: everything before it was counted
+print(n)
+"#;
+        let out = Command::new("python3")
+            .args(["-c", script])
+            .arg(&record)
+            .output()
+            .expect("run python3");
+        assert_eq!(
+            String::from_utf8_lossy(&out.stdout).trim(),
+            messages.to_string(),
+            "python reads as many messages: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    } else {
+        assert!(
+            std::env::var_os("REFLEX_REQUIRE_PYTHON_MCAP").is_none(),
+            "REFLEX_REQUIRE_PYTHON_MCAP is set but python3 cannot import mcap"
+        );
     }
 }

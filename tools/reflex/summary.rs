@@ -187,6 +187,20 @@ pub struct SeqGaps {
     pub missing: u64,
 }
 
+/// One file of the run's recording as found at the end of the run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RecordingPart {
+    /// The file.
+    pub path: std::path::PathBuf,
+    /// Its logger finished it (else it was cut off where the logger died).
+    pub complete: bool,
+    /// Messages readable from it.
+    pub messages: u64,
+    /// Its first and last message on the recording's time base, s from the
+    /// first message of the first part.
+    pub span_s: Option<(f64, f64)>,
+}
+
 /// Everything the summary says.
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct RunSummary {
@@ -200,6 +214,9 @@ pub struct RunSummary {
     pub misses: Vec<ServiceMisses>,
     /// The MCAP file, if the run was recorded.
     pub recording: Option<std::path::PathBuf>,
+    /// Its parts when it is more than one finished file (a logger was
+    /// restarted, or died and left a cut-off file); empty otherwise.
+    pub recording_parts: Vec<RecordingPart>,
     /// Settling time of the contact force ([`settling_time_s`]), when known
     /// (from a recording, which holds the whole force history).
     pub settling_s: Option<f64>,
@@ -296,11 +313,32 @@ impl RunSummary {
                 }
             );
         }
-        match &self.recording {
-            Some(p) => {
+        match (&self.recording, self.recording_parts.as_slice()) {
+            (Some(p), []) => {
                 let _ = writeln!(s, "  recording       {}", display(p));
             }
-            None => s.push_str("  recording       none (--no-record)\n"),
+            (_, parts @ [_, ..]) => {
+                for (i, part) in parts.iter().enumerate() {
+                    let head = if i == 0 {
+                        "  recording       "
+                    } else {
+                        "                  "
+                    };
+                    let span = part
+                        .span_s
+                        .map_or(String::new(), |(a, b)| format!(", {a:.2}–{b:.2} s"));
+                    let what = if part.complete {
+                        format!("{} messages{span}", part.messages)
+                    } else {
+                        format!(
+                            "cut off where its logger died: {} messages readable{span}",
+                            part.messages
+                        )
+                    };
+                    let _ = writeln!(s, "{head}{} ({what})", display(&part.path));
+                }
+            }
+            (None, []) => s.push_str("  recording       none (--no-record)\n"),
         }
         s
     }
@@ -336,6 +374,10 @@ impl RunSummary {
                 .map(|g| json!({"topic": g.topic, "samples": g.samples, "missing": g.missing}))
                 .collect::<Vec<_>>()),
             "recording": self.recording.as_ref().map(|p| display(p)),
+            "recording_parts": self.recording_parts.iter()
+                .map(|p| json!({"path": display(&p.path), "complete": p.complete,
+                    "messages": p.messages, "span_s": p.span_s.map(|(a, b)| [a, b])}))
+                .collect::<Vec<_>>(),
         })
     }
 }
@@ -576,5 +618,38 @@ mod tests {
     fn without_truth_the_text_says_so() {
         let text = summary(None, true).render();
         assert!(text.contains("no sim/truth sample arrived"), "{text}");
+    }
+
+    #[test]
+    fn a_cut_off_part_is_named_with_what_it_holds() {
+        let mut s = summary(None, false);
+        s.recording_parts = vec![
+            RecordingPart {
+                path: "runs/a.mcap".into(),
+                complete: false,
+                messages: 8123,
+                span_s: Some((0.0, 8.41)),
+            },
+            RecordingPart {
+                path: "runs/a.1.mcap".into(),
+                complete: true,
+                messages: 2000,
+                span_s: Some((8.9, 12.0)),
+            },
+        ];
+        let text = s.render();
+        assert!(
+            text.contains(
+                "  recording       runs/a.mcap (cut off where its logger died: 8123 messages readable, 0.00–8.41 s)\n"
+            ),
+            "{text}"
+        );
+        assert!(
+            text.contains("                  runs/a.1.mcap (2000 messages, 8.90–12.00 s)\n"),
+            "{text}"
+        );
+        let json = s.to_json();
+        assert_eq!(json["recording_parts"][0]["complete"], false);
+        assert_eq!(json["recording_parts"][1]["messages"], 2000);
     }
 }

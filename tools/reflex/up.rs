@@ -3,7 +3,7 @@
 
 use std::io::{IsTerminal, Read};
 use std::os::fd::OwnedFd;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -16,7 +16,7 @@ use reflex_supervisor::{DeadmanSource, RunError, RunOptions, RunOutcome};
 
 use crate::exit;
 use crate::progress::{Progress, UpObserver};
-use crate::summary::{RunSummary, ServiceMisses};
+use crate::summary::{RecordingPart, RunSummary, ServiceMisses};
 
 /// The built-ins of the master site: started only when the scenario's
 /// operator drives the exoskeleton (`[command] source = "master"`).
@@ -208,6 +208,7 @@ pub fn run(args: UpArgs) -> ExitCode {
                             misses: s.misses,
                         })
                         .collect(),
+                    recording_parts: record.as_deref().map(recording_parts).unwrap_or_default(),
                     recording: record,
                     // A live run keeps only the last stretch of forces and counts no gaps.
                     ..RunSummary::default()
@@ -228,6 +229,40 @@ pub fn run(args: UpArgs) -> ExitCode {
             ExitCode::from(exit::INTERNAL)
         }
     }
+}
+
+/// The files of the run's recording when they are more than one finished
+/// file: a logger restarted mid-run continues in a new part, and one that
+/// was killed leaves its file cut off after its last chunk.
+fn recording_parts(path: &Path) -> Vec<RecordingPart> {
+    let files: Vec<_> = reflex_runtime::recording_files::parts(path)
+        .iter()
+        .filter_map(|p| match reflex_logger::parts::inspect(p) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                tracing::warn!(error = %e, "cannot read a part of the recording");
+                None
+            }
+        })
+        .collect();
+    if files.len() <= 1 && files.iter().all(|f| f.complete) {
+        return Vec::new();
+    }
+    let origin = files
+        .iter()
+        .filter_map(|f| f.log_time_ns.map(|(first, _)| first))
+        .min()
+        .unwrap_or(0);
+    let s = |ns: u64| ns.saturating_sub(origin) as f64 * 1e-9;
+    files
+        .into_iter()
+        .map(|f| RecordingPart {
+            span_s: f.log_time_ns.map(|(a, b)| (s(a), s(b))),
+            path: f.path,
+            complete: f.complete,
+            messages: f.messages,
+        })
+        .collect()
 }
 
 /// Whether service `s` takes part in a run whose commands come from `source`:

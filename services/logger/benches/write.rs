@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 fn bench_write(c: &mut Criterion) {
     let dir = std::env::temp_dir().join(format!("reflex-logger-bench-{}", std::process::id()));
     let path = dir.join("bench.mcap");
+    // The recorder never overwrites; an earlier bench run may have left one.
+    let _ = std::fs::remove_file(&path);
     let mut rec = Recorder::create(&path, Duration::from_millis(50)).expect("temp file");
     let t_state = rec
         .add_topic(

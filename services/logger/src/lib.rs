@@ -19,6 +19,7 @@ pub mod decoded;
 pub mod events;
 pub mod inputs;
 pub mod msgdef;
+pub mod parts;
 pub mod recorder;
 pub mod records;
 pub mod ros2;

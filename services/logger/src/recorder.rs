@@ -91,6 +91,8 @@ pub struct Recorder {
 
 impl Recorder {
     /// Creates `path` (and its parent directory) and writes the MCAP header.
+    /// An existing file is never overwritten (it may be what a killed logger
+    /// left): that is a [`RecordError::Create`] with `AlreadyExists`.
     pub fn create(path: &Path, chunk_period: Duration) -> Result<Recorder, RecordError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|source| RecordError::Create {
@@ -98,7 +100,7 @@ impl Recorder {
                 source,
             })?;
         }
-        let file = File::create(path).map_err(|source| RecordError::Create {
+        let file = File::create_new(path).map_err(|source| RecordError::Create {
             path: path.to_path_buf(),
             source,
         })?;

@@ -284,7 +284,17 @@ impl Logger {
 impl Recording {
     /// Creates the file (header, schemas, channels) and every subscriber on `node`.
     fn new(node: &SystemNode, plan: RecordingPlan) -> Result<Recording, LoggerError> {
-        let mut recorder = Recorder::create(&plan.path, plan.chunk_period)?;
+        // A file already there is an earlier logger's of this run (`reflex up`
+        // clears the name before a run): keep it, continue in the next part.
+        let path = reflex_runtime::recording_files::next_free(&plan.path);
+        if path != plan.path {
+            tracing::warn!(
+                earlier = %plan.path.display(),
+                path = %path.display(),
+                "recording continues in a new part: an earlier logger of this run left the file"
+            );
+        }
+        let mut recorder = Recorder::create(&path, plan.chunk_period)?;
         if !plan.metadata.is_empty() {
             recorder.write_metadata("reflex", &plan.metadata)?;
         }
@@ -323,7 +333,7 @@ impl Recording {
         // before its first sample leaves a file that lists every topic.
         recorder.flush()?;
         tracing::info!(
-            path = %plan.path.display(),
+            path = %path.display(),
             channels = inputs.len(),
             "recording"
         );

@@ -194,6 +194,24 @@ fn run_system(
         }
     })?;
 
+    // Only now that this supervisor holds the system: a second `reflex up`
+    // must not delete the running one's recording. A logger restarted
+    // during the run continues in the next part and keeps the earlier ones.
+    if let Some(record) = &opts.record {
+        match reflex_runtime::recording_files::remove_parts(record) {
+            Ok(0) => {}
+            Ok(n) => {
+                tracing::info!(path = %record.display(), files = n, "replacing an earlier recording")
+            }
+            Err(e) => {
+                return Err(RunError::Setup(format!(
+                    "{}: cannot replace the earlier recording: {e}",
+                    record.display()
+                )));
+            }
+        }
+    }
+
     // Index in the core ↔ index in the config.
     let members: Vec<usize> = (0..cfg.services.len())
         .filter(|&i| opts.enabled.get(i).copied().unwrap_or(true))

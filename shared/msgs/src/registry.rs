@@ -225,10 +225,13 @@ const FAST: Qos = Qos {
 };
 
 /// Slow status channels: a small history so late joiners (status CLI,
-/// a restarted service) see the current value at once.
+/// a restarted service) see the current value at once. Their publishers
+/// never wait for a reader (the supervisor must not stall on a stuck one),
+/// so the buffer is what lets the logger miss none: 128 samples are 1.28 s
+/// of a 100 Hz channel, far past any pause of its pass on a loaded machine.
 const STATUS: Qos = Qos {
     history: 1,
-    subscriber_buffer: 16,
+    subscriber_buffer: 128,
     safe_overflow: true,
     max_publishers: 4,
     max_subscribers: 16,

@@ -11,6 +11,7 @@ pub mod logging;
 pub mod node;
 pub mod pinning;
 pub mod pooled;
+pub mod recording_files;
 pub mod stop;
 
 pub use channel::{ChannelError, Publisher, Stamp, Subscriber};

@@ -205,6 +205,7 @@ impl RunData {
                 })
                 .collect(),
             recording: Some(file.to_path_buf()),
+            recording_parts: Vec::new(),
             expected_contact_n: expected,
             seq_gaps: Some(self.gaps.clone()),
         }
