@@ -247,10 +247,20 @@ impl<T: Sample> Publisher<T> {
             stamp_ns: stamp.stamp_ns,
             source_stamp_ns: stamp.source_stamp_ns,
         };
+        let discards_before = BACKPRESSURE_DISCARDS.load(Ordering::Relaxed);
         sample.send().map_err(|source| ChannelError::Send {
             channel: self.channel.clone(),
             source,
         })?;
+        if BACKPRESSURE_DISCARDS.load(Ordering::Relaxed) != discards_before && !stop::requested() {
+            // A lockstep reader stayed full past the block limit: it misses this sample.
+            tracing::warn!(
+                channel = %self.channel,
+                seq,
+                limit_s = LOCKSTEP_BLOCK_LIMIT.as_secs_f64(),
+                "a subscriber stayed full past the lockstep block limit; it misses this sample"
+            );
+        }
         self.next_seq += 1;
         self.notifier
             .notify()
