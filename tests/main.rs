@@ -4,6 +4,7 @@
 //! prefix of its own, so they run in parallel safely.
 
 mod config_errors;
+mod fault_matrix;
 mod kin_cli;
 mod recording;
 mod report;

@@ -8,8 +8,10 @@
 //!   configured ticks, sample age → stale, fault verdict;
 //! - [`pose`]: where ᶜT_M comes from (`slave/<slave>/state`, else the
 //!   initial pose; never `sim/*`);
+//! - [`bias_store`]: the run's bias, kept for a reader restarted mid-run;
 //! - [`service`]: the harness shell and the entry point [`run`].
 
+pub mod bias_store;
 pub mod pose;
 pub mod reader;
 pub mod sensor;

@@ -157,6 +157,12 @@ impl Jr3Reader {
         self.refused_commands
     }
 
+    /// Puts a bias measured earlier in this run in force instead of taring
+    /// (a restarted reader; see `bias_store`), cancelling the start-up tare.
+    pub fn restore_tare(&mut self, bias: nalgebra::Vector6<f64>) {
+        self.pipeline.restore_tare(bias);
+    }
+
     /// The signal chain (calibration, tare state, filter) behind the reader.
     pub fn pipeline(&self) -> &Jr3Pipeline {
         &self.pipeline

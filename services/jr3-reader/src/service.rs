@@ -109,6 +109,9 @@ pub struct Jr3ReaderService<S: ForceSensor> {
     last_fault: Option<ReaderFault>,
     last_origin: Option<PoseOrigin>,
     skipped: u64,
+    /// Where each new bias is saved for a restarted reader (none outside a run).
+    bias_file: Option<PathBuf>,
+    saved_completions: u64,
 }
 
 impl<S: ForceSensor> Jr3ReaderService<S> {
@@ -129,7 +132,43 @@ impl<S: ForceSensor> Jr3ReaderService<S> {
             last_fault: None,
             last_origin: None,
             skipped: 0,
+            bias_file: None,
+            saved_completions: 0,
         })
+    }
+
+    /// Keeps the bias of this run in `file`: restores the one an earlier
+    /// reader of the run saved there (no start-up tare then: the arm may be
+    /// loaded), and saves every new one.
+    pub fn keep_bias_in(&mut self, file: PathBuf) -> anyhow::Result<()> {
+        if let Some(saved) = crate::bias_store::load(&file)? {
+            self.reader
+                .restore_tare(nalgebra::Vector6::from(saved.bias));
+            tracing::warn!(
+                file = %file.display(),
+                tare_tick = saved.tick,
+                "restarted during the run: the bias of the run's tare is restored, no new tare \
+                 (the arm may be loaded)"
+            );
+        }
+        self.saved_completions = self.reader.pipeline().tare().completions();
+        self.bias_file = Some(file);
+        Ok(())
+    }
+
+    /// Saves a bias that changed since the last save. File I/O on the step
+    /// path, but only at the end of a tare (start-up or `reflex tare`).
+    fn save_new_bias(&mut self, tick: u64) {
+        let tare = self.reader.pipeline().tare();
+        if tare.completions() == self.saved_completions || !tare.is_tared() {
+            return;
+        }
+        self.saved_completions = tare.completions();
+        if let Some(file) = &self.bias_file
+            && let Err(e) = crate::bias_store::save(file, tick, tare.bias())
+        {
+            tracing::warn!(error = %e, "a restarted reader would tare again");
+        }
     }
 
     /// The pure reader, to adjust it (tests).
@@ -211,6 +250,7 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
             self.last_origin = Some(origin);
         }
         let out = self.reader.step(&raw, cx.now_ns(), &crf_from_mrf);
+        self.save_new_bias(raw.tick);
         if let Some(f) = out.fault {
             cx.report_fault(f.reason());
             if self.last_fault != Some(f) {
@@ -263,6 +303,9 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let mut runner = Runner::new(options)?;
     let sensor = SimJr3::new(runner.node())?;
     let mut service = Jr3ReaderService::new(runner.node(), sensor, reader, pose)?;
+    if let Some(dir) = &inv.run_dir {
+        service.keep_bias_in(crate::bias_store::path(dir, &inv.name))?;
+    }
     runner
         .run(&mut service)
         .with_context(|| format!("service `{}`", inv.name))?;

@@ -444,7 +444,9 @@ fn scan_nodes(
 
 /// Heartbeat content the core uses.
 pub(crate) fn report_of(h: &reflex_msgs::Health) -> HealthReport {
-    let fault = (h.status & reflex_msgs::Health::STATUS_FAULT != 0).then(|| {
+    // Only a fault the service still reports is a condition: one it no
+    // longer reports has gone, and a reset may clear what it latched.
+    let fault = (h.status & reflex_msgs::Health::STATUS_FAULT_ACTIVE != 0).then(|| {
         let t = h.last_fault.as_str();
         if t.is_empty() {
             "unspecified".to_string()

@@ -202,6 +202,11 @@ impl Jr3Pipeline {
         self.tare.start();
     }
 
+    /// Puts a bias measured earlier in force (see [`Tare::restore`]).
+    pub fn restore_tare(&mut self, bias: Vector6<f64>) {
+        self.tare.restore(bias);
+    }
+
     /// Drops the bias (untared) and any tare in progress.
     pub fn reset_tare(&mut self) {
         self.tare.reset();

@@ -16,6 +16,8 @@ pub struct Tare {
     collecting: bool,
     mean: Vector6<f64>,
     have: usize,
+    /// Tares completed (or restored) since construction.
+    completions: u64,
 }
 
 impl Tare {
@@ -28,6 +30,7 @@ impl Tare {
             collecting: false,
             mean: Vector6::zeros(),
             have: 0,
+            completions: 0,
         }
     }
 
@@ -53,9 +56,27 @@ impl Tare {
             self.bias = self.mean;
             self.tared = true;
             self.collecting = false;
+            self.completions += 1;
             return true;
         }
         false
+    }
+
+    /// Puts `bias` in force as if a tare had just completed, and stops any
+    /// collection in progress: for a reader restarted during a run, which
+    /// must not tare again under the load its predecessor was measuring.
+    pub fn restore(&mut self, bias: Vector6<f64>) {
+        self.bias = bias;
+        self.tared = true;
+        self.collecting = false;
+        self.mean = Vector6::zeros();
+        self.have = 0;
+        self.completions += 1;
+    }
+
+    /// Tares completed or restored so far (a change means a new bias).
+    pub fn completions(&self) -> u64 {
+        self.completions
     }
 
     /// Drops the bias and any collection in progress (untared).
@@ -92,5 +113,27 @@ impl Tare {
     /// Samples collected so far in the tare in progress.
     pub fn collected(&self) -> usize {
         self.have
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_restored_bias_is_in_force_and_ends_a_collection() {
+        let mut tare = Tare::new(4);
+        tare.start();
+        assert!(!tare.feed(&Vector6::repeat(1.0)));
+        let bias = Vector6::new(1.5, -2.0, 3.25, 0.1, -0.2, 0.3);
+        tare.restore(bias);
+        assert!(tare.is_tared() && !tare.is_collecting());
+        assert_eq!(tare.completions(), 1);
+        assert_eq!(tare.remove(&bias), Vector6::zeros());
+        // The collection it ended does not complete later.
+        for _ in 0..8 {
+            assert!(!tare.feed(&Vector6::zeros()));
+        }
+        assert_eq!(*tare.bias(), bias);
     }
 }

@@ -473,6 +473,8 @@ impl Health {
     pub const STATUS_SYSTEM_FAULT: u32 = HealthStatus::SYSTEM_FAULT.bits();
     /// [`HealthStatus::FINISHED`] as a raw word.
     pub const STATUS_FINISHED: u32 = HealthStatus::FINISHED.bits();
+    /// [`HealthStatus::FAULT_ACTIVE`] as a raw word.
+    pub const STATUS_FAULT_ACTIVE: u32 = HealthStatus::FAULT_ACTIVE.bits();
 
     /// The typed view of `status` (unknown bits kept).
     pub const fn status_flags(&self) -> HealthStatus {

@@ -149,6 +149,10 @@ bitflags! {
         /// (a lockstep clock reached the scenario's end), so its exit ends the
         /// run cleanly.
         const FINISHED = 1 << 3;
+        /// With [`FAULT`](Self::FAULT): the service still reports its fault
+        /// (within the last `FAULT_ACTIVE_HOLD`, see the harness). A fault it
+        /// no longer reports has gone, so `reflex reset` may clear the system.
+        const FAULT_ACTIVE = 1 << 4;
     }
 }
 
@@ -191,6 +195,7 @@ mod tests {
         assert_eq!(HealthStatus::STOPPING.bits(), 0x02);
         assert_eq!(HealthStatus::SYSTEM_FAULT.bits(), 0x04);
         assert_eq!(HealthStatus::FINISHED.bits(), 0x08);
+        assert_eq!(HealthStatus::FAULT_ACTIVE.bits(), 0x10);
     }
 
     #[test]

@@ -16,6 +16,8 @@ pub(super) struct Report<'a> {
     pub lost_samples: u64,
     /// The service's latest fault, if it ever reported one.
     pub fault: Option<ReasonText>,
+    /// It reported that fault within the last [`super::FAULT_ACTIVE_HOLD_NS`].
+    pub fault_active: bool,
     /// The system is latched in fault (`system/state`).
     pub system_fault: bool,
     /// `Some(finished)` for the last heartbeat of the run.
@@ -51,6 +53,9 @@ impl Heartbeat {
         let mut status = 0;
         if report.fault.is_some() {
             status |= Health::STATUS_FAULT;
+            if report.fault_active {
+                status |= Health::STATUS_FAULT_ACTIVE;
+            }
         }
         if let Some(finished) = report.stopping {
             status |= Health::STATUS_STOPPING;

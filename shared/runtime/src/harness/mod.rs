@@ -163,11 +163,20 @@ impl StepContext {
         self.system.is_some_and(|s| s.mode() == SystemMode::Fault)
     }
     /// Records a fault of this service (reported as `last_fault` in the
-    /// heartbeat, flagged `Health::STATUS_FAULT`). No allocation.
+    /// heartbeat, flagged `Health::STATUS_FAULT`, and `STATUS_FAULT_ACTIVE`
+    /// until [`FAULT_ACTIVE_HOLD_NS`] after the last report: report a
+    /// lasting fault every step). No allocation.
     pub fn report_fault(&mut self, reason: &str) {
         self.fault = Some(ReasonText::from_str_truncating(reason));
     }
 }
+
+/// How long after its last report a service's fault counts as still
+/// present (`Health::STATUS_FAULT_ACTIVE`): 25 heartbeats, so the supervisor
+/// sees every report; a service with a lasting fault reports it every step.
+/// Once it stops reporting, the cause is gone and `reflex reset` may clear
+/// the system (the fault itself stays latched there until then).
+pub const FAULT_ACTIVE_HOLD_NS: u64 = 250_000_000;
 
 /// How the harness runs one service.
 #[derive(Debug, Clone)]
@@ -268,6 +277,8 @@ pub struct Runner {
     stats: CycleStats,
     last_fault: ReasonText,
     faulted: bool,
+    /// CLOCK_MONOTONIC of the last fault report (step or failure).
+    last_fault_ns: u64,
     period_ns: u64,
     tick_period_ns: u64,
     last_stamp: Stamp,
@@ -309,6 +320,7 @@ impl Runner {
             stats: CycleStats::default(),
             last_fault: ReasonText::new(),
             faulted: false,
+            last_fault_ns: 0,
             period_ns,
             tick_period_ns,
             last_stamp: Stamp::default(),
@@ -388,6 +400,7 @@ impl Runner {
     fn note_failure(&mut self, e: &ServiceError) {
         self.last_fault.set(&e.to_string());
         self.faulted = true;
+        self.last_fault_ns = monotonic_ns();
         tracing::error!(service = %self.options.service, error = %e, "service failed");
     }
 
@@ -425,6 +438,8 @@ impl Runner {
             stats: self.stats,
             lost_samples,
             fault: self.faulted.then_some(self.last_fault),
+            fault_active: self.faulted
+                && now.saturating_sub(self.last_fault_ns) <= FAULT_ACTIVE_HOLD_NS,
             system_fault: self
                 .system
                 .last()
@@ -461,6 +476,7 @@ impl Runner {
             }
             self.last_fault = reason;
             self.faulted = true;
+            self.last_fault_ns = end;
         }
         Ok(end)
     }

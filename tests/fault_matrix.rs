@@ -1,0 +1,287 @@
+//! The fault matrix over the full loop: `kill -9` of each restartable
+//! service in turn during steady contact (teleop-deadman, lockstep), with
+//! the built executable. For each the test measures and asserts:
+//! - detection: the system latches a fault naming the service, seen by
+//!   `reflex status` within [`DETECTION_BOUND`] of the kill (wall time);
+//! - the slave holds: MRF motion from the kill until the reset < 1 mm;
+//! - no master joint torque step beyond its rate limit, no motor torque
+//!   beyond the motor limits, no Merlin joint beyond its limits;
+//! - `/system/events` records the fault with its reason, and the recording
+//!   holds every `sim/truth` sample without a gap (within each part, when
+//!   the logger is the one killed);
+//! - once the supervisor restarted the service, `reflex reset` (deadman
+//!   released) is accepted and the fresh deadman press engages again.
+//!
+//! Lockstep places the kill on a tick of steady contact; the world then waits
+//! for the dead service's tick, so what the slave does while the system is
+//! faulted is measured from the restart to the reset, in simulated time.
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use crate::support::recorded::{Topics, samples};
+use crate::support::teleop::{DT, TORQUE_RATE_LIMIT_NM_S, scenario_text, sub, write_scenario};
+use crate::support::{self, TempSystem, recorded::norm3};
+use reflex_logger::decoded::{MasterTorque, MotorCommand, SimTruth};
+use reflex_logger::events::SystemEvent;
+
+/// From the kill until `reflex status` shows the fault (wall time; a death is
+/// seen by waitpid at once, the bound leaves room for a loaded machine).
+const DETECTION_BOUND: Duration = Duration::from_millis(1500);
+/// An arm file of the shipped configuration.
+fn arm(name: &str) -> reflex_kinematics::ArmSpec {
+    let path = reflex_test_kit::repo::path(&format!("config/arms/{name}.toml"));
+    let text = std::fs::read_to_string(&path).expect("arm file");
+    reflex_kinematics::ArmSpec::from_toml_str(&text, &path.display().to_string()).expect("arm")
+}
+/// The operator lets go of the deadman at 7 s and presses it again at 11 s.
+const RELEASE_S: f64 = 7.0;
+const PRESS_AGAIN_S: f64 = 11.0;
+
+/// teleop-deadman with a 4 s release (room to reset while the world runs).
+fn scenario(sys: &TempSystem) -> std::path::PathBuf {
+    let text = scenario_text("teleop-deadman");
+    let text = text.replacen("duration_s = 11.0", "duration_s = 14.0", 1);
+    let text = text.replacen("duration_s = 1.5", "duration_s = 4.0", 1);
+    assert!(text.contains("duration_s = 14.0") && text.contains("duration_s = 4.0"));
+    write_scenario(sys, "matrix", &text)
+}
+
+fn sim_tick(st: &serde_json::Value) -> u64 {
+    support::service(st, "sim")["cycles"].as_u64().unwrap_or(0)
+}
+
+/// What one kill measured.
+struct Outcome {
+    detection: Duration,
+    hold_mm: f64,
+}
+
+fn kill_and_recover(service: &str) -> Outcome {
+    let sys = support::shipped_system(&format!("fm-{service}"), |s| s);
+    let scenario = scenario(&sys);
+    let record = sys.dir.join("run.mcap");
+    let _turn = support::lockstep_system_turn();
+    let log = sys.dir.join("up.stderr");
+    let mut up = std::process::Command::new(support::reflex_exe())
+        .arg("up")
+        .arg("--config")
+        .arg(&sys.config)
+        .arg("--scenario")
+        .arg(&scenario)
+        .arg("--record")
+        .arg(&record)
+        .stdin(std::process::Stdio::null())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("log"))
+        .spawn()
+        .expect("spawn reflex up");
+    let log_text = || std::fs::read_to_string(&log).unwrap_or_default();
+
+    // Steady contact: 5 s into the run, pushing since 1.5 s.
+    let st = sys.wait_status("5 s of simulated time", |st| sim_tick(st) >= 5000);
+    let pid = support::service(&st, service)["pid"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("{service} pid: {st:#}"));
+    let killed_at = Instant::now();
+    // SAFETY: kill(2) of a process of this test's system.
+    let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
+    assert_eq!(killed, 0, "kill -9 {service} (pid {pid})");
+    let st = sys.wait_status("the fault", |st| st["system"]["state"] == "fault");
+    let detection = killed_at.elapsed();
+    let reason = st["system"]["fault"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        reason.contains(service),
+        "{service}: the fault names it: {reason:?}"
+    );
+
+    // The supervisor restarts it; the world runs on into the release.
+    sys.wait_status("the restart and the deadman release", |st| {
+        let s = support::service(st, service);
+        s["state"] == "running"
+            && s["pid"].as_u64() != Some(pid)
+            && sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
+    });
+    let reset = sys.reflex(&["reset"]);
+    assert!(
+        reset.status.success(),
+        "{service}: reset with the deadman released: {}{}",
+        String::from_utf8_lossy(&reset.stdout),
+        String::from_utf8_lossy(&reset.stderr)
+    );
+    let deadline = Instant::now() + support::recorded::RUN_LIMIT;
+    let code = loop {
+        if let Ok(Some(s)) = up.try_wait() {
+            break s.code();
+        }
+        assert!(Instant::now() < deadline, "{service}: the run did not end");
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert_eq!(
+        code,
+        Some(1),
+        "{service}: a fault was latched: {}",
+        log_text()
+    );
+
+    let parts = read_parts(&record);
+    // Within each part, every sim/truth sample without a gap.
+    for (i, part) in parts.iter().enumerate() {
+        let truth: Vec<SimTruth> = samples(part, "/sim/truth");
+        assert!(
+            truth
+                .windows(2)
+                .all(|w| w[1].header.seq == w[0].header.seq + 1),
+            "{service}: sim/truth without a gap in part {i}"
+        );
+    }
+    let mut topics = Topics::new();
+    for part in parts {
+        for (topic, mut messages) in part {
+            topics.entry(topic).or_default().append(&mut messages);
+        }
+    }
+    let events: Vec<SystemEvent> = samples(&topics, "/system/events");
+    let fault = events
+        .iter()
+        .find(|e| e.kind == "fault")
+        .unwrap_or_else(|| panic!("{service}: no fault event"));
+    assert!(fault.reason.contains(service), "{:?}", fault.reason);
+    let fault_s = fault.stamp.sec as f64 + fault.stamp.nanosec as f64 * 1e-9;
+    let engaged_again = events.iter().any(|e| {
+        e.kind == "state"
+            && e.state == "engaged"
+            && e.stamp.sec as f64 + e.stamp.nanosec as f64 * 1e-9 >= PRESS_AGAIN_S - 1e-6
+    });
+    assert!(
+        engaged_again,
+        "{service}: engaged again after the reset and the press at {PRESS_AGAIN_S} s: {events:#?}"
+    );
+
+    let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
+    // The slave holds while the system is faulted: from the kill's tick
+    // until the release ends (the reset comes within it).
+    let at_fault = truth
+        .iter()
+        .find(|s| s.header.t() >= fault_s - DT / 2.0)
+        .expect("truth at the fault")
+        .mrf_pose
+        .position;
+    let hold_mm = truth
+        .iter()
+        .filter(|s| s.header.t() >= fault_s && s.header.t() < PRESS_AGAIN_S)
+        .map(|s| norm3(sub(s.mrf_pose.position, at_fault)) * 1e3)
+        .fold(0.0, f64::max);
+    assert!(
+        hold_mm < 1.0,
+        "{service}: the slave moved {hold_mm:.3} mm while faulted"
+    );
+    let merlin = arm("merlin");
+    for s in &truth {
+        for (j, (q, l)) in s.merlin_q.iter().zip(merlin.chain.limits()).enumerate() {
+            assert!(
+                (l.min - 1e-9..=l.max + 1e-9).contains(q),
+                "{service}: Merlin joint {} at {:.2}° (limits {:.1}..{:.1}°) at t = {:.3} s",
+                j + 1,
+                q.to_degrees(),
+                l.min.to_degrees(),
+                l.max.to_degrees(),
+                s.header.t()
+            );
+        }
+    }
+    assert_motor_torque_within_limits(service, &samples(&topics, "/hw/freflex/motor"));
+    assert_master_torque_rate_limited(service, &samples(&topics, "/master/freflex/torque"));
+    Outcome { detection, hold_mm }
+}
+
+/// Every part of the recording (a restarted logger continues in a new one;
+/// the one it was killed in is read up to its cut), each part's messages by
+/// topic as `read_topics` gives them.
+fn read_parts(record: &Path) -> Vec<Topics> {
+    reflex_runtime::recording_files::parts(record)
+        .iter()
+        .map(|part| {
+            let bytes = std::fs::read(part).expect("recording part");
+            let mut topics = Topics::new();
+            for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+                let Ok(m) = m else { break };
+                topics
+                    .entry(m.channel.topic.clone())
+                    .or_default()
+                    .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
+            }
+            topics
+        })
+        .collect()
+}
+
+/// The motor torques master-rt wrote stay within the motor limits.
+fn assert_motor_torque_within_limits(service: &str, motor: &[MotorCommand]) {
+    assert!(!motor.is_empty(), "{service}: motor commands recorded");
+    let freflex = arm("freflex");
+    let limits = &freflex
+        .dynamics
+        .as_ref()
+        .expect("freflex [dynamics]")
+        .motor_torque_limit_nm;
+    for m in motor {
+        for (j, (t, limit)) in m.torque.iter().zip(limits).enumerate() {
+            assert!(
+                t.abs() <= limit + 1e-9,
+                "{service}: joint {} motor torque {t:.3} N·m past its limit {limit}",
+                j + 1
+            );
+        }
+    }
+}
+
+/// The master's joint torque (force-reflection's total) never steps beyond
+/// its rate limit between consecutive samples of one instance (a restarted
+/// one starts over, with master-rt ramping between them).
+fn assert_master_torque_rate_limited(service: &str, torques: &[MasterTorque]) {
+    assert!(!torques.is_empty(), "{service}: master torques recorded");
+    for w in torques.windows(2) {
+        if w[1].header.seq != w[0].header.seq + 1 {
+            continue;
+        }
+        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
+        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
+            let step = (w[1].tau[j] - w[0].tau[j]).abs();
+            assert!(
+                step <= limit * dt * (1.0 + 1e-9) + 1e-12,
+                "{service}: joint {} torque stepped {step:.5} N·m at t = {:.3} s (limit {limit} N·m/s)",
+                j + 1,
+                w[1].header.t()
+            );
+        }
+    }
+}
+
+#[test]
+fn kill_9_of_each_restartable_service_in_contact_is_detected_holds_and_recovers() {
+    let mut lines = Vec::new();
+    for service in [
+        "jr3-reader",
+        "merlin-link",
+        "master-rt",
+        "force-reflection",
+        "logger",
+    ] {
+        let o = kill_and_recover(service);
+        assert!(
+            o.detection <= DETECTION_BOUND,
+            "{service}: detected {:?} after the kill (bound {DETECTION_BOUND:?})",
+            o.detection
+        );
+        lines.push(format!(
+            "kill -9 {service:<16} detected in {:>6.1} ms (status poll), slave moved {:.3} mm while faulted",
+            o.detection.as_secs_f64() * 1e3,
+            o.hold_mm
+        ));
+    }
+    println!("{}", lines.join("\n"));
+}
