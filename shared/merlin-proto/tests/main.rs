@@ -7,6 +7,7 @@ reflex_test_kit::counting_allocator!();
 mod common;
 mod frames;
 mod no_alloc;
+mod proptests;
 mod stream_fuzz;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));

@@ -6,6 +6,8 @@
 //! - [`iox`]: a unique iceoryx2 system prefix per test and the removal of
 //!   whatever files of it a failed test left behind;
 //! - [`repo`]: paths of the repository's files (`config/…`);
+//! - [`mutate`]: damaged copies of config files and the property every
+//!   parser keeps on them (property tests and fuzz targets);
 //! - [`suite`]: the check that keeps a crate's single test binary complete.
 //!
 //! Each crate has one integration-test binary, `tests/main.rs`, declaring
@@ -15,6 +17,7 @@
 
 pub mod alloc;
 pub mod iox;
+pub mod mutate;
 pub mod repo;
 pub mod suite;
 
