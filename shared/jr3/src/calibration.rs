@@ -107,6 +107,24 @@ impl Jr3Calibration {
         }
         let scale = Matrix6::from_diagonal(&full_scale) / f64::from(count_full_scale);
         let load_per_count = scale * decoupling;
+        // Each value finite is not enough: full_scale near f64::MAX with
+        // cross-coupling decodes in-range counts to ±∞. The largest reading
+        // (±count_limit on every channel, worst signs) bounds every decoded
+        // load; the factor 2 leaves room for the rounding of the sums.
+        for (i, row) in load_per_count.row_iter().enumerate() {
+            let largest = row.iter().map(|v| v.abs()).sum::<f64>() * f64::from(count_limit);
+            if !(2.0 * largest).is_finite() {
+                return Err(invalid(
+                    format!("calibration.full_scale[{i}]"),
+                    format!(
+                        "expected a full scale whose largest reading is finite: \
+                         full_scale[{i}] · Σ_j |decoupling[{i}][j]| · count_limit / count_full_scale \
+                         overflows ({v} · {largest:e})",
+                        v = full_scale[i]
+                    ),
+                ));
+            }
+        }
         let Some(counts_per_load) = load_per_count.try_inverse() else {
             return Err(invalid(
                 "calibration.decoupling".into(),

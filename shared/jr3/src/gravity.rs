@@ -39,6 +39,27 @@ impl Payload {
                 format!("expected a finite number (m, in S), got {}", com_in_s[i]),
             ));
         }
+        // A finite mass and COM can still weigh ±∞ (mass near f64::MAX) or
+        // turn ∞ in the moment c × f: then every sample would be refused as
+        // if its pose were broken. The factor 2 leaves room for rounding.
+        let weight = STANDARD_GRAVITY * mass_kg;
+        let moment = weight * com_in_s.abs().sum();
+        if !(2.0 * weight).is_finite() || !(2.0 * moment).is_finite() {
+            let key = if (2.0 * weight).is_finite() {
+                "payload.com_m"
+            } else {
+                "payload.mass_kg"
+            };
+            return Err(ConfigError::new(
+                origin,
+                key,
+                format!(
+                    "expected a payload whose weight and moment are finite: {mass_kg} kg at {} m \
+                     weighs {weight:e} N with a moment up to {moment:e} N·m",
+                    com_in_s.abs().sum()
+                ),
+            ));
+        }
         Ok(Self { mass_kg, com_in_s })
     }
 

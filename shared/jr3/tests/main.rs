@@ -10,5 +10,6 @@ mod filter;
 mod frames_gravity;
 mod no_alloc;
 mod pipeline;
+mod proptests;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));
