@@ -11,5 +11,6 @@ mod merlin_ik;
 mod no_alloc;
 mod peer_chain;
 mod peer_k;
+mod proptests;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));
