@@ -14,6 +14,7 @@ use crate::{
 };
 
 mod master;
+mod proptests;
 
 const FILE: &str = "config/scenarios/s.toml";
 
