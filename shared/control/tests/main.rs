@@ -12,6 +12,7 @@ mod master_reflection;
 mod master_rt;
 mod merlin_singularities;
 mod no_alloc;
+mod proptests;
 mod slave_common;
 mod slave_config;
 mod slave_motion;
