@@ -7,5 +7,6 @@ reflex_test_kit::counting_allocator!();
 mod alloc;
 mod channels;
 mod harness;
+mod proptests;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));
