@@ -163,6 +163,23 @@ impl Channels {
         out
     }
 
+    /// Lockstep, between loop rounds: empties the data channels whose
+    /// publishers wait for this reader, keeping what the next round needs
+    /// (every `sim/truth` sample goes to `observer` now, in order; the
+    /// teleop command and the master state keep their newest value, which
+    /// [`Self::teleop`] and [`Self::master_deadman`] then report).
+    pub fn drain_lockstep(&mut self, observer: &mut dyn crate::run::RunObserver) {
+        self.truth(|t| observer.truth(t));
+        if let Err(e) = self.teleop.latest() {
+            tracing::warn!(error = %e, "teleop receive failed");
+        }
+        if let Some(sub) = self.master.as_mut()
+            && let Err(e) = sub.latest()
+        {
+            tracing::warn!(error = %e, "master state receive failed");
+        }
+    }
+
     /// The newest teleop command, if a new one arrived.
     pub fn teleop(&mut self) -> Option<TeleopInput> {
         let t = match self.teleop.latest() {

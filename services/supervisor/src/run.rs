@@ -22,6 +22,14 @@ use crate::supervision::{
 /// Loop period: heartbeats, requests and reaping are looked at this often.
 const LOOP_PERIOD: Duration = Duration::from_millis(5);
 
+/// Lockstep: the data channels the supervisor reads (teleop, master state,
+/// `sim/truth`) are drained this many times per loop round. Their
+/// publishers wait for a full reader, so a reader that empties a 16-sample
+/// buffer once per 5 ms round caps the whole system at 3.2 kHz (3.2× real
+/// time); draining every 0.5 ms lifts that cap to ~30×, for a few cheap
+/// receives per slice.
+const LOCKSTEP_DRAINS_PER_ROUND: u32 = 10;
+
 /// Everything one run needs.
 pub struct RunOptions {
     /// The validated system configuration.
@@ -349,7 +357,15 @@ fn run_system(
             channels.publish_state(core.system());
             next_state = now + state_period;
         }
-        std::thread::sleep(LOOP_PERIOD);
+        match opts.clock {
+            ClockMode::Realtime => std::thread::sleep(LOOP_PERIOD),
+            ClockMode::Lockstep => {
+                for _ in 0..LOCKSTEP_DRAINS_PER_ROUND {
+                    std::thread::sleep(LOOP_PERIOD / LOCKSTEP_DRAINS_PER_ROUND);
+                    channels.drain_lockstep(observer);
+                }
+            }
+        }
         if reflex_runtime::stop::requested() && !shutdown_sent {
             // SIGINT / SIGTERM: stop the services in order.
             shutdown_sent = true;
