@@ -7,6 +7,23 @@ use reflex_msgs::Header;
 
 use super::{Runner, Service, ServiceError, Trigger, WAIT_SLICE, trigger_changed};
 
+/// Polls of a lockstep wait that only yield the CPU before it starts sleeping.
+const YIELD_POLLS: u32 = 32;
+
+/// Lockstep waits sleep for tens of microseconds at a time (here and in a
+/// publisher waiting for a full reader); Linux's default timer slack of
+/// 50 µs would stretch each such sleep to ~70 µs, longer than a whole tick
+/// of the other services' work. A 1 µs slack for this thread keeps the
+/// sleeps as short as asked. Best effort: without it the run is slower,
+/// not different.
+pub(super) fn fine_timer_slack() {
+    // SAFETY: prctl(PR_SET_TIMERSLACK) takes a plain integer and touches no memory.
+    let rc = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1_000 as libc::c_ulong) };
+    if rc != 0 {
+        tracing::debug!(err = %std::io::Error::last_os_error(), "timer slack unchanged");
+    }
+}
+
 impl Runner {
     pub(super) fn run_lockstep<S: Service>(
         &mut self,
@@ -76,12 +93,17 @@ impl Runner {
                 return Ok(false);
             }
             polls = polls.saturating_add(1);
-            if polls < 32 {
+            if polls < YIELD_POLLS {
                 std::thread::yield_now();
             } else {
                 std::thread::sleep(Duration::from_micros(if polls < 1000 { 20 } else { 200 }));
             }
-            self.housekeeping(service)?;
+            // The chores (a connection refresh per publisher, the system
+            // state, the heartbeat clock) cost more than the poll itself;
+            // every 8th yield is often enough for them, and so is every sleep.
+            if polls >= YIELD_POLLS || polls.is_multiple_of(8) {
+                self.housekeeping(service)?;
+            }
         }
     }
 

@@ -352,6 +352,9 @@ impl Runner {
             sched_fifo = applied.sched_fifo,
             "service starting"
         );
+        if self.node.clock() == ClockMode::Lockstep {
+            lockstep::fine_timer_slack();
+        }
         service.init(&self.node)?;
         let any = matches!(service.trigger(), Trigger::Any(_));
         let result = match (any, self.node.clock()) {
