@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod builtin;
 mod ctl;
 mod exit;
@@ -52,6 +53,8 @@ enum Command {
     Tare(tare::TareArgs),
     /// Plots and summary of a recording: PNGs, report.html, the run summary.
     Report(report::ReportArgs),
+    /// Measure the runtime (lockstep throughput).
+    Bench(bench::BenchArgs),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -81,6 +84,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
         Command::Report(args) => report::run(args),
+        Command::Bench(args) => bench::run(args),
         // These report through their own documented exit codes.
         Command::Up(args) => return up::run(args),
         Command::Status(args) => return ctl::status(args),

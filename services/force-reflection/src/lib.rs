@@ -6,4 +6,6 @@
 
 pub mod service;
 
-pub use service::{ForceReflectionService, LOCKSTEP_WRENCH_WAIT, run, wrench_divider};
+pub use service::{
+    ForceReflectionService, LOCKSTEP_WRENCH_WAIT, run, slave_wrench, wrench_divider,
+};

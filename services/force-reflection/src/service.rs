@@ -33,6 +33,18 @@ pub fn wrench_divider(config: &SystemConfig) -> Option<u64> {
     Some(reflex_runtime::clock::ticks_per_step(config.rate_hz, reader.rate_hz).max(1))
 }
 
+/// A `slave/{slave}/wrench` sample as the core reads it: good unless the
+/// reader flagged it stale or a sensor error.
+pub fn slave_wrench(w: &Wrench) -> SlaveWrenchInput {
+    SlaveWrenchInput {
+        crf: Vector6::from(w.crf.to_array()),
+        stamp_ns: w.header.stamp_ns,
+        ok: !w
+            .status_flags()
+            .intersects(reflex_msgs::WrenchStatus::STALE | reflex_msgs::WrenchStatus::SENSOR_ERROR),
+    }
+}
+
 /// The force-reflection service.
 pub struct ForceReflectionService {
     core: ForceReflection,
@@ -153,13 +165,7 @@ impl Service for ForceReflectionService {
                 None => return Ok(()),
             }
         };
-        let wrench = self.wrench.latest()?.map(|w| SlaveWrenchInput {
-            crf: Vector6::from(w.crf.to_array()),
-            stamp_ns: w.header.stamp_ns,
-            ok: !w.status_flags().intersects(
-                reflex_msgs::WrenchStatus::STALE | reflex_msgs::WrenchStatus::SENSOR_ERROR,
-            ),
-        });
+        let wrench = self.wrench.latest()?.map(slave_wrench);
         let Some(reference) = isometry(&state.reference_pose) else {
             cx.report_fault("master state: reference pose not a finite unit pose");
             return Ok(());

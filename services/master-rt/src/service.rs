@@ -16,8 +16,8 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
 use reflex_control::{
-    MasterMode, MasterRt, MasterRtInputs, MasterRtOutputs, SupervisorState, TorqueCommand,
-    rt_status,
+    MasterMode, MasterRt, MasterRtInputs, MasterRtOutputs, SupervisorState, TeleopOutput,
+    TorqueCommand, rt_status,
 };
 use reflex_msgs::{
     MasterState, MasterTorque, Pose, SlaveState, SystemMode, SystemState, TeleopCommand,
@@ -72,6 +72,19 @@ pub fn pose(p: &Isometry3<f64>) -> Pose {
     }
 }
 
+/// Writes the core's teleop command into a `teleop/{slave}/command` sample
+/// (the header is the publisher's).
+pub fn fill_teleop(c: &TeleopOutput, m: &mut TeleopCommand) {
+    m.mode = match c.mode {
+        MasterMode::Rate => TeleopMode::Rate as u32,
+        MasterMode::Pose => TeleopMode::Pose as u32,
+    };
+    m.twist = Twist::from_array(c.twist.into());
+    m.pose = pose(&c.pose);
+    m.deadman = c.deadman;
+    m.valid = c.valid;
+}
+
 /// The master-rt service over any [`FreflexIo`].
 pub struct MasterRtService<D: FreflexIo> {
     device: D,
@@ -123,17 +136,8 @@ impl<D: FreflexIo> MasterRtService<D> {
             m.index = out.index;
             m.reflect = out.reflect;
         })?;
-        let c = &out.command;
-        self.command_out.publish(stamp, |m| {
-            m.mode = match c.mode {
-                MasterMode::Rate => TeleopMode::Rate as u32,
-                MasterMode::Pose => TeleopMode::Pose as u32,
-            };
-            m.twist = Twist::from_array(c.twist.into());
-            m.pose = pose(&c.pose);
-            m.deadman = c.deadman;
-            m.valid = c.valid;
-        })?;
+        self.command_out
+            .publish(stamp, |m| fill_teleop(&out.command, m))?;
         match self.device.write(stamp, &out.motor_torque.into(), true) {
             Ok(()) | Err(IoError::NoSample) => Ok(()),
             Err(IoError::Channel(e)) => Err(e.into()),
