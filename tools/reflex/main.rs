@@ -7,10 +7,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod bench;
 mod builtin;
 mod ctl;
 mod exit;
 mod kin;
+mod plotting;
 mod preflight;
 mod progress;
 mod report;
@@ -52,6 +54,9 @@ enum Command {
     Tare(tare::TareArgs),
     /// Plots and summary of a recording: PNGs, report.html, the run summary.
     Report(report::ReportArgs),
+    /// Measurements of the runtime on this machine (latency).
+    #[command(subcommand)]
+    Bench(bench::BenchCmd),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -81,6 +86,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
         Command::Report(args) => report::run(args),
+        Command::Bench(cmd) => bench::run(cmd),
         // These report through their own documented exit codes.
         Command::Up(args) => return up::run(args),
         Command::Status(args) => return ctl::status(args),

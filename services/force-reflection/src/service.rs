@@ -153,7 +153,8 @@ impl Service for ForceReflectionService {
                 None => return Ok(()),
             }
         };
-        let wrench = self.wrench.latest()?.map(|w| SlaveWrenchInput {
+        let latest_wrench = self.wrench.latest()?.copied();
+        let wrench = latest_wrench.as_ref().map(|w| SlaveWrenchInput {
             crf: Vector6::from(w.crf.to_array()),
             stamp_ns: w.header.stamp_ns,
             ok: !w.status_flags().intersects(
@@ -184,10 +185,15 @@ impl Service for ForceReflectionService {
             }
         };
         self.log_transitions(state.header.tick, out.status);
+        // The force sample the reflected wrench came from is the torque's
+        // source (JR3 sample → torque latency); with no wrench yet, the
+        // master state's.
+        let source_stamp_ns =
+            latest_wrench.map_or(state.header.source_stamp_ns, |w| w.header.source_stamp_ns);
         let stamp = Stamp {
             tick: state.header.tick,
             stamp_ns: cx.stamp().stamp_ns,
-            source_stamp_ns: state.header.source_stamp_ns,
+            source_stamp_ns,
         };
         self.out.publish(stamp, |m| {
             m.tau = out.tau.into();

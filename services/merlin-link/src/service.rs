@@ -269,7 +269,14 @@ impl MerlinLinkService {
         }
         let host_tx_bytes = self.tx_total;
         let state = &self.out.state;
-        self.state.publish(cx.stamp(), |s| {
+        // The joint command just written derives from the operator's command:
+        // its source stamp (the grip sample's) is the state's, for the grip →
+        // joint command latency; before any command, the cycle's own.
+        let mut stamp = cx.stamp();
+        if let Some(c) = self.command.last() {
+            stamp.source_stamp_ns = c.header.source_stamp_ns;
+        }
+        self.state.publish(stamp, |s| {
             let header = s.header;
             *s = *state;
             s.header = header;

@@ -1,5 +1,5 @@
-//! The report's PNGs, drawn with plotters into bitmaps; text in DejaVu Sans
-//! (embedded from the `dejavu` crate, so no system font is needed).
+//! The report's PNGs, drawn with plotters into bitmaps (font and colours:
+//! `crate::plotting`).
 
 use std::path::Path;
 
@@ -8,13 +8,12 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 use super::{RunData, norm};
+use crate::plotting::{FONT, color, err};
 
 /// Every PNG's size, pixels.
 pub const WIDTH: u32 = 1200;
 /// Every PNG's size, pixels.
 pub const HEIGHT: u32 = 800;
-
-const FONT: &str = "sans-serif";
 
 /// One written plot.
 pub struct Png {
@@ -39,26 +38,7 @@ fn line(label: impl Into<String>, color: RGBColor, points: Vec<(f64, f64)>) -> L
     }
 }
 
-fn err<E: std::fmt::Display>(e: E) -> anyhow::Error {
-    anyhow!("drawing: {e}")
-}
-
 type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
-
-const COLORS: [RGBColor; 8] = [
-    RGBColor(31, 119, 180),
-    RGBColor(214, 39, 40),
-    RGBColor(44, 160, 44),
-    RGBColor(255, 127, 14),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-    RGBColor(227, 119, 194),
-    RGBColor(127, 127, 127),
-];
-
-fn color(i: usize) -> RGBColor {
-    COLORS[i % COLORS.len()]
-}
 
 /// A time chart of `lines` on `area`, with horizontal reference `levels`
 /// (label, colour, y) and vertical `marks` (label, x). With no points, the
@@ -184,9 +164,7 @@ fn png(out: &Path, file: &str, title: &str, draw: impl FnOnce(&Area) -> Result<(
 
 /// Draws every plot of the report into `out`.
 pub fn draw_all(out: &Path, d: &RunData, expected: &Result<f64, String>) -> Result<Vec<Png>> {
-    // Registering twice is harmless; the font is the embedded one.
-    plotters::style::register_font(FONT, FontStyle::Normal, dejavu::sans::regular())
-        .map_err(|_| anyhow!("the embedded DejaVu Sans font is not a usable TTF"))?;
+    crate::plotting::register_font()?;
     let t = "simulated time (s)";
     let rec_t = "recording time (s)";
     let mut pngs = Vec::new();

@@ -167,6 +167,10 @@ pub struct SystemConfig {
     /// The scenario `reflex up` runs when given none (resolved against the
     /// system.toml's directory), if the config names one.
     pub scenario: Option<PathBuf>,
+    /// `[system] sched_fifo` (default true): in realtime every service asks
+    /// for SCHED_FIFO and mlockall; false leaves the default scheduler (to
+    /// measure the difference, or on a machine shared with other work).
+    pub sched_fifo: bool,
     /// Device instance names used in channel names (`slave/{slave}/wrench`).
     pub instances: Instances,
     /// `[supervisor]`.

@@ -57,6 +57,8 @@ pub(super) struct RawSystem {
     pub run_dir: Option<PathBuf>,
     /// Relative to the system.toml's directory.
     pub scenario: Option<PathBuf>,
+    /// Realtime services ask for SCHED_FIFO and mlockall (default true).
+    pub sched_fifo: Option<bool>,
 }
 
 /// Omitted names are the registry's defaults (`reflex_msgs::Instances`).

@@ -426,3 +426,29 @@ fn values_refused_while_parsing_name_key_and_line() {
         assert!(e.message.contains(message), "{e}");
     }
 }
+
+#[test]
+fn sched_fifo_defaults_on_and_can_be_turned_off() {
+    assert!(load(BASE).expect("base").sched_fifo);
+    let off = BASE.replace(
+        "rate_hz = 1000.0\n",
+        "rate_hz = 1000.0\nsched_fifo = false\n",
+    );
+    let c = load(&off).expect("sched_fifo = false is valid");
+    assert!(!c.sched_fifo);
+    let realtime = crate::harness::HarnessOptions::from_config(&c, ClockMode::Realtime, "src")
+        .expect("options");
+    assert_eq!(
+        realtime.sched_fifo_priority, None,
+        "turned off in realtime too"
+    );
+    let on = load(BASE).expect("base");
+    let realtime = crate::harness::HarnessOptions::from_config(&on, ClockMode::Realtime, "src")
+        .expect("options");
+    assert_eq!(
+        realtime.sched_fifo_priority,
+        Some(crate::harness::SCHED_FIFO_PRIORITY)
+    );
+    let e = err(&BASE.replace("rate_hz = 1000.0\n", "rate_hz = 1000.0\nsched_fifo = 1\n"));
+    assert!(e.contains("sched_fifo"), "{e}");
+}

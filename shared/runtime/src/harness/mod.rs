@@ -68,6 +68,9 @@ use crate::{pinning, stop};
 
 use heartbeat::{Heartbeat, Report};
 
+/// The SCHED_FIFO priority realtime services ask for.
+pub const SCHED_FIFO_PRIORITY: i32 = 80;
+
 /// Longest single wait before the loop re-checks stop and heartbeat.
 const WAIT_SLICE: Duration = Duration::from_millis(10);
 
@@ -205,8 +208,9 @@ impl HarnessOptions {
     }
 
     /// Options for service `name` of a loaded config: its rate, core, and
-    /// SCHED_FIFO (priority 80) in realtime mode only; lockstep waits poll,
-    /// and a FIFO poller could starve the other processes on a small machine.
+    /// SCHED_FIFO ([`SCHED_FIFO_PRIORITY`]) in realtime mode only, unless the
+    /// config's `[system] sched_fifo` is false; lockstep waits poll, and a
+    /// FIFO poller could starve the other processes on a small machine.
     pub fn from_config(
         config: &SystemConfig,
         clock: ClockMode,
@@ -222,8 +226,8 @@ impl HarnessOptions {
         let mut options = Self::new(name, context, service.rate_hz);
         options.core = service.core;
         options.sched_fifo_priority = match clock {
-            ClockMode::Realtime => Some(80),
-            ClockMode::Lockstep => None,
+            ClockMode::Realtime if config.sched_fifo => Some(SCHED_FIFO_PRIORITY),
+            ClockMode::Realtime | ClockMode::Lockstep => None,
         };
         Ok(options)
     }
