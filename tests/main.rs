@@ -3,6 +3,7 @@
 //! far faster than one per file). Each test runs its systems under a
 //! prefix of its own, so they run in parallel safely.
 
+mod bench_latency;
 mod config_errors;
 mod kin_cli;
 mod recording;

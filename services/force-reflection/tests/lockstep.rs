@@ -90,8 +90,13 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
                 stamp_ns: k * 1_000_000,
                 source_stamp_ns: k * 1_000_000,
             };
+            // The JR3 sample's stamp, distinct from the master state's.
+            let jr3 = Stamp {
+                source_stamp_ns: k * 1_000_000 + 11,
+                ..stamp
+            };
             wrench
-                .publish(stamp, |w| w.crf = Wrench6::from_array(crf.into()))
+                .publish(jr3, |w| w.crf = Wrench6::from_array(crf.into()))
                 .unwrap();
             state
                 .publish(stamp, |m| {
@@ -114,6 +119,8 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
                 torque.wait(Duration::from_millis(5)).unwrap();
             };
             assert_eq!(t.header.tick, k);
+            // The torque's source is the force sample it reflects.
+            assert_eq!(t.header.source_stamp_ns, k * 1_000_000 + 11);
             let e = expect
                 .step(&ReflectionInputs {
                     now_ns: k * 1_000_000,

@@ -174,8 +174,13 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
                 })
                 .expect("truth");
             let vz = if k >= MOVE_AT { VZ } else { 0.0 };
+            // The grip sample's stamp, distinct from the tick's.
+            let grip = Stamp {
+                source_stamp_ns: k * TICK_NS + 7,
+                ..stamp
+            };
             command
-                .publish(stamp, |c| {
+                .publish(grip, |c| {
                     c.mode = 0;
                     c.twist = Twist::from_array([0.0, 0.0, vz, 0.0, 0.0, 0.0]);
                     c.deadman = true;
@@ -189,6 +194,15 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
         assert_eq!(stats.cycles, TICKS);
         while let Some(s) = state.try_recv().expect("state") {
             states.push(s);
+        }
+        for s in &states {
+            // The joint command's source is the operator command it acted on.
+            assert_eq!(
+                s.header.source_stamp_ns,
+                s.header.tick * TICK_NS + 7,
+                "tick {}",
+                s.header.tick
+            );
         }
         Run {
             states,

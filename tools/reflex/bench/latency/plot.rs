@@ -40,6 +40,20 @@ pub fn fmt_ns(ns: f64) -> String {
     }
 }
 
+/// An axis label: `100 ns`, `1 µs`, `10 ms` (no trailing zeros).
+fn fmt_axis(ns: f64) -> String {
+    let (v, unit) = if ns < 1e3 {
+        (ns, "ns")
+    } else if ns < 1e6 {
+        (ns / 1e3, "µs")
+    } else {
+        (ns / 1e6, "ms")
+    };
+    let text = format!("{v:.2}");
+    let text = text.trim_end_matches('0').trim_end_matches('.');
+    format!("{text} {unit}")
+}
+
 fn trim(v: f64, unit: &str) -> String {
     if v >= 100.0 {
         format!("{v:.0} {unit}")
@@ -121,7 +135,7 @@ pub fn draw(path: &Path, series: &[Series], subtitle: &str) -> Result<()> {
     c.configure_mesh()
         .x_desc("one-way latency (log scale)")
         .y_desc("share of samples per bin, % (log scale; 20 bins per decade)")
-        .x_label_formatter(&|x| fmt_ns(*x))
+        .x_label_formatter(&|x| fmt_axis(*x))
         .y_label_formatter(&|y| format!("{y}"))
         .label_style((FONT, 14))
         .axis_desc_style((FONT, 16))
@@ -189,7 +203,8 @@ pub fn draw(path: &Path, series: &[Series], subtitle: &str) -> Result<()> {
         .label_font((FONT, 14))
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
+        // Below the curves: the shares under 0.01 % are only the rare tails.
+        .position(SeriesLabelPosition::LowerRight)
         .draw()
         .map_err(err)?;
     root.present()
@@ -207,6 +222,9 @@ mod tests {
         assert_eq!(fmt_ns(1_234.0), "1.23 µs");
         assert_eq!(fmt_ns(45_600.0), "45.6 µs");
         assert_eq!(fmt_ns(3_400_000.0), "3.40 ms");
+        assert_eq!(fmt_axis(10_000_000.0), "10 ms");
+        assert_eq!(fmt_axis(1_000.0), "1 µs");
+        assert_eq!(fmt_axis(250.0), "250 ns");
     }
 
     #[test]
