@@ -18,8 +18,9 @@ use super::transport::{self, FloorFile, HopKind, Role, STOP};
 
 /// How long the measurer waits for the first pong (the peer connecting).
 const CONNECT: Duration = Duration::from_secs(20);
-/// How long one later pong may take before the ping is sent again.
-const RESEND: Duration = Duration::from_millis(200);
+/// How long one later pong may take before that round trip is given up
+/// (not counted; the next ping goes out).
+const GIVE_UP: Duration = Duration::from_millis(200);
 
 /// What to measure and how.
 #[derive(Debug, Clone)]
@@ -123,9 +124,9 @@ fn ping_pong(
         let t0 = monotonic_ns();
         t.send(seq)?;
         let answered = loop {
-            match t.recv(Instant::now() + RESEND)? {
+            match t.recv(Instant::now() + GIVE_UP)? {
                 Some(s) if s == seq => break true,
-                // An echo of an older ping (after a resend): keep waiting.
+                // An echo of an older ping (one given up on): keep waiting.
                 Some(_) => continue,
                 None => break false,
             }

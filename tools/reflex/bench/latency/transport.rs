@@ -81,10 +81,10 @@ pub trait Transport {
     fn recv(&mut self, deadline: Instant) -> Result<Option<u64>>;
 }
 
-/// A busy-poll wait that cannot hog a core: it spins for a short while, then
-/// gives the core away between polls (a yield, or under SCHED_FIFO, where a
-/// yield lets no ordinary process run, a microsecond's sleep), and polls
-/// only every 200 µs once nothing has come for a millisecond (set-up, end).
+/// A busy-poll wait that cannot hog a core: it spins for 50 µs, then sleeps
+/// a microsecond between polls (not a yield: under SCHED_FIFO a yield lets
+/// no ordinary process run), and polls only every 200 µs once nothing has
+/// come for a millisecond (set-up, end).
 struct Backoff {
     start: Instant,
     polls: u32,
