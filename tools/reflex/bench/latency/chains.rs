@@ -55,12 +55,15 @@ pub struct ChainRun {
     pub lost: u64,
 }
 
-/// The core of each service: along each chain the processes alternate
-/// between the cores, so that every hop crosses (sim → jr3-reader →
-/// force-reflection; sim → master-rt → merlin-link).
+/// The core of each service. The sim publishes a tick's master I/O before
+/// its JR3 sample: with the JR3 reader beside master-rt, master-rt always
+/// ran first and force-reflection reflected the previous tick's wrench (one
+/// tick added to the chain by placement alone). So the JR3 reader shares the
+/// first core with the sim and force-reflection, where it runs (woken
+/// first) before force-reflection; master-rt and merlin-link take the second.
 fn core_of(builtin: &str, cores: [usize; 2]) -> usize {
     match builtin {
-        "jr3-reader" | "master-rt" => cores[1],
+        "master-rt" | "merlin-link" => cores[1],
         _ => cores[0],
     }
 }
