@@ -12,6 +12,7 @@ mod builtin;
 mod ctl;
 mod exit;
 mod kin;
+mod plotting;
 mod preflight;
 mod progress;
 mod report;
@@ -53,8 +54,9 @@ enum Command {
     Tare(tare::TareArgs),
     /// Plots and summary of a recording: PNGs, report.html, the run summary.
     Report(report::ReportArgs),
-    /// Measure the runtime (lockstep throughput).
-    Bench(bench::BenchArgs),
+    /// Measurements of the runtime on this machine (latency, lockstep throughput).
+    #[command(subcommand)]
+    Bench(bench::BenchCmd),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -84,7 +86,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Kin(args) => kin::run(args),
         Command::Report(args) => report::run(args),
-        Command::Bench(args) => bench::run(args),
+        Command::Bench(cmd) => bench::run(cmd),
         // These report through their own documented exit codes.
         Command::Up(args) => return up::run(args),
         Command::Status(args) => return ctl::status(args),

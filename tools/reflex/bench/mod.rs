@@ -1,24 +1,27 @@
-//! `reflex bench`: measurements of the running system, beside the criterion
-//! benches of single operations (`cargo bench`).
+//! `reflex bench …`: measurements of the running system on this machine,
+//! beside the criterion benches of single operations (`cargo bench`).
 
+mod latency;
 pub mod lockstep;
 
-/// Measure the runtime.
-#[derive(Debug, clap::Args)]
-pub struct BenchArgs {
-    #[command(subcommand)]
-    pub command: BenchCommand,
-}
+use anyhow::Result;
 
+/// `reflex bench` subcommands.
 #[derive(Debug, clap::Subcommand)]
-pub enum BenchCommand {
+pub enum BenchCmd {
+    /// One-way latency, pinned to two cores: the shared-memory floor, raw
+    /// iceoryx2, reflex's channel (busy-poll and event-woken) and the two
+    /// end-to-end chains through the running services.
+    Latency(latency::LatencyArgs),
     /// Lockstep throughput: the full loop multi-process, then the same step
     /// cores in one process; ticks/s, real-time factor, cost of isolation.
     Lockstep(lockstep::LockstepArgs),
 }
 
-pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    match args.command {
-        BenchCommand::Lockstep(a) => lockstep::run(a),
+/// Runs one bench.
+pub fn run(cmd: BenchCmd) -> Result<()> {
+    match cmd {
+        BenchCmd::Latency(args) => latency::run(args),
+        BenchCmd::Lockstep(args) => lockstep::run(args),
     }
 }
