@@ -1,8 +1,9 @@
 //! The process shell: [`ForceReflection`] under the harness.
 //!
 //! Lockstep: the step of master state k waits for the slave wrench of the
-//! newest wrench tick ≤ k (the JR3 reader's rate divides the base rate), so
-//! runs are bit-identical; a reader that is gone would stall everything, so
+//! newest wrench tick ≤ k (the JR3 reader's rate divides the base rate) and
+//! uses that one, never a newer one that already arrived, so runs are
+//! bit-identical; a reader that is gone would stall everything, so
 //! after [`LOCKSTEP_WRENCH_WAIT`] of wall time without it the step goes on
 //! (warned once) and the stale wrench ramps the task term out.
 
@@ -10,9 +11,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use nalgebra::Vector6;
-use reflex_control::{ForceReflection, Joints, ReflectionInputs, SlaveWrenchInput};
+use reflex_control::{
+    ForceReflection, Joints, ReflectionInputs, ReflectionOutputs, SlaveWrenchInput, SupervisorState,
+};
 use reflex_master_rt::service::{isometry, supervisor_state};
-use reflex_master_rt::setup::{MasterArgs, load};
+use reflex_master_rt::setup::{MasterArgs, MasterFiles, load};
 use reflex_msgs::{MasterState, MasterTorque, MasterTorqueStatus, Wrench};
 use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::harness::{
@@ -31,6 +34,30 @@ pub fn wrench_divider(config: &SystemConfig) -> Option<u64> {
         |s| matches!(&s.kind, reflex_runtime::config::ServiceKind::Builtin(b) if b == "jr3-reader"),
     )?;
     Some(reflex_runtime::clock::ticks_per_step(config.rate_hz, reader.rate_hz).max(1))
+}
+
+/// `master/{master}/torque` of one step (all but the header).
+pub fn fill_torque(m: &mut MasterTorque, out: &ReflectionOutputs, system: SupervisorState) {
+    m.tau = out.tau.into();
+    m.task = out.task.into();
+    m.gravity = out.gravity.into();
+    m.return_to_centre = out.return_to_centre.into();
+    m.walls = out.walls.into();
+    m.damping = out.damping.into();
+    m.reflection_scale = out.reflection_scale;
+    m.status = torque_status(out.status, system);
+}
+
+/// `MasterTorque::status`: the core's status word plus the system state the
+/// step saw ([`MasterTorqueStatus::SYSTEM_ENGAGED`]; `FAULT_HOLD` is the
+/// core's), the one input of a lockstep step that is not ordered by ticks.
+pub fn torque_status(core_status: u32, system: SupervisorState) -> u32 {
+    let engaged = if system.engaged() {
+        MasterTorqueStatus::SYSTEM_ENGAGED.bits()
+    } else {
+        0
+    };
+    core_status | engaged
 }
 
 /// The force-reflection service.
@@ -105,7 +132,9 @@ impl Service for ForceReflectionService {
             return Ok(true);
         }
         let due = tick - tick % every;
-        let newest = self.wrench.latest()?.map(|w| w.header.tick);
+        // Never past this tick: the reader may already hold the next tick's
+        // wrench (the sim steps on once master-rt's motor command is out).
+        let newest = self.wrench.latest_up_to(tick)?.map(|w| w.header.tick);
         if newest.is_some_and(|t| t >= due) {
             if self.wrench_absent {
                 tracing::info!(
@@ -141,7 +170,11 @@ impl Service for ForceReflectionService {
 
     fn idle(&mut self) -> Result<(), ServiceError> {
         self.out.update_connections();
-        self.wrench.latest()?;
+        // Lockstep leaves newer wrenches for their own steps (the reader is
+        // at most a tick ahead, far from filling the buffer).
+        if self.clock != ClockMode::Lockstep {
+            self.wrench.latest()?;
+        }
         Ok(())
     }
 
@@ -153,7 +186,13 @@ impl Service for ForceReflectionService {
                 None => return Ok(()),
             }
         };
-        let wrench = self.wrench.latest()?.map(|w| SlaveWrenchInput {
+        let wrench = match self.clock {
+            // The newest wrench of a tick ≤ this one, whatever the reader
+            // has produced since: bit-identical runs.
+            ClockMode::Lockstep => self.wrench.latest_up_to(state.header.tick)?,
+            ClockMode::Realtime => self.wrench.latest()?,
+        };
+        let wrench = wrench.map(|w| SlaveWrenchInput {
             crf: Vector6::from(w.crf.to_array()),
             stamp_ns: w.header.stamp_ns,
             ok: !w.status_flags().intersects(
@@ -184,21 +223,14 @@ impl Service for ForceReflectionService {
             }
         };
         self.log_transitions(state.header.tick, out.status);
+
         let stamp = Stamp {
             tick: state.header.tick,
             stamp_ns: cx.stamp().stamp_ns,
             source_stamp_ns: state.header.source_stamp_ns,
         };
-        self.out.publish(stamp, |m| {
-            m.tau = out.tau.into();
-            m.task = out.task.into();
-            m.gravity = out.gravity.into();
-            m.return_to_centre = out.return_to_centre.into();
-            m.walls = out.walls.into();
-            m.damping = out.damping.into();
-            m.reflection_scale = out.reflection_scale;
-            m.status = out.status;
-        })?;
+        self.out
+            .publish(stamp, |m| fill_torque(m, &out, inputs.system))?;
         Ok(())
     }
 
@@ -207,16 +239,26 @@ impl Service for ForceReflectionService {
     }
 }
 
-/// `reflex service force-reflection`. Logging is the caller's (the `reflex`
-/// dispatcher sets it up).
-pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+/// What [`load_core`] builds: the master files, the core, the JR3 reader's
+/// divider of the base rate (see [`wrench_divider`]) and the harness options.
+pub type LoadedCore = (MasterFiles, ForceReflection, Option<u64>, HarnessOptions);
+
+/// The core as `reflex service force-reflection` builds it for `inv` (its
+/// own arguments, the system config, the scenario's `[control.master]`).
+pub fn load_core(inv: &Invocation) -> anyhow::Result<LoadedCore> {
     let args = MasterArgs::parse(&inv.rest)?;
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
     let files = args.files(&config.path, &config.instances.master);
     let setup = load(&files, inv.scenario.as_deref())?;
     let core = setup.force_reflection(options.rate_hz)?;
-    let every = wrench_divider(&config);
+    Ok((files, core, wrench_divider(&config), options))
+}
+
+/// `reflex service force-reflection`. Logging is the caller's (the `reflex`
+/// dispatcher sets it up).
+pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+    let (files, core, every, options) = load_core(inv)?;
     let mut runner = Runner::new(options)?;
     let mut service = ForceReflectionService::new(runner.node(), core, every)?;
     tracing::info!(

@@ -20,4 +20,4 @@ pub use reader::{
     CommandOutcome, Jr3Reader, ReaderFault, ReaderOutput, UNLOADED_FRACTION_OF_FULL_SCALE,
 };
 pub use sensor::{ForceSensor, RawSample, SensorError, SimJr3};
-pub use service::{Jr3ReaderService, ReaderArgs, build_reader, run};
+pub use service::{Jr3ReaderService, ReaderArgs, build_reader, load_reader, run};

@@ -245,9 +245,10 @@ fn beside_config(config: &SystemConfig, rel: &str) -> PathBuf {
         .join(rel)
 }
 
-/// `reflex service jr3-reader`. Logging is the caller's (the `reflex`
-/// dispatcher sets it up).
-pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+/// The reader and its pose source as `reflex service jr3-reader` builds
+/// them for `inv` (its own arguments, the system config, the scenario's
+/// initial pose), with the harness options of its service entry.
+pub fn load_reader(inv: &Invocation) -> anyhow::Result<(Jr3Reader, PoseSource, HarnessOptions)> {
     let args = ReaderArgs::parse(&inv.rest)?;
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
@@ -260,6 +261,13 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     });
     let initial_q = initial_q_from_scenario(inv.scenario.as_deref())?;
     let (reader, pose) = build_reader(&jr3, &arm, options.rate_hz, initial_q, args.tare_ticks)?;
+    Ok((reader, pose, options))
+}
+
+/// `reflex service jr3-reader`. Logging is the caller's (the `reflex`
+/// dispatcher sets it up).
+pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+    let (reader, pose, options) = load_reader(inv)?;
     let mut runner = Runner::new(options)?;
     let sensor = SimJr3::new(runner.node())?;
     let mut service = Jr3ReaderService::new(runner.node(), sensor, reader, pose)?;

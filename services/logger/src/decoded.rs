@@ -157,6 +157,7 @@ pub struct MasterState {
     pub deadman: bool,
     pub index: bool,
     pub reflect: bool,
+    pub status: u32,
 }
 
 /// `reflex_msgs/msg/MotorCommand`.

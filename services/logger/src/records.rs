@@ -5,13 +5,16 @@
 //! its struct exhaustively: a field added to or removed from a sample type
 //! stops this crate compiling until the recording follows it, so the
 //! recorded schema always mirrors the struct field by field, by name.
-//! The schema text and the CDR body both come from this one impl.
+//! The schema text and the CDR body both come from this one impl, and so
+//! does the way back: [`Dec`] reads a recorded body into the `reflex_msgs`
+//! type itself, field by field in the same order, bit for bit.
 
 use crate::msgdef::{self, MsgDefError};
 use reflex_msgs::{
     FixedText, FreflexIo, Header, Health, Jr3Command, Jr3Raw, MasterState, MasterTorque,
     MotorCommand, Pose, SimTruth, SlaveState, SystemState, TeleopCommand, Twist, Wrench, Wrench6,
 };
+use serde::de::{self, Deserialize, Deserializer, SeqAccess, Visitor};
 use serde::ser::{Serialize, SerializeStruct, Serializer};
 
 /// ROS package of our own schemas.
@@ -45,6 +48,28 @@ impl<const N: usize> Serialize for Rec<'_, FixedText<N>> {
     }
 }
 
+/// A sample read back from its recorded encoding: the inverse of [`Rec`]
+/// (`Dec<T>: Deserialize` for every recordable `T`).
+#[derive(Debug, Clone, Copy)]
+pub struct Dec<T>(pub T);
+
+/// Decodes one recorded CDR message (encapsulation header and body) into
+/// the `reflex_msgs` type it was written from.
+pub fn decode_sample<T>(bytes: &[u8]) -> Result<T, crate::cdr::DecodeError>
+where
+    for<'de> Dec<T>: Deserialize<'de>,
+{
+    crate::cdr::decode::<Dec<T>>(bytes).map(|d| d.0)
+}
+
+impl<'de, const N: usize> Deserialize<'de> for Dec<FixedText<N>> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        // The recorded text came from a FixedText<N>, so it fits.
+        let text = String::deserialize(d)?;
+        Ok(Dec(FixedText::from_str_truncating(&text)))
+    }
+}
+
 macro_rules! count {
     () => { 0usize };
     ($head:ident $($tail:ident)*) => { 1usize + count!($($tail)*) };
@@ -64,12 +89,49 @@ macro_rules! record {
                 st.end()
             }
         }
+
+        impl<'de> Deserialize<'de> for Dec<$ty> {
+            fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+                struct Fields;
+                impl<'de> Visitor<'de> for Fields {
+                    type Value = $ty;
+                    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                        f.write_str(concat!("a recorded ", stringify!($ty)))
+                    }
+                    fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<$ty, A::Error> {
+                        // Every field is assigned below (the Serialize impl
+                        // above lists them exhaustively), in recorded order.
+                        let mut v = $ty::default();
+                        let mut index = 0usize;
+                        $(
+                            record!(@read seq, v, index, $field $(, $wrap)?);
+                            index += 1;
+                        )*
+                        let _ = index;
+                        Ok(v)
+                    }
+                }
+                const FIELDS: &[&str] = &[$(stringify!($field)),*];
+                d.deserialize_struct(stringify!($ty), FIELDS, Fields).map(Dec)
+            }
+        }
     };
     (@field $st:ident, $field:ident) => {
         $st.serialize_field(stringify!($field), $field)?
     };
     (@field $st:ident, $field:ident, rec) => {
         $st.serialize_field(stringify!($field), &Rec($field))?
+    };
+    (@read $seq:ident, $v:ident, $i:ident, $field:ident) => {
+        $v.$field = $seq
+            .next_element()?
+            .ok_or_else(|| de::Error::invalid_length($i, &stringify!($field)))?
+    };
+    (@read $seq:ident, $v:ident, $i:ident, $field:ident, rec) => {
+        $v.$field = $seq
+            .next_element::<Dec<_>>()?
+            .ok_or_else(|| de::Error::invalid_length($i, &stringify!($field)))?
+            .0
     };
 }
 
@@ -119,6 +181,7 @@ record!(MasterState {
     deadman,
     index,
     reflect,
+    status,
 });
 record!(MasterTorque {
     header: rec,
@@ -280,6 +343,44 @@ mod tests {
         let bytes = b.encode(&s.rec()).unwrap();
         let needle = b"watchdog: jr3-reader heartbeat late\0";
         assert!(bytes.windows(needle.len()).any(|w| w == needle));
+    }
+
+    #[test]
+    fn samples_decode_back_bit_for_bit() {
+        let mut s = SlaveState::default();
+        s.header.seq = 7;
+        s.header.tick = 1000;
+        s.q = [0.1, -0.0, f64::MIN_POSITIVE, 1e300, -2.5, 3.0];
+        s.mrf_pose.orientation = [0.0, 0.0, 0.0, 1.0];
+        s.xdot_force.angular = [1.0 / 3.0, -7.0, 0.25];
+        s.status = 0x8001_0203;
+        s.host_tx_bytes = u64::MAX;
+        let mut b = CdrBuffer::default();
+        let back: SlaveState = decode_sample(b.encode(&s.rec()).unwrap()).unwrap();
+        assert_eq!(back, s);
+        assert_eq!(back.q[1].to_bits(), (-0.0f64).to_bits());
+
+        let mut h = Health::default();
+        h.service.set("merlin-link");
+        h.last_fault.set("link: state timeout");
+        h.max_cycle_ns = 12345;
+        let back: Health = decode_sample(b.encode(&h.rec()).unwrap()).unwrap();
+        assert_eq!(back, h);
+
+        let raw = Jr3Raw {
+            counts: [-3, 2, i32::MIN, 0, 9, i32::MAX],
+            status: 2,
+            ..Default::default()
+        };
+        let back: Jr3Raw = decode_sample(b.encode(&raw.rec()).unwrap()).unwrap();
+        assert_eq!(back, raw);
+    }
+
+    #[test]
+    fn a_short_body_is_an_error() {
+        let mut b = CdrBuffer::default();
+        let bytes = b.encode(&Header::default().rec()).unwrap().to_vec();
+        assert!(decode_sample::<SlaveState>(&bytes).is_err());
     }
 
     #[test]

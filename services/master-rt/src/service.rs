@@ -30,7 +30,7 @@ use reflex_runtime::harness::{
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemNode};
 
 use crate::device::{FreflexIo, IoError, SimFreflexIo};
-use crate::setup::{MasterArgs, load};
+use crate::setup::{MasterArgs, MasterFiles, load};
 
 /// Lockstep: how long (wall time) a tick waits for the previous tick's
 /// torque command before the unit treats force-reflection as gone.
@@ -44,6 +44,43 @@ pub fn supervisor_state(s: Option<&SystemState>) -> SupervisorState {
         Some(SystemMode::Engaged) => SupervisorState::Engaged,
         Some(SystemMode::Fault) => SupervisorState::Fault,
     }
+}
+
+/// `master/{master}/state` of one step (all but the header).
+pub fn fill_state(m: &mut MasterState, out: &MasterRtOutputs, system: SupervisorState) {
+    m.q = out.q.into();
+    m.qd = out.qd.into();
+    m.grip_pose = pose(&out.grip_pose);
+    m.reference_pose = pose(&out.reference_pose);
+    m.deadman = out.deadman;
+    m.index = out.index;
+    m.reflect = out.reflect;
+    m.status = master_state_status(out.status, system);
+}
+
+/// `teleop/{slave}/command` of one step (all but the header).
+pub fn fill_command(m: &mut TeleopCommand, out: &MasterRtOutputs) {
+    let c = &out.command;
+    m.mode = match c.mode {
+        MasterMode::Rate => TeleopMode::Rate as u32,
+        MasterMode::Pose => TeleopMode::Pose as u32,
+    };
+    m.twist = Twist::from_array(c.twist.into());
+    m.pose = pose(&c.pose);
+    m.deadman = c.deadman;
+    m.valid = c.valid;
+}
+
+/// `MasterState::status`: the core's status word plus the system state the
+/// step saw ([`MasterState::STATUS_SYSTEM_ENGAGED`]), the one input of a
+/// lockstep step that is not ordered by ticks.
+pub fn master_state_status(core_status: u32, system: SupervisorState) -> u32 {
+    core_status
+        | if system.engaged() {
+            MasterState::STATUS_SYSTEM_ENGAGED
+        } else {
+            0
+        }
 }
 
 /// A message pose as an isometry; `None` unless finite with a unit quaternion.
@@ -113,27 +150,15 @@ impl<D: FreflexIo> MasterRtService<D> {
         &self.core
     }
 
-    fn publish(&mut self, stamp: Stamp, out: &MasterRtOutputs) -> Result<(), ServiceError> {
-        self.state_out.publish(stamp, |m| {
-            m.q = out.q.into();
-            m.qd = out.qd.into();
-            m.grip_pose = pose(&out.grip_pose);
-            m.reference_pose = pose(&out.reference_pose);
-            m.deadman = out.deadman;
-            m.index = out.index;
-            m.reflect = out.reflect;
-        })?;
-        let c = &out.command;
-        self.command_out.publish(stamp, |m| {
-            m.mode = match c.mode {
-                MasterMode::Rate => TeleopMode::Rate as u32,
-                MasterMode::Pose => TeleopMode::Pose as u32,
-            };
-            m.twist = Twist::from_array(c.twist.into());
-            m.pose = pose(&c.pose);
-            m.deadman = c.deadman;
-            m.valid = c.valid;
-        })?;
+    fn publish(
+        &mut self,
+        stamp: Stamp,
+        out: &MasterRtOutputs,
+        system: SupervisorState,
+    ) -> Result<(), ServiceError> {
+        self.state_out
+            .publish(stamp, |m| fill_state(m, out, system))?;
+        self.command_out.publish(stamp, |m| fill_command(m, out))?;
         match self.device.write(stamp, &out.motor_torque.into(), true) {
             Ok(()) | Err(IoError::NoSample) => Ok(()),
             Err(IoError::Channel(e)) => Err(e.into()),
@@ -245,6 +270,7 @@ impl<D: FreflexIo> Service for MasterRtService<D> {
             slave_pose,
             system: supervisor_state(cx.system()),
         };
+        let system = inputs.system;
         let out = self.core.step(&inputs);
         if out.status & rt_status::BAD_IO != 0 {
             cx.report_fault("FreFlex pot reading not finite: last good joint angles held");
@@ -255,7 +281,7 @@ impl<D: FreflexIo> Service for MasterRtService<D> {
             stamp_ns: cx.stamp().stamp_ns,
             source_stamp_ns: io.stamp_ns,
         };
-        self.publish(stamp, &out)
+        self.publish(stamp, &out, system)
     }
 
     fn lost_samples(&self) -> u64 {
@@ -263,15 +289,23 @@ impl<D: FreflexIo> Service for MasterRtService<D> {
     }
 }
 
-/// `reflex service master-rt`. Logging is the caller's (the `reflex`
-/// dispatcher sets it up).
-pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+/// The core as `reflex service master-rt` builds it for `inv` (its own
+/// arguments, the system config, the scenario's `[control.master]`), with
+/// its files and the harness options of its service entry.
+pub fn load_core(inv: &Invocation) -> anyhow::Result<(MasterFiles, MasterRt, HarnessOptions)> {
     let args = MasterArgs::parse(&inv.rest)?;
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
     let files = args.files(&config.path, &config.instances.master);
     let setup = load(&files, inv.scenario.as_deref())?;
     let core = setup.master_rt(options.rate_hz)?;
+    Ok((files, core, options))
+}
+
+/// `reflex service master-rt`. Logging is the caller's (the `reflex`
+/// dispatcher sets it up).
+pub fn run(inv: &Invocation) -> anyhow::Result<()> {
+    let (files, core, options) = load_core(inv)?;
     let mut runner = Runner::new(options)?;
     let device = SimFreflexIo::new(runner.node())?;
     let mut service = MasterRtService::new(runner.node(), device, core)?;

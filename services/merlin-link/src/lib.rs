@@ -17,7 +17,7 @@ pub mod port;
 pub mod service;
 pub mod setup;
 
-pub use crate::link_core::{LinkCore, LinkOutputs};
+pub use crate::link_core::{LinkCore, LinkOutputs, LinkView, controller_cycle};
 pub use host::{HostEvents, HostLink, LinkFault, LinkPhase, Measurement, TX_CAPACITY};
 pub use port::{MerlinPort, SerialMerlinPort};
 pub use service::{MerlinLinkService, run};

@@ -22,7 +22,7 @@ use anyhow::{Context, anyhow};
 use nalgebra::{Quaternion, Vector3, Vector6};
 use reflex_control::{OperatorCommand, SlaveInputs};
 use reflex_msgs::{ReasonText, SimTruth, SlaveState, TeleopCommand, TeleopMode, Wrench};
-use reflex_runtime::config::Invocation;
+use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
@@ -31,7 +31,7 @@ use reflex_runtime::{ClockMode, Publisher, Subscriber, SystemNode};
 use crate::fault::LinkFault;
 use crate::link_core::{LinkCore, LinkOutputs};
 use crate::port::{MerlinPort, SerialMerlinPort, device_path, wait_for_path};
-use crate::setup::{LinkArgs, load};
+use crate::setup::{LinkArgs, LinkFiles, LinkSetup, load};
 
 /// Longest the lockstep read waits for the bytes the sim says it wrote.
 const READ_GUARD: Duration = Duration::from_millis(500);
@@ -204,40 +204,16 @@ impl MerlinLinkService {
     }
 
     fn inputs(&mut self, now_ns: u64, system_fault: bool) -> Result<SlaveInputs, ServiceError> {
-        let lockstep = self.clock == ClockMode::Lockstep;
-        let tick_s = self.tick_period_ns as f64 * 1e-9;
-        let age = |tick: u64, stamp_ns: u64, now_tick: u64| {
-            if lockstep {
-                now_tick.saturating_sub(tick) as f64 * tick_s
-            } else {
-                now_ns.saturating_sub(stamp_ns) as f64 * 1e-9
-            }
-        };
-        let now_tick = now_ns / self.tick_period_ns.max(1);
         let command = self.command.latest()?.copied();
         let wrench = self.wrench.latest()?.copied();
-        let mut inputs = SlaveInputs {
-            q: Vector6::zeros(),
-            command: OperatorCommand::Rate(Vector6::zeros()),
-            deadman: false,
-            command_valid: false,
-            command_age_s: NEVER_AGE_S,
-            wrench: Vector6::zeros(),
-            wrench_age_s: NEVER_AGE_S,
+        Ok(slave_inputs(
+            command.as_ref(),
+            wrench.as_ref(),
+            now_ns,
+            self.clock,
+            self.tick_period_ns,
             system_fault,
-        };
-        if let Some(c) = command {
-            let (cmd, known) = operator_command(&c);
-            inputs.command = cmd;
-            inputs.deadman = c.deadman;
-            inputs.command_valid = c.valid && known;
-            inputs.command_age_s = age(c.header.tick, c.header.stamp_ns, now_tick);
-        }
-        if let Some(w) = wrench {
-            inputs.wrench = Vector6::from(w.crf.to_array());
-            inputs.wrench_age_s = age(w.header.tick, w.header.stamp_ns, now_tick);
-        }
-        Ok(inputs)
+        ))
     }
 
     fn cycle(
@@ -277,6 +253,72 @@ impl MerlinLinkService {
         })?;
         Ok(())
     }
+}
+
+/// The controller's inputs of one link cycle at `now_ns` from the latest
+/// command and wrench: ages in ticks × tick period in lockstep (bit-identical
+/// runs), from the stamps in realtime; a missing input counts as very old.
+pub fn slave_inputs(
+    command: Option<&TeleopCommand>,
+    wrench: Option<&Wrench>,
+    now_ns: u64,
+    clock: ClockMode,
+    tick_period_ns: u64,
+    system_fault: bool,
+) -> SlaveInputs {
+    let lockstep = clock == ClockMode::Lockstep;
+    let tick_s = tick_period_ns as f64 * 1e-9;
+    let now_tick = now_ns / tick_period_ns.max(1);
+    let age = |tick: u64, stamp_ns: u64| {
+        if lockstep {
+            now_tick.saturating_sub(tick) as f64 * tick_s
+        } else {
+            now_ns.saturating_sub(stamp_ns) as f64 * 1e-9
+        }
+    };
+    let mut inputs = SlaveInputs {
+        q: Vector6::zeros(),
+        command: OperatorCommand::Rate(Vector6::zeros()),
+        deadman: false,
+        command_valid: false,
+        command_age_s: NEVER_AGE_S,
+        wrench: Vector6::zeros(),
+        wrench_age_s: NEVER_AGE_S,
+        system_fault,
+    };
+    if let Some(c) = command {
+        let (cmd, known) = operator_command(c);
+        inputs.command = cmd;
+        inputs.deadman = c.deadman;
+        inputs.command_valid = c.valid && known;
+        inputs.command_age_s = age(c.header.tick, c.header.stamp_ns);
+    }
+    if let Some(w) = wrench {
+        inputs.wrench = Vector6::from(w.crf.to_array());
+        inputs.wrench_age_s = age(w.header.tick, w.header.stamp_ns);
+    }
+    inputs
+}
+
+/// The link core as `reflex service merlin-link` builds it for `inv`: its
+/// files (from the service's own arguments), the scenario's overrides, the
+/// engage thresholds of the system config, at the service's rate.
+pub fn load_core(inv: &Invocation) -> anyhow::Result<(LinkFiles, LinkSetup, HarnessOptions)> {
+    let args = LinkArgs::parse(&inv.rest)?;
+    let (config, clock) = inv.load()?;
+    let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
+    let files = args.files(&config.path, &config.instances.slave);
+    let mut setup = load(&files, inv.scenario.as_deref(), options.rate_hz)?;
+    // The engage thresholds live in the system config only (the supervisor
+    // applies the same ones).
+    setup
+        .controller
+        .set_engage_limits(reflex_control::EngageLimits {
+            max_linear_rate: config.safety.engage_max_linear_rate,
+            max_angular_rate: config.safety.engage_max_angular_rate,
+        })
+        .with_context(|| format!("{}: safety", config.path.display()))?;
+    Ok((files, setup, options))
 }
 
 fn report(cx: &mut StepContext, fault: &LinkFault) {
@@ -360,20 +402,8 @@ impl Service for MerlinLinkService {
 /// `reflex service merlin-link`. Logging is the caller's (the `reflex`
 /// dispatcher sets it up).
 pub fn run(inv: &Invocation) -> anyhow::Result<()> {
-    let args = LinkArgs::parse(&inv.rest)?;
-    let (config, clock) = inv.load()?;
-    let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
-    let files = args.files(&config.path, &config.instances.slave);
-    let mut setup = load(&files, inv.scenario.as_deref(), options.rate_hz)?;
-    // The engage thresholds live in the system config only (the supervisor
-    // applies the same ones).
-    setup
-        .controller
-        .set_engage_limits(reflex_control::EngageLimits {
-            max_linear_rate: config.safety.engage_max_linear_rate,
-            max_angular_rate: config.safety.engage_max_angular_rate,
-        })
-        .with_context(|| format!("{}: safety", config.path.display()))?;
+    let (files, setup, options) = load_core(inv)?;
+    let config = SystemConfig::load(&inv.config)?;
     tracing::info!(
         link = %files.link.display(),
         baud = setup.link.baud,

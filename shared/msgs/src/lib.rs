@@ -48,7 +48,7 @@ impl_sample! {
     FreflexIo => FreflexIo, "reflex_msgs::FreflexIo@v1";
     MotorCommand => MotorCommand, "reflex_msgs::MotorCommand@v1";
     Jr3Raw => Jr3Raw, "reflex_msgs::Jr3Raw@v1";
-    MasterState => MasterState, "reflex_msgs::MasterState@v1";
+    MasterState => MasterState, "reflex_msgs::MasterState@v2";
     MasterTorque => MasterTorque, "reflex_msgs::MasterTorque@v1";
     TeleopCommand => TeleopCommand, "reflex_msgs::TeleopCommand@v1";
     Wrench => SlaveWrench, "reflex_msgs::Wrench@v1";

@@ -169,7 +169,7 @@ impl Jr3Raw {
 /// `master/{master}/state`: FreFlex joint state and grip pose.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("reflex_msgs::MasterState@v1")]
+#[type_name("reflex_msgs::MasterState@v2")]
 pub struct MasterState {
     /// Seq, tick and stamps of this sample.
     pub header: Header,
@@ -187,6 +187,17 @@ pub struct MasterState {
     pub index: bool,
     /// Reflect switch (operator enables force reflection).
     pub reflect: bool,
+    /// master-rt's status word of this step (`reflex_control::rt_status`:
+    /// torque stale, motor limited, bad I/O, no slave pose, clutched, rate
+    /// saturated) plus [`MasterState::STATUS_SYSTEM_ENGAGED`].
+    pub status: u32,
+}
+
+impl MasterState {
+    /// The step saw the system ENGAGED. Recorded because the supervisor is
+    /// not in lockstep, so which `system/state` a step saw is otherwise
+    /// lost (`reflex replay` feeds it back).
+    pub const STATUS_SYSTEM_ENGAGED: u32 = 1 << 31;
 }
 
 /// `master/{master}/torque`: commanded FreFlex torques and each term, joint space, N·m.

@@ -406,6 +406,17 @@ impl<T: Sample> Subscriber<T> {
         Ok(self.latest.as_ref())
     }
 
+    /// Consumes every available sample of a tick ≤ `tick` (newer ones stay
+    /// pending) and returns the newest sample consumed so far: latest-wins
+    /// reading that never looks past the step's tick (lockstep inputs that
+    /// may run ahead of it).
+    pub fn latest_up_to(&mut self, tick: u64) -> Result<Option<&T>, ChannelError> {
+        while self.peek()?.is_some_and(|s| s.header().tick <= tick) {
+            self.try_recv()?;
+        }
+        Ok(self.latest.as_ref())
+    }
+
     /// The newest consumed sample, without receiving.
     pub fn last(&self) -> Option<&T> {
         self.latest.as_ref()

@@ -69,13 +69,18 @@ bitflags! {
         const STALE_INPUT = 1 << 1;
         /// System in fault: gravity only.
         const FAULT_HOLD = 1 << 2;
+        /// The step saw the system ENGAGED. Recorded because the supervisor
+        /// is not in lockstep: which `system/state` a step saw is otherwise
+        /// lost, and `reflex replay` needs it.
+        const SYSTEM_ENGAGED = 1 << 3;
     }
 }
 
 bitflags! {
     /// Status word of the slave: the controller's step output, copied into
     /// `reflex_msgs::SlaveState::status` by merlin-link, which adds
-    /// [`LINK_DOWN`](Self::LINK_DOWN) (the one bit the controller never sets).
+    /// [`LINK_DOWN`](Self::LINK_DOWN), [`SYSTEM_FAULT`](Self::SYSTEM_FAULT)
+    /// and [`LINK_FAULT`](Self::LINK_FAULT) (bits the controller never sets).
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
     pub struct SlaveStatus: u32 {
         /// Not moving on command: decelerating to, or at, a hold (deadman
@@ -102,6 +107,13 @@ bitflags! {
         const AWAITING_ENGAGE = 1 << 9;
         /// The change of joint rate was cut to the acceleration limits.
         const ACCEL_LIMITED = 1 << 10;
+        /// The cycle saw the system in FAULT (the controller's system-fault
+        /// input from `system/state`; recorded because the supervisor is not
+        /// in lockstep, so `reflex replay` can feed the same input).
+        const SYSTEM_FAULT = 1 << 11;
+        /// The link had a latched fault when the controller stepped (it
+        /// holds the controller like a system fault).
+        const LINK_FAULT = 1 << 12;
         /// Joint 0's commanded angle is at its limit − margin.
         const AT_LIMIT_0 = 1 << 16;
         /// Joint 1's commanded angle is at its limit − margin.
