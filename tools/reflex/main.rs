@@ -13,6 +13,7 @@ mod exit;
 mod kin;
 mod preflight;
 mod progress;
+mod replay;
 mod report;
 mod service;
 mod summary;
@@ -52,6 +53,8 @@ enum Command {
     Tare(tare::TareArgs),
     /// Plots and summary of a recording: PNGs, report.html, the run summary.
     Report(report::ReportArgs),
+    /// Re-run one service against its recorded inputs; compare its outputs bit for bit.
+    Replay(replay::ReplayArgs),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -83,6 +86,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::run(args),
         // These report through their own documented exit codes.
         Command::Up(args) => return up::run(args),
+        Command::Replay(args) => return replay::run(args),
         Command::Status(args) => return ctl::status(args),
         Command::Stop(args) => return ctl::stop(args),
         Command::Start(args) => return ctl::start(args),

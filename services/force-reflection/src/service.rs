@@ -36,6 +36,35 @@ pub fn wrench_divider(config: &SystemConfig) -> Option<u64> {
     Some(reflex_runtime::clock::ticks_per_step(config.rate_hz, reader.rate_hz).max(1))
 }
 
+/// The core's inputs for master state `state`: the slave wrench the step
+/// uses (flagged not ok when stale or a sensor error), the step's time and
+/// the system state it sees; `None` when the reference pose is not a finite
+/// unit pose (the step then publishes nothing).
+pub fn reflection_inputs(
+    state: &MasterState,
+    wrench: Option<&Wrench>,
+    now_ns: u64,
+    system: SupervisorState,
+) -> Option<ReflectionInputs> {
+    let wrench = wrench.map(|w| SlaveWrenchInput {
+        crf: Vector6::from(w.crf.to_array()),
+        stamp_ns: w.header.stamp_ns,
+        ok: !w
+            .status_flags()
+            .intersects(reflex_msgs::WrenchStatus::STALE | reflex_msgs::WrenchStatus::SENSOR_ERROR),
+    });
+    Some(ReflectionInputs {
+        now_ns,
+        q: Joints::from(state.q),
+        qd: Joints::from(state.qd),
+        reference: isometry(&state.reference_pose)?,
+        deadman: state.deadman,
+        reflect: state.reflect,
+        wrench,
+        system,
+    })
+}
+
 /// `master/{master}/torque` of one step (all but the header).
 pub fn fill_torque(m: &mut MasterTorque, out: &ReflectionOutputs, system: SupervisorState) {
     m.tau = out.tau.into();
@@ -192,26 +221,15 @@ impl Service for ForceReflectionService {
             ClockMode::Lockstep => self.wrench.latest_up_to(state.header.tick)?,
             ClockMode::Realtime => self.wrench.latest()?,
         };
-        let wrench = wrench.map(|w| SlaveWrenchInput {
-            crf: Vector6::from(w.crf.to_array()),
-            stamp_ns: w.header.stamp_ns,
-            ok: !w.status_flags().intersects(
-                reflex_msgs::WrenchStatus::STALE | reflex_msgs::WrenchStatus::SENSOR_ERROR,
-            ),
-        });
-        let Some(reference) = isometry(&state.reference_pose) else {
+        let wrench = wrench.copied();
+        let Some(inputs) = reflection_inputs(
+            &state,
+            wrench.as_ref(),
+            cx.now_ns(),
+            supervisor_state(cx.system()),
+        ) else {
             cx.report_fault("master state: reference pose not a finite unit pose");
             return Ok(());
-        };
-        let inputs = ReflectionInputs {
-            now_ns: cx.now_ns(),
-            q: Joints::from(state.q),
-            qd: Joints::from(state.qd),
-            reference,
-            deadman: state.deadman,
-            reflect: state.reflect,
-            wrench,
-            system: supervisor_state(cx.system()),
         };
         // A non-finite state publishes nothing: master-rt's own fallback
         // (gravity-only) takes over when the torque command goes stale.

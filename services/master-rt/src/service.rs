@@ -29,7 +29,7 @@ use reflex_runtime::harness::{
 };
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemNode};
 
-use crate::device::{FreflexIo, IoError, SimFreflexIo};
+use crate::device::{FreflexIo, IoError, IoSample, SimFreflexIo};
 use crate::setup::{MasterArgs, MasterFiles, load};
 
 /// Lockstep: how long (wall time) a tick waits for the previous tick's
@@ -43,6 +43,31 @@ pub fn supervisor_state(s: Option<&SystemState>) -> SupervisorState {
         Some(SystemMode::Disabled) => SupervisorState::Disabled,
         Some(SystemMode::Engaged) => SupervisorState::Engaged,
         Some(SystemMode::Fault) => SupervisorState::Fault,
+    }
+}
+
+/// The core's inputs of one step: the I/O sample, the latest torque
+/// command and slave state (latest values), the step's time and the system
+/// state it sees.
+pub fn rt_inputs(
+    io: &IoSample,
+    torque: Option<&MasterTorque>,
+    slave: Option<&SlaveState>,
+    now_ns: u64,
+    system: SupervisorState,
+) -> MasterRtInputs {
+    MasterRtInputs {
+        now_ns,
+        motor_angles: io.motor_angle,
+        deadman: io.deadman,
+        index: io.index,
+        reflect: io.reflect,
+        torque: torque.map(|t| TorqueCommand {
+            tau: t.tau,
+            stamp_ns: t.header.stamp_ns,
+        }),
+        slave_pose: slave.and_then(|s| isometry(&s.mrf_pose)),
+        system,
     }
 }
 
@@ -254,22 +279,16 @@ impl<D: FreflexIo> Service for MasterRtService<D> {
                 Err(IoError::Channel(e)) => return Err(e.into()),
             }
         };
-        let torque = self.torque.latest()?.map(|t| TorqueCommand {
-            tau: t.tau,
-            stamp_ns: t.header.stamp_ns,
-        });
+        let torque = self.torque.latest()?.copied();
         self.torque_seen |= torque.is_some();
-        let slave_pose = self.slave.latest()?.and_then(|s| isometry(&s.mrf_pose));
-        let inputs = MasterRtInputs {
-            now_ns: cx.now_ns(),
-            motor_angles: io.motor_angle,
-            deadman: io.deadman,
-            index: io.index,
-            reflect: io.reflect,
-            torque,
-            slave_pose,
-            system: supervisor_state(cx.system()),
-        };
+        let slave = self.slave.latest()?.copied();
+        let inputs = rt_inputs(
+            &io,
+            torque.as_ref(),
+            slave.as_ref(),
+            cx.now_ns(),
+            supervisor_state(cx.system()),
+        );
         let system = inputs.system;
         let out = self.core.step(&inputs);
         if out.status & rt_status::BAD_IO != 0 {

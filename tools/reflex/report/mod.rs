@@ -5,7 +5,7 @@
 //! (crate::summary), here with the settling time and sequence gaps that only
 //! a whole recording can give.
 
-mod decode;
+pub(crate) mod decode;
 mod plots;
 
 use std::collections::BTreeMap;
