@@ -6,6 +6,7 @@
 mod config_errors;
 mod kin_cli;
 mod recording;
+mod replay;
 mod report;
 mod slave_site;
 mod supervisor;
