@@ -39,7 +39,8 @@ pub struct LoggerArgs {
     /// The system configuration (prefix, clock, instances, services).
     #[arg(long, value_name = "FILE")]
     pub config: PathBuf,
-    /// Scenario of the run; only noted in the recording's metadata.
+    /// Scenario of the run; only noted in the recording's metadata (as an
+    /// absolute path, like the config).
     #[arg(long, value_name = "FILE")]
     pub scenario: Option<PathBuf>,
     /// Output file; default `<run_dir>/<UTC timestamp>.mcap`.
@@ -104,9 +105,12 @@ pub fn plan_from_args(
     plan.slave_arm = load_arm(&arms_dir, &cfg.instances.slave)?;
     plan.master_arm = load_arm(&arms_dir, &cfg.instances.master)?;
     let meta = &mut plan.metadata;
-    meta.insert("config".into(), args.config.display().to_string());
+    // Absolute, so `reflex report` and `reflex replay` find the files from
+    // any working directory.
+    let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
+    meta.insert("config".into(), absolute(&args.config).display().to_string());
     if let Some(s) = &args.scenario {
-        meta.insert("scenario".into(), s.display().to_string());
+        meta.insert("scenario".into(), absolute(s).display().to_string());
     }
     meta.insert("prefix".into(), cfg.prefix.clone());
     meta.insert("clock".into(), clock.as_str().into());
