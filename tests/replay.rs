@@ -227,3 +227,38 @@ fn bad_input_exits_2_and_says_why() {
     let stderr = String::from_utf8_lossy(&absent.stderr);
     assert!(stderr.contains("no samples on /hw/freflex/io"), "{stderr}");
 }
+
+#[test]
+fn a_realtime_recording_is_compared_but_exits_2_with_the_reason() {
+    let sys = support::shipped_system("replay-rt", |s| s);
+    let shipped = std::fs::read_to_string(reflex_test_kit::repo::path(
+        "config/scenarios/wall-contact.toml",
+    ))
+    .expect("wall-contact.toml");
+    assert!(
+        shipped.contains("\nduration_s = 9.0\n"),
+        "wall-contact duration"
+    );
+    let scenario = sys.dir.join("wall-contact-2s.toml");
+    std::fs::write(
+        &scenario,
+        shipped.replace("\nduration_s = 9.0\n", "\nduration_s = 2.0\n"),
+    )
+    .expect("write scenario");
+    let record = sys.dir.join("realtime.mcap");
+    let run = support::recorded::run_up_with(&sys, Some(&scenario), Some(&record), &["--realtime"]);
+    assert!(record.is_file(), "no recording: {}", run.log);
+
+    let (out, j) = replay(&record, "merlin-link", &[]);
+    assert_eq!(out.status.code(), Some(2), "{j:#}");
+    assert_eq!(j["clock"], "realtime");
+    let note = j["note"].as_str().expect("a note");
+    assert!(
+        note.contains("bit-identity only holds for lockstep"),
+        "{note}"
+    );
+    assert!(
+        j["samples"].as_u64().expect("samples") > 0,
+        "compared anyway: {j:#}"
+    );
+}

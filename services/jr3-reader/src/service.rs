@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, anyhow};
 use reflex_jr3::{Jr3Config, Jr3Frames, Jr3Pipeline};
 use reflex_kinematics::ArmSpec;
-use reflex_msgs::{Jr3Command, SlaveState, Wrench};
+use reflex_msgs::{Jr3Command, SlaveState, Wrench, WrenchStatus};
 use reflex_runtime::config::{Invocation, SystemConfig};
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
@@ -23,7 +23,7 @@ use reflex_runtime::harness::{
 use reflex_runtime::{Publisher, Stamp, Subscriber, SystemNode};
 
 use crate::pose::{PoseOrigin, PoseSource};
-use crate::reader::{CommandOutcome, Jr3Reader, ReaderFault};
+use crate::reader::{CommandOutcome, Jr3Reader, ReaderFault, ReaderOutput};
 use crate::sensor::{ForceSensor, SensorError, SimJr3};
 
 /// A slave state this much older than the raw sample is not used for ᶜT_M, s.
@@ -143,20 +143,37 @@ impl<S: ForceSensor> Jr3ReaderService<S> {
     }
 }
 
+/// `slave/<slave>/wrench` of one sample (all but the header).
+pub fn fill_wrench(w: &mut Wrench, out: &ReaderOutput, tare_commanded: bool) {
+    w.s = out.s;
+    w.mrf = out.mrf;
+    w.crf = out.crf;
+    w.status = out.status
+        | if tare_commanded {
+            WrenchStatus::TARE_COMMANDED.bits()
+        } else {
+            0
+        };
+}
+
 /// Applies every pending `Jr3Command` before the sample of `tick`, so a
-/// tare starts at this tick (as `--tare-at-tick` does).
+/// tare starts at this tick (as `--tare-at-tick` does); true when one of
+/// them was a tare (flagged `TARE_COMMANDED` in this tick's wrench).
 fn obey_commands(
     commands: &mut Subscriber<Jr3Command>,
     reader: &mut Jr3Reader,
     tick: u64,
-) -> Result<(), ServiceError> {
+) -> Result<bool, ServiceError> {
+    let mut tared = false;
     commands.drain(|c| match reader.command(c.command) {
         CommandOutcome::Tare { loaded: None } => {
+            tared = true;
             tracing::info!(tick, "tare on command");
         }
         CommandOutcome::Tare {
             loaded: Some((axis, value)),
         } => {
+            tared = true;
             tracing::warn!(
                 tick,
                 axis = ["Fx", "Fy", "Fz", "Mx", "My", "Mz"][axis],
@@ -174,7 +191,7 @@ fn obey_commands(
             );
         }
     })?;
-    Ok(())
+    Ok(tared)
 }
 
 impl<S: ForceSensor> Service for Jr3ReaderService<S> {
@@ -201,7 +218,7 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
                 Err(SensorError::Channel(e)) => return Err(e.into()),
             }
         };
-        obey_commands(&mut self.commands, &mut self.reader, raw.tick)?;
+        let tare_commanded = obey_commands(&mut self.commands, &mut self.reader, raw.tick)?;
         // Latest value only: waiting for a state of this tick would deadlock
         // lockstep (merlin-link waits for this tick's wrench).
         let state = self.state.latest()?.copied();
@@ -223,12 +240,8 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
             stamp_ns: cx.stamp().stamp_ns,
             source_stamp_ns: raw.stamp_ns,
         };
-        self.out.publish(stamp, |w| {
-            w.s = out.s;
-            w.mrf = out.mrf;
-            w.crf = out.crf;
-            w.status = out.status;
-        })?;
+        self.out
+            .publish(stamp, |w| fill_wrench(w, &out, tare_commanded))?;
         Ok(())
     }
 

@@ -106,6 +106,14 @@ fn a_tare_command_takes_a_constant_load_into_the_bias() {
 
         let taring = |w: &Wrench| w.status & Wrench::STATUS_TARING != 0;
         let tared = |w: &Wrench| w.status & Wrench::STATUS_TARED != 0;
+        // The sample the TARE was obeyed at is flagged, and only that one
+        // (the refused command is not a tare).
+        let flagged: Vec<u64> = outs
+            .iter()
+            .filter(|w| w.status & Wrench::STATUS_TARE_COMMANDED != 0)
+            .map(|w| w.header.tick)
+            .collect();
+        assert_eq!(flagged, [TARE_AT]);
         let zero = Vector6::zeros();
         // Start-up tare: samples 0..200 while unloaded; the offset is gone.
         assert!(outs[..TARE_SAMPLES as usize - 1].iter().all(taring));

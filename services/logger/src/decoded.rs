@@ -3,6 +3,8 @@
 //! recorded schema mirrors each struct field by field, `records`), for the
 //! tools and tests that read recordings (`reflex report`, the e2e tests).
 //! Each field means what the same field of the `reflex_msgs` type means.
+//! To get the `reflex_msgs` types themselves back, bit for bit (`reflex
+//! replay`), use [`crate::records::decode_sample`].
 
 // The fields are the sample types' own, documented there; repeating 80 field
 // docs here would only drift from them.

@@ -108,7 +108,10 @@ pub fn plan_from_args(
     // Absolute, so `reflex report` and `reflex replay` find the files from
     // any working directory.
     let absolute = |p: &Path| std::path::absolute(p).unwrap_or_else(|_| p.to_path_buf());
-    meta.insert("config".into(), absolute(&args.config).display().to_string());
+    meta.insert(
+        "config".into(),
+        absolute(&args.config).display().to_string(),
+    );
     if let Some(s) = &args.scenario {
         meta.insert("scenario".into(), absolute(s).display().to_string());
     }

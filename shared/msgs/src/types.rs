@@ -307,6 +307,8 @@ impl Wrench {
     pub const STATUS_TARING: u32 = WrenchStatus::TARING.bits();
     /// [`WrenchStatus::SENSOR_ERROR`] as a raw word.
     pub const STATUS_SENSOR_ERROR: u32 = WrenchStatus::SENSOR_ERROR.bits();
+    /// [`WrenchStatus::TARE_COMMANDED`] as a raw word.
+    pub const STATUS_TARE_COMMANDED: u32 = WrenchStatus::TARE_COMMANDED.bits();
 
     /// The typed view of `status` (unknown bits kept).
     pub const fn status_flags(&self) -> WrenchStatus {

@@ -33,6 +33,10 @@ bitflags! {
         /// The board reported an error (bad gauge, cable), or the reader
         /// refused the sample.
         const SENSOR_ERROR = 1 << 4;
+        /// The reader obeyed a tare command (`reflex tare`) before this
+        /// sample. Recorded because the command arrives at a wall-clock
+        /// moment: it is how `reflex replay` tares at the same sample.
+        const TARE_COMMANDED = 1 << 5;
     }
 }
 
@@ -176,6 +180,7 @@ mod tests {
         assert_eq!(WrenchStatus::TARED.bits(), 0x04);
         assert_eq!(WrenchStatus::TARING.bits(), 0x08);
         assert_eq!(WrenchStatus::SENSOR_ERROR.bits(), 0x10);
+        assert_eq!(WrenchStatus::TARE_COMMANDED.bits(), 0x20);
         assert_eq!(WrenchStatus::FAULTS.bits(), 0x13);
 
         assert_eq!(Jr3RawStatus::SATURATED.bits(), 0x01);
@@ -184,6 +189,7 @@ mod tests {
         assert_eq!(MasterTorqueStatus::LIMITED.bits(), 0x01);
         assert_eq!(MasterTorqueStatus::STALE_INPUT.bits(), 0x02);
         assert_eq!(MasterTorqueStatus::FAULT_HOLD.bits(), 0x04);
+        assert_eq!(MasterTorqueStatus::SYSTEM_ENGAGED.bits(), 0x08);
 
         assert_eq!(SlaveStatus::HOLDING.bits(), 1 << 0);
         assert_eq!(SlaveStatus::JOINT_LIMIT.bits(), 1 << 1);
@@ -196,8 +202,10 @@ mod tests {
         assert_eq!(SlaveStatus::DEADMAN_RELEASED.bits(), 1 << 8);
         assert_eq!(SlaveStatus::AWAITING_ENGAGE.bits(), 1 << 9);
         assert_eq!(SlaveStatus::ACCEL_LIMITED.bits(), 1 << 10);
+        assert_eq!(SlaveStatus::SYSTEM_FAULT.bits(), 1 << 11);
+        assert_eq!(SlaveStatus::LINK_FAULT.bits(), 1 << 12);
         assert_eq!(SlaveStatus::AT_LIMIT.bits(), 0x003f_0000);
-        assert_eq!(SlaveStatus::all().bits(), 0x003f_07ff);
+        assert_eq!(SlaveStatus::all().bits(), 0x003f_1fff);
 
         assert_eq!(HealthStatus::FAULT.bits(), 0x01);
         assert_eq!(HealthStatus::STOPPING.bits(), 0x02);

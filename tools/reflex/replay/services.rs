@@ -22,9 +22,9 @@
 //! - **jr3-reader** (every `hw/jr3/raw` sample of tick k): the slave state is
 //!   the newest of a tick < k (the sim steps k only after the state of the
 //!   last link tick before k, and merlin-link's next one waits for this
-//!   wrench). A `reflex tare` command is a wall-clock event the reader obeys
-//!   at the raw tick it happens to see it; the replay obeys it before the
-//!   first raw sample after the command's tick. Compared: the wrench.
+//!   wrench). A `reflex tare` command arrives at a wall-clock moment; the
+//!   reader flags the sample it obeyed it at (`TARE_COMMANDED`) and the
+//!   replay tares there. Compared: the wrench.
 //! - **master-rt** (every `hw/<master>/io` sample of tick k): the torque
 //!   command and the slave state are the newest of a tick < k (the shell
 //!   waits for the torque of k − 1; neither can be newer); the system state
@@ -46,7 +46,7 @@ use reflex_control::SupervisorState;
 use reflex_logger::records::{Rec, Recordable};
 use reflex_msgs::{
     FreflexIo, Header, Jr3Command, Jr3Raw, MasterState, MasterTorque, MasterTorqueStatus,
-    MotorCommand, SimTruth, SlaveState, SlaveStatus, TeleopCommand, Wrench,
+    MotorCommand, SimTruth, SlaveState, SlaveStatus, TeleopCommand, Wrench, WrenchStatus,
 };
 use reflex_runtime::ClockMode;
 use serde::Serialize;
@@ -160,30 +160,29 @@ pub fn jr3_reader(src: &Source, cmp: &mut Comparison) -> Result<()> {
     let raws = src.required::<Jr3Raw>("hw/jr3/raw")?;
     let recorded = ByTick::new(src.samples::<Wrench>(&channel)?);
     let states = ByTick::new(src.samples::<SlaveState>(&format!("slave/{}/state", src.slave))?);
-    let commands = src.samples::<Jr3Command>(&format!("slave/{}/jr3_command", src.slave))?;
-    let mut next_command = commands.iter().peekable();
     let mut seen = BTreeSet::new();
     for raw in &raws {
         let k = raw.header.tick;
-        while let Some(c) = next_command.next_if(|c| c.header.tick < k) {
-            reader.command(c.command);
-        }
         let rec = recorded.at(k);
+        // Every obeyed command is a tare: one request is all of them.
+        let tare_commanded =
+            rec.is_some_and(|w| w.status_flags().contains(WrenchStatus::TARE_COMMANDED));
+        if tare_commanded {
+            reader.command(Jr3Command::TARE);
+        }
         let now_ns = step_ns(src, k, period, rec.map(|w| &w.header));
         let (crf_from_mrf, _) = pose.select(k, states.up_to(k.checked_sub(1)));
         let out = reader.step(&raw.into(), now_ns, &crf_from_mrf);
-        let replayed = Wrench {
+        let mut replayed = Wrench {
             header: Header {
                 seq: 0,
                 tick: k,
                 stamp_ns: now_ns,
                 source_stamp_ns: raw.header.stamp_ns,
             },
-            s: out.s,
-            mrf: out.mrf,
-            crf: out.crf,
-            status: out.status,
+            ..Default::default()
         };
+        reflex_jr3_reader::service::fill_wrench(&mut replayed, &out, tare_commanded);
         cmp.sample(&channel, k, rec, Some(&replayed), &[])?;
         seen.insert(k);
     }
