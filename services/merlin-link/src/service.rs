@@ -22,7 +22,7 @@ use anyhow::{Context, anyhow};
 use nalgebra::{Quaternion, Vector3, Vector6};
 use reflex_control::{OperatorCommand, SlaveInputs};
 use reflex_msgs::{ReasonText, SimTruth, SlaveState, TeleopCommand, TeleopMode, Wrench};
-use reflex_runtime::config::{Invocation, SystemConfig};
+use reflex_runtime::config::Invocation;
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
@@ -403,7 +403,6 @@ impl Service for MerlinLinkService {
 /// dispatcher sets it up).
 pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let (files, setup, options) = load_core(inv)?;
-    let config = SystemConfig::load(&inv.config)?;
     tracing::info!(
         link = %files.link.display(),
         baud = setup.link.baud,
@@ -412,7 +411,8 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
         max_rate_hz = setup.budget.max_rate_hz,
         "Merlin link budget"
     );
-    let path = device_path(&setup.link.device, &config.prefix, &config.instances.slave);
+    let context = &options.context;
+    let path = device_path(&setup.link.device, &context.prefix, &context.instances.slave);
     if !wait_for_path(&path, DEVICE_WAIT) {
         return Err(anyhow!(
             "{}: port.device: {} does not exist after {} s (is the sim running?)",
