@@ -9,6 +9,7 @@ mod config_errors;
 mod fault_matrix;
 mod kin_cli;
 mod recording;
+mod replay;
 mod report;
 mod slave_site;
 mod supervisor;

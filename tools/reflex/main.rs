@@ -15,6 +15,7 @@ mod kin;
 mod plotting;
 mod preflight;
 mod progress;
+mod replay;
 mod report;
 mod service;
 mod summary;
@@ -57,6 +58,8 @@ enum Command {
     /// Measurements of the runtime on this machine (latency, lockstep throughput).
     #[command(subcommand)]
     Bench(bench::BenchCmd),
+    /// Re-run one service against its recorded inputs; compare its outputs bit for bit.
+    Replay(replay::ReplayArgs),
     /// Run one built-in service (the supervisor starts services this way).
     Service(service::ServiceCmd),
 }
@@ -89,6 +92,7 @@ fn main() -> ExitCode {
         Command::Bench(cmd) => bench::run(cmd),
         // These report through their own documented exit codes.
         Command::Up(args) => return up::run(args),
+        Command::Replay(args) => return replay::run(args),
         Command::Status(args) => return ctl::status(args),
         Command::Stop(args) => return ctl::stop(args),
         Command::Start(args) => return ctl::start(args),

@@ -169,7 +169,7 @@ impl Jr3Raw {
 /// `master/{master}/state`: FreFlex joint state and grip pose.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
-#[type_name("reflex_msgs::MasterState@v1")]
+#[type_name("reflex_msgs::MasterState@v2")]
 pub struct MasterState {
     /// Seq, tick and stamps of this sample.
     pub header: Header,
@@ -187,6 +187,17 @@ pub struct MasterState {
     pub index: bool,
     /// Reflect switch (operator enables force reflection).
     pub reflect: bool,
+    /// master-rt's status word of this step (`reflex_control::rt_status`:
+    /// torque stale, motor limited, bad I/O, no slave pose, clutched, rate
+    /// saturated) plus [`MasterState::STATUS_SYSTEM_ENGAGED`].
+    pub status: u32,
+}
+
+impl MasterState {
+    /// The step saw the system ENGAGED. Recorded because the supervisor is
+    /// not in lockstep, so which `system/state` a step saw is otherwise
+    /// lost (`reflex replay` feeds it back).
+    pub const STATUS_SYSTEM_ENGAGED: u32 = 1 << 31;
 }
 
 /// `master/{master}/torque`: commanded FreFlex torques and each term, joint space, N·m.
@@ -296,6 +307,8 @@ impl Wrench {
     pub const STATUS_TARING: u32 = WrenchStatus::TARING.bits();
     /// [`WrenchStatus::SENSOR_ERROR`] as a raw word.
     pub const STATUS_SENSOR_ERROR: u32 = WrenchStatus::SENSOR_ERROR.bits();
+    /// [`WrenchStatus::TARE_COMMANDED`] as a raw word.
+    pub const STATUS_TARE_COMMANDED: u32 = WrenchStatus::TARE_COMMANDED.bits();
 
     /// The typed view of `status` (unknown bits kept).
     pub const fn status_flags(&self) -> WrenchStatus {

@@ -33,6 +33,10 @@ bitflags! {
         /// The board reported an error (bad gauge, cable), or the reader
         /// refused the sample.
         const SENSOR_ERROR = 1 << 4;
+        /// The reader obeyed a tare command (`reflex tare`) before this
+        /// sample. Recorded because the command arrives at a wall-clock
+        /// moment: it is how `reflex replay` tares at the same sample.
+        const TARE_COMMANDED = 1 << 5;
     }
 }
 
@@ -69,13 +73,18 @@ bitflags! {
         const STALE_INPUT = 1 << 1;
         /// System in fault: gravity only.
         const FAULT_HOLD = 1 << 2;
+        /// The step saw the system ENGAGED. Recorded because the supervisor
+        /// is not in lockstep: which `system/state` a step saw is otherwise
+        /// lost, and `reflex replay` needs it.
+        const SYSTEM_ENGAGED = 1 << 3;
     }
 }
 
 bitflags! {
     /// Status word of the slave: the controller's step output, copied into
     /// `reflex_msgs::SlaveState::status` by merlin-link, which adds
-    /// [`LINK_DOWN`](Self::LINK_DOWN) (the one bit the controller never sets).
+    /// [`LINK_DOWN`](Self::LINK_DOWN), [`SYSTEM_FAULT`](Self::SYSTEM_FAULT)
+    /// and [`LINK_FAULT`](Self::LINK_FAULT) (bits the controller never sets).
     #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
     pub struct SlaveStatus: u32 {
         /// Not moving on command: decelerating to, or at, a hold (deadman
@@ -102,6 +111,13 @@ bitflags! {
         const AWAITING_ENGAGE = 1 << 9;
         /// The change of joint rate was cut to the acceleration limits.
         const ACCEL_LIMITED = 1 << 10;
+        /// The cycle saw the system in FAULT (the controller's system-fault
+        /// input from `system/state`; recorded because the supervisor is not
+        /// in lockstep, so `reflex replay` can feed the same input).
+        const SYSTEM_FAULT = 1 << 11;
+        /// The link had a latched fault when the controller stepped (it
+        /// holds the controller like a system fault).
+        const LINK_FAULT = 1 << 12;
         /// Joint 0's commanded angle is at its limit − margin.
         const AT_LIMIT_0 = 1 << 16;
         /// Joint 1's commanded angle is at its limit − margin.
@@ -168,6 +184,7 @@ mod tests {
         assert_eq!(WrenchStatus::TARED.bits(), 0x04);
         assert_eq!(WrenchStatus::TARING.bits(), 0x08);
         assert_eq!(WrenchStatus::SENSOR_ERROR.bits(), 0x10);
+        assert_eq!(WrenchStatus::TARE_COMMANDED.bits(), 0x20);
         assert_eq!(WrenchStatus::FAULTS.bits(), 0x13);
 
         assert_eq!(Jr3RawStatus::SATURATED.bits(), 0x01);
@@ -176,6 +193,7 @@ mod tests {
         assert_eq!(MasterTorqueStatus::LIMITED.bits(), 0x01);
         assert_eq!(MasterTorqueStatus::STALE_INPUT.bits(), 0x02);
         assert_eq!(MasterTorqueStatus::FAULT_HOLD.bits(), 0x04);
+        assert_eq!(MasterTorqueStatus::SYSTEM_ENGAGED.bits(), 0x08);
 
         assert_eq!(SlaveStatus::HOLDING.bits(), 1 << 0);
         assert_eq!(SlaveStatus::JOINT_LIMIT.bits(), 1 << 1);
@@ -188,8 +206,10 @@ mod tests {
         assert_eq!(SlaveStatus::DEADMAN_RELEASED.bits(), 1 << 8);
         assert_eq!(SlaveStatus::AWAITING_ENGAGE.bits(), 1 << 9);
         assert_eq!(SlaveStatus::ACCEL_LIMITED.bits(), 1 << 10);
+        assert_eq!(SlaveStatus::SYSTEM_FAULT.bits(), 1 << 11);
+        assert_eq!(SlaveStatus::LINK_FAULT.bits(), 1 << 12);
         assert_eq!(SlaveStatus::AT_LIMIT.bits(), 0x003f_0000);
-        assert_eq!(SlaveStatus::all().bits(), 0x003f_07ff);
+        assert_eq!(SlaveStatus::all().bits(), 0x003f_1fff);
 
         assert_eq!(HealthStatus::FAULT.bits(), 0x01);
         assert_eq!(HealthStatus::STOPPING.bits(), 0x02);
