@@ -1,6 +1,7 @@
 //! The fault matrix over the full loop: `kill -9` of each restartable
-//! service in turn during steady contact (teleop-deadman, lockstep), with
-//! the built executable. For each the test measures and asserts:
+//! service in turn during steady contact (teleop-deadman, lockstep), and a
+//! hung one (`SIGSTOP`, then `SIGCONT`), with the built executable. For
+//! each the test measures and asserts:
 //! - detection: the system latches a fault naming the service, seen by
 //!   `reflex status` within [`DETECTION_BOUND`] of the kill (wall time);
 //! - the slave holds: MRF motion from the kill until the reset < 1 mm;
@@ -57,8 +58,29 @@ struct Outcome {
     hold_mm: f64,
 }
 
-fn kill_and_recover(service: &str) -> Outcome {
-    let sys = support::shipped_system(&format!("fm-{service}"), |s| s);
+/// How the service is made to fail.
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum Failure {
+    /// `kill -9`; the supervisor restarts it.
+    Kill,
+    /// `SIGSTOP` (hung, not dead), then `SIGCONT` once detected.
+    Hang,
+}
+
+fn signal(service: &str, pid: u64, sig: libc::c_int) {
+    // SAFETY: kill(2) of a process of this test's system.
+    let sent = unsafe { libc::kill(pid as libc::pid_t, sig) };
+    assert_eq!(sent, 0, "signal {sig} to {service} (pid {pid})");
+}
+
+fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
+    // A short prefix tag: `force-reflection` → `for-ref`.
+    let short: Vec<&str> = service.split('-').map(|w| &w[..w.len().min(3)]).collect();
+    let failure_tag = match failure {
+        Failure::Kill => "k",
+        Failure::Hang => "h",
+    };
+    let sys = support::shipped_system(&format!("fm{failure_tag}-{}", short.join("-")), |s| s);
     let scenario = scenario(&sys);
     let record = sys.dir.join("run.mcap");
     let _turn = support::lockstep_system_turn();
@@ -83,12 +105,17 @@ fn kill_and_recover(service: &str) -> Outcome {
     let pid = support::service(&st, service)["pid"]
         .as_u64()
         .unwrap_or_else(|| panic!("{service} pid: {st:#}"));
-    let killed_at = Instant::now();
-    // SAFETY: kill(2) of a process of this test's system.
-    let killed = unsafe { libc::kill(pid as libc::pid_t, libc::SIGKILL) };
-    assert_eq!(killed, 0, "kill -9 {service} (pid {pid})");
+    let failed_at = Instant::now();
+    signal(
+        service,
+        pid,
+        match failure {
+            Failure::Kill => libc::SIGKILL,
+            Failure::Hang => libc::SIGSTOP,
+        },
+    );
     let st = sys.wait_status("the fault", |st| st["system"]["state"] == "fault");
-    let detection = killed_at.elapsed();
+    let detection = failed_at.elapsed();
     let reason = st["system"]["fault"]
         .as_str()
         .unwrap_or_default()
@@ -98,11 +125,24 @@ fn kill_and_recover(service: &str) -> Outcome {
         "{service}: the fault names it: {reason:?}"
     );
 
-    // The supervisor restarts it; the world runs on into the release.
-    sys.wait_status("the restart and the deadman release", |st| {
+    if failure == Failure::Hang {
+        // Alive but silent: the heartbeat watchdog, not the death check.
+        assert!(reason.contains("heartbeat late"), "{service}: {reason:?}");
+        signal(service, pid, libc::SIGCONT);
+        std::thread::sleep(Duration::from_millis(1500));
+        let st = sys.status().expect("status");
+        assert_eq!(
+            st["system"]["state"], "fault",
+            "{service}: SIGCONT does not clear the fault: {st:#}"
+        );
+    }
+
+    // A killed service is restarted; the world runs on into the release.
+    sys.wait_status("the service back and the deadman release", |st| {
         let s = support::service(st, service);
+        let same = s["pid"].as_u64() == Some(pid);
         s["state"] == "running"
-            && s["pid"].as_u64() != Some(pid)
+            && same == (failure == Failure::Hang)
             && sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
     });
     let reset = sys.reflex(&["reset"]);
@@ -261,6 +301,29 @@ fn assert_master_torque_rate_limited(service: &str, torques: &[MasterTorque]) {
     }
 }
 
+/// A hung service (SIGSTOP) trips its heartbeat watchdog: in lockstep the
+/// bound is the heartbeat timeout (1 s) plus the 2 s block limit; SIGCONT
+/// leaves the fault latched; a reset and a fresh press engage again.
+#[test]
+fn sigstop_trips_the_heartbeat_watchdog_and_sigcont_does_not_clear_the_fault() {
+    let bound = Duration::from_millis(3000 + 1500);
+    let mut lines = Vec::new();
+    for service in ["force-reflection", "merlin-link"] {
+        let o = fail_and_recover(service, Failure::Hang);
+        assert!(
+            o.detection <= bound,
+            "{service}: detected {:?} after SIGSTOP (bound {bound:?})",
+            o.detection
+        );
+        lines.push(format!(
+            "SIGSTOP {service:<16} detected in {:>6.1} ms (status poll), slave moved {:.3} mm while faulted",
+            o.detection.as_secs_f64() * 1e3,
+            o.hold_mm
+        ));
+    }
+    println!("{}", lines.join("\n"));
+}
+
 #[test]
 fn kill_9_of_each_restartable_service_in_contact_is_detected_holds_and_recovers() {
     let mut lines = Vec::new();
@@ -271,7 +334,7 @@ fn kill_9_of_each_restartable_service_in_contact_is_detected_holds_and_recovers(
         "force-reflection",
         "logger",
     ] {
-        let o = kill_and_recover(service);
+        let o = fail_and_recover(service, Failure::Kill);
         assert!(
             o.detection <= DETECTION_BOUND,
             "{service}: detected {:?} after the kill (bound {DETECTION_BOUND:?})",
