@@ -18,7 +18,7 @@ pub mod units;
 pub use clock::ClockMode;
 pub use document::Document;
 pub use error::ConfigError;
-pub use units::{Deg, Finite, Hz, Name, NonNegative, Positive, Seconds};
+pub use units::{Deg, Finite, Hz, MAX_SECONDS, Name, NonNegative, Positive, Seconds};
 
 #[cfg(test)]
 mod tests;

@@ -2,7 +2,7 @@
 
 use serde::Deserialize;
 
-use crate::{ConfigError, Deg, Document, Hz, Name, Positive, Seconds};
+use crate::{ConfigError, Deg, Document, Hz, MAX_SECONDS, Name, Positive, Seconds};
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -187,4 +187,19 @@ fn unreadable_file_names_the_file() {
             .starts_with("/nonexistent/x.toml: cannot read:"),
         "{e}"
     );
+}
+
+#[test]
+fn spans_and_rates_too_large_for_a_duration_are_refused_by_key() {
+    // Found by the system.toml property test: 1e300 s made the runtime's
+    // Duration conversion panic instead of naming the key.
+    let e = parse("duration_s = 1e300\n").unwrap_err();
+    assert_eq!((e.key.as_str(), e.line), ("duration_s", Some(1)), "{e}");
+    assert!(e.message.contains("at most 1e9"), "{e}");
+    let e = parse("[world]\nrate_hz = 1e-300\n").unwrap_err();
+    assert_eq!(e.key, "world.rate_hz", "{e}");
+    let e = parse("[world]\nrate_hz = 1e300\n").unwrap_err();
+    assert_eq!(e.key, "world.rate_hz", "{e}");
+    assert!(Seconds::new(MAX_SECONDS).unwrap().duration() > std::time::Duration::ZERO);
+    assert!(Hz::new(1.0 / MAX_SECONDS).is_ok() && Hz::new(MAX_SECONDS).is_ok());
 }

@@ -106,13 +106,19 @@ checked_number!(
     /// A finite number ≥ 0.
     NonNegative, "a non-negative number", |v| v >= 0.0
 );
+/// The longest span and the highest rate a config may give (about 31
+/// years; a period of 1 ns): far beyond any real setting, and within what a
+/// [`Duration`] holds, so converting never overflows.
+pub const MAX_SECONDS: f64 = 1e9;
+
 checked_number!(
-    /// A time span in seconds, > 0 (keys ending in `_s`).
-    Seconds, "a positive number of seconds", |v| v > 0.0
+    /// A time span in seconds, > 0 and at most [`MAX_SECONDS`] (keys ending in `_s`).
+    Seconds, "a positive number of seconds, at most 1e9", |v| v > 0.0 && v <= MAX_SECONDS
 );
 checked_number!(
-    /// A rate in hertz, > 0 (keys ending in `_hz`).
-    Hz, "a positive rate in Hz", |v| v > 0.0
+    /// A rate in hertz, from 1e-9 to 1e9 (keys ending in `_hz`): its period is
+    /// a [`Seconds`].
+    Hz, "a positive rate in Hz, from 1e-9 to 1e9", |v| (1.0 / MAX_SECONDS..=MAX_SECONDS).contains(&v)
 );
 
 impl Seconds {
