@@ -2,6 +2,7 @@
 //! the stated size, report.html showing them all, and the summary's steady
 //! contact force at the NTRFC level K_R v / K_F the scenario implies.
 
+use std::path::Path;
 use std::process::Command;
 
 use serde_json::Value;
@@ -18,6 +19,26 @@ fn png_size(bytes: &[u8]) -> Option<(u32, u32)> {
     Some((be(&bytes[16..20]), be(&bytes[20..24])))
 }
 
+/// `reflex report RECORD --out OUT --json`, which must succeed, as JSON.
+fn report_json(record: &Path, out: &Path) -> Value {
+    let report = Command::new(support::reflex_exe())
+        .arg("report")
+        .arg(record)
+        .arg("--out")
+        .arg(out)
+        .arg("--json")
+        .output()
+        .expect("run reflex report");
+    let stderr = String::from_utf8_lossy(&report.stderr);
+    assert!(report.status.success(), "reflex report failed: {stderr}");
+    serde_json::from_slice(&report.stdout).unwrap_or_else(|e| {
+        panic!(
+            "--json prints JSON ({e}): {}",
+            String::from_utf8_lossy(&report.stdout)
+        )
+    })
+}
+
 #[test]
 fn report_of_wall_contact_plots_everything_and_finds_the_ntrfc_force() {
     let sys = support::shipped_system("report", |s| s);
@@ -30,22 +51,7 @@ fn report_of_wall_contact_plots_everything_and_finds_the_ntrfc_force() {
     assert_eq!(run.code, Some(0), "reflex up failed: {}", run.log);
 
     let out = sys.dir.join("report");
-    let report = Command::new(support::reflex_exe())
-        .arg("report")
-        .arg(&record)
-        .arg("--out")
-        .arg(&out)
-        .arg("--json")
-        .output()
-        .expect("run reflex report");
-    let stderr = String::from_utf8_lossy(&report.stderr);
-    assert!(report.status.success(), "reflex report failed: {stderr}");
-    let j: Value = serde_json::from_slice(&report.stdout).unwrap_or_else(|e| {
-        panic!(
-            "--json prints JSON ({e}): {}",
-            String::from_utf8_lossy(&report.stdout)
-        )
-    });
+    let j = report_json(&record, &out);
 
     let (w, h) = (
         j["report"]["width"].as_u64().expect("width") as u32,
@@ -64,6 +70,7 @@ fn report_of_wall_contact_plots_everything_and_finds_the_ntrfc_force() {
         "master_torque.png",
         "system_state.png",
         "service_timing.png",
+        "chain_latency.png",
     ] {
         assert!(pngs.contains(&name), "{name} not in {pngs:?}");
     }
@@ -97,4 +104,74 @@ fn report_of_wall_contact_plots_everything_and_finds_the_ntrfc_force() {
         j["seq_gaps"].as_array().is_some_and(|g| !g.is_empty()),
         "{j}"
     );
+    // Lockstep stamps are simulated time: no latency to measure.
+    assert!(j["chain_latency"].is_null(), "{}", j["chain_latency"]);
+}
+
+/// A realtime teleop-wall run: every chain has latencies from the recorded
+/// headers, with ordered percentiles, and the latency plot is drawn. No
+/// absolute time is asserted (a shared machine).
+#[test]
+fn report_of_a_realtime_run_gives_every_chains_latency() {
+    let sys = support::shipped_system("report-rt", |s| s);
+    let shipped = std::fs::read_to_string(reflex_test_kit::repo::path(
+        "config/scenarios/teleop-wall.toml",
+    ))
+    .expect("teleop-wall.toml");
+    assert!(
+        shipped.contains("\nduration_s = 12.0\n"),
+        "teleop-wall duration"
+    );
+    let scenario = sys.dir.join("teleop-wall-3s.toml");
+    std::fs::write(
+        &scenario,
+        shipped.replace("\nduration_s = 12.0\n", "\nduration_s = 3.0\n"),
+    )
+    .expect("write scenario");
+    let record = sys.dir.join("realtime.mcap");
+    let run = support::recorded::run_up_with(&sys, Some(&scenario), Some(&record), &["--realtime"]);
+    assert!(record.is_file(), "no recording: {}", run.log);
+
+    let out = sys.dir.join("report");
+    let j = report_json(&record, &out);
+    let chains = j["chain_latency"]
+        .as_array()
+        .unwrap_or_else(|| panic!("{j:#}"));
+    let names: Vec<&str> = chains.iter().filter_map(|c| c["chain"].as_str()).collect();
+    for want in [
+        "JR3 sample → slave wrench",
+        "JR3 sample → master torque",
+        "grip sample → teleop command",
+        "grip sample → joint command",
+    ] {
+        assert!(
+            names.iter().any(|n| n.starts_with(want)),
+            "{want} not in {names:?}"
+        );
+    }
+    for c in chains {
+        let f = |k: &str| c[k].as_u64().unwrap_or_else(|| panic!("{k} in {c}"));
+        assert!(f("samples") > 100, "{c}");
+        assert!(
+            f("p50_ns") <= f("p99_ns")
+                && f("p99_ns") <= f("p999_ns")
+                && f("p999_ns") <= f("max_ns"),
+            "{c}"
+        );
+    }
+    // The torque reflects a wrench that came from a JR3 sample: that chain
+    // is at least as long as the sample's own hop to the wrench.
+    let p50 = |prefix: &str| {
+        chains
+            .iter()
+            .find(|c| c["chain"].as_str().is_some_and(|n| n.starts_with(prefix)))
+            .and_then(|c| c["p50_ns"].as_u64())
+            .expect("chain p50")
+    };
+    assert!(
+        p50("JR3 sample → master torque") >= p50("JR3 sample → slave wrench"),
+        "{chains:?}"
+    );
+    let png = std::fs::read(out.join("chain_latency.png")).expect("chain_latency.png");
+    assert!(png.len() > 1000, "chain_latency.png is {} bytes", png.len());
 }

@@ -1,7 +1,7 @@
 //! `reflex bench …`: measurements of the running system on this machine,
 //! beside the criterion benches of single operations (`cargo bench`).
 
-mod latency;
+pub mod latency;
 pub mod lockstep;
 
 use anyhow::Result;

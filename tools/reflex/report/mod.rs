@@ -1,11 +1,13 @@
 //! `reflex report RUN.mcap [--out DIR] [--json]`: a recorded run for a
 //! person without a viewer. PNG plots (contact force, MRF motion, hand force,
-//! master torques, system state, service timing), `report.html` showing them
+//! master torques, system state, service timing, chain latency in realtime
+//! recordings), `report.html` showing them
 //! all, and the run summary — the one `reflex up` prints, from the same code
 //! (crate::summary), here with the settling time and sequence gaps that only
 //! a whole recording can give.
 
 pub(crate) mod decode;
+mod latency;
 mod plots;
 
 use std::collections::BTreeMap;
@@ -40,13 +42,15 @@ pub fn run(args: ReportArgs) -> Result<()> {
     data.force_scale = recorded_force_scale(&rec.metadata);
     let expected = expected_contact(&rec.metadata);
     let summary = data.summary(&args.file, expected.as_ref().ok().copied());
-    let text = summary.render();
-    let pngs = plots::draw_all(&out, &data, &expected)?;
+    let chains = latency::chains(&data);
+    let text = summary.render() + &latency::render(&data, &chains);
+    let pngs = plots::draw_all(&out, &data, &expected, &chains)?;
     std::fs::write(out.join("summary.txt"), &text)
         .with_context(|| format!("write {}", out.join("summary.txt").display()))?;
     write_html(&out, &args.file, &text, &pngs, &expected)?;
     if args.json {
         let mut j = summary.to_json();
+        j["chain_latency"] = latency::to_json(&data, &chains);
         j["report"] = serde_json::json!({
             "dir": out.display().to_string(),
             "html": "report.html",
@@ -87,6 +91,9 @@ pub struct RunData {
     pub health: BTreeMap<String, Vec<(f64, decode::Health)>>,
     /// Sequence gaps per reflex channel.
     pub gaps: Vec<SeqGaps>,
+    /// A realtime recording: header stamps are the monotonic clock, and the
+    /// chains' latencies can be read from them.
+    pub realtime: bool,
     /// The master's `force_scale` the recorded scenario ran with (none
     /// without a master, or when the files are not readable now).
     pub force_scale: Option<f64>,
@@ -148,6 +155,7 @@ impl RunData {
                 .collect(),
             health,
             gaps,
+            realtime: rec.metadata.get("clock").is_some_and(|c| c == "realtime"),
             force_scale: None,
         })
     }

@@ -7,6 +7,7 @@ use anyhow::{Result, anyhow};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
+use super::latency::Chain;
 use super::{RunData, norm};
 use crate::plotting::{FONT, color, err};
 
@@ -64,15 +65,7 @@ fn chart(
         y1 = y1.max(y);
     }
     if x0 > x1 {
-        area.titled(title, (FONT, 22))
-            .map_err(err)?
-            .draw(&Text::new(
-                "no samples of this in the recording",
-                (40, 60),
-                (FONT, 18),
-            ))
-            .map_err(err)?;
-        return Ok(());
+        return note(area, title, "no samples of this in the recording");
     }
     for (_, _, y) in levels {
         y0 = y0.min(*y);
@@ -147,6 +140,15 @@ fn chart(
     Ok(())
 }
 
+/// A titled panel that only says `text` (nothing to plot).
+fn note(area: &Area, title: &str, text: &str) -> Result<()> {
+    area.titled(title, (FONT, 22))
+        .map_err(err)?
+        .draw(&Text::new(text.to_string(), (40, 60), (FONT, 18)))
+        .map_err(err)?;
+    Ok(())
+}
+
 fn png(out: &Path, file: &str, title: &str, draw: impl FnOnce(&Area) -> Result<()>) -> Result<Png> {
     let path = out.join(file);
     {
@@ -163,9 +165,18 @@ fn png(out: &Path, file: &str, title: &str, draw: impl FnOnce(&Area) -> Result<(
 }
 
 /// Draws every plot of the report into `out`.
-pub fn draw_all(out: &Path, d: &RunData, expected: &Result<f64, String>) -> Result<Vec<Png>> {
+pub fn draw_all(
+    out: &Path,
+    d: &RunData,
+    expected: &Result<f64, String>,
+    chains: &[Chain],
+) -> Result<Vec<Png>> {
     crate::plotting::register_font()?;
-    let t = "simulated time (s)";
+    let t = if d.realtime {
+        "monotonic time (s)"
+    } else {
+        "simulated time (s)"
+    };
     let rec_t = "recording time (s)";
     let mut pngs = Vec::new();
 
@@ -403,6 +414,34 @@ pub fn draw_all(out: &Path, d: &RunData, expected: &Result<f64, String>) -> Resu
             chart(panel, ptitle, rec_t, y, &lines, &[], &[])?;
         }
         Ok(())
+    })?);
+
+    let title = "End-to-end chain latency: stamp − source stamp of each sample";
+    pngs.push(png(out, "chain_latency.png", title, |a| {
+        if !d.realtime {
+            return note(
+                a,
+                title,
+                "lockstep recording: its stamps are simulated time, so there is no latency to show (record with --realtime)",
+            );
+        }
+        let lines: Vec<Line> = chains
+            .iter()
+            .enumerate()
+            .map(|(i, c)| {
+                let label = match c.figures {
+                    Some(f) => format!(
+                        "{}: p50 {:.0} µs, p99.9 {:.0} µs",
+                        c.name,
+                        f.p50_ns as f64 * 1e-3,
+                        f.p999_ns as f64 * 1e-3
+                    ),
+                    None => format!("{}: no samples", c.name),
+                };
+                line(label, color(i), c.points.clone())
+            })
+            .collect();
+        chart(a, title, "time since the first chain sample (s)", "latency (µs)", &lines, &[], &[])
     })?);
     Ok(pngs)
 }

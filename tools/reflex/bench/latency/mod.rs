@@ -11,7 +11,7 @@ mod chains;
 mod hops;
 mod plot;
 mod sched;
-mod stats;
+pub mod stats;
 mod transport;
 
 use std::path::PathBuf;
