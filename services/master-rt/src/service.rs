@@ -183,7 +183,8 @@ impl<D: FreflexIo> MasterRtService<D> {
     ) -> Result<(), ServiceError> {
         self.state_out
             .publish(stamp, |m| fill_state(m, out, system))?;
-        self.command_out.publish(stamp, |m| fill_teleop(&out.command, m))?;
+        self.command_out
+            .publish(stamp, |m| fill_teleop(&out.command, m))?;
         match self.device.write(stamp, &out.motor_torque.into(), true) {
             Ok(()) | Err(IoError::NoSample) => Ok(()),
             Err(IoError::Channel(e)) => Err(e.into()),

@@ -419,7 +419,11 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
         "Merlin link budget"
     );
     let context = &options.context;
-    let path = device_path(&setup.link.device, &context.prefix, &context.instances.slave);
+    let path = device_path(
+        &setup.link.device,
+        &context.prefix,
+        &context.instances.slave,
+    );
     if !wait_for_path(&path, DEVICE_WAIT) {
         return Err(anyhow!(
             "{}: port.device: {} does not exist after {} s (is the sim running?)",

@@ -42,7 +42,11 @@ fn shipped() -> Vec<(PathBuf, String)> {
 
 fn check(file: &Path, text: &str, mutant: Option<&mutate::Mutant>) -> Result<(), TestCaseError> {
     let result = SystemConfig::from_toml_str(file, text);
-    let display = result.as_ref().err().map(ToString::to_string).unwrap_or_default();
+    let display = result
+        .as_ref()
+        .err()
+        .map(ToString::to_string)
+        .unwrap_or_default();
     mutate::check_rejection(
         file,
         text,
