@@ -56,7 +56,7 @@ pub fn chains(d: &RunData) -> Vec<Chain> {
     headers
         .into_iter()
         .map(|(name, hs)| {
-            let hs: Vec<&Header> = hs.into_iter().filter(|h| valid(&h)).collect();
+            let hs: Vec<&Header> = hs.into_iter().filter(valid).collect();
             let points = hs
                 .iter()
                 .map(|h| {
