@@ -7,6 +7,7 @@ mod bench_latency;
 mod bench_lockstep;
 mod config_errors;
 mod fault_matrix;
+mod jr3_faults;
 mod kin_cli;
 mod recording;
 mod replay;
