@@ -53,7 +53,7 @@ fn negative_rate_is_rejected_with_file_and_key() {
     assert_rejected(
         &sys,
         "services[0].rate_hz",
-        "expected a positive rate in Hz, got -5",
+        "expected a positive rate in Hz, from 1e-9 to 1e9, got -5",
     );
 }
 

@@ -36,11 +36,11 @@ fn arm(name: &str) -> reflex_kinematics::ArmSpec {
     reflex_kinematics::ArmSpec::from_toml_str(&text, &path.display().to_string()).expect("arm")
 }
 /// The operator lets go of the deadman at 7 s and presses it again at 11 s.
-const RELEASE_S: f64 = 7.0;
-const PRESS_AGAIN_S: f64 = 11.0;
+pub(crate) const RELEASE_S: f64 = 7.0;
+pub(crate) const PRESS_AGAIN_S: f64 = 11.0;
 
 /// teleop-deadman with a 4 s release (room to reset while the world runs).
-fn scenario(sys: &TempSystem) -> std::path::PathBuf {
+pub(crate) fn scenario(sys: &TempSystem) -> std::path::PathBuf {
     let text = scenario_text("teleop-deadman");
     let text = text.replacen("duration_s = 11.0", "duration_s = 14.0", 1);
     let text = text.replacen("duration_s = 1.5", "duration_s = 4.0", 1);
@@ -48,7 +48,7 @@ fn scenario(sys: &TempSystem) -> std::path::PathBuf {
     write_scenario(sys, "matrix", &text)
 }
 
-fn sim_tick(st: &serde_json::Value) -> u64 {
+pub(crate) fn sim_tick(st: &serde_json::Value) -> u64 {
     support::service(st, "sim")["cycles"].as_u64().unwrap_or(0)
 }
 
@@ -67,7 +67,7 @@ enum Failure {
     Hang,
 }
 
-fn signal(service: &str, pid: u64, sig: libc::c_int) {
+pub(crate) fn signal(service: &str, pid: u64, sig: libc::c_int) {
     // SAFETY: kill(2) of a process of this test's system.
     let sent = unsafe { libc::kill(pid as libc::pid_t, sig) };
     assert_eq!(sent, 0, "signal {sig} to {service} (pid {pid})");
@@ -241,7 +241,7 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
 /// Every part of the recording (a restarted logger continues in a new one;
 /// the one it was killed in is read up to its cut), each part's messages by
 /// topic as `read_topics` gives them.
-fn read_parts(record: &Path) -> Vec<Topics> {
+pub(crate) fn read_parts(record: &Path) -> Vec<Topics> {
     reflex_runtime::recording_files::parts(record)
         .iter()
         .map(|part| {
@@ -282,7 +282,7 @@ fn assert_motor_torque_within_limits(service: &str, motor: &[MotorCommand]) {
 /// The master's joint torque (force-reflection's total) never steps beyond
 /// its rate limit between consecutive samples of one instance (a restarted
 /// one starts over, with master-rt ramping between them).
-fn assert_master_torque_rate_limited(service: &str, torques: &[MasterTorque]) {
+pub(crate) fn assert_master_torque_rate_limited(service: &str, torques: &[MasterTorque]) {
     assert!(!torques.is_empty(), "{service}: master torques recorded");
     for w in torques.windows(2) {
         if w[1].header.seq != w[0].header.seq + 1 {

@@ -14,6 +14,7 @@ mod replay;
 mod report;
 mod slave_site;
 mod supervisor;
+mod supervisor_faults;
 mod support;
 mod tare;
 mod teleop;

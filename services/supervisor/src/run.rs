@@ -21,6 +21,13 @@ use crate::supervision::{
 
 /// Loop period: heartbeats, requests and reaping are looked at this often.
 const LOOP_PERIOD: Duration = Duration::from_millis(5);
+/// A realtime loop round later than this after the previous one means the
+/// supervisor itself stalled (stopped, starved): no watchdog ran meanwhile,
+/// so it latches a fault. Half the services' own bound on its silence
+/// ([`reflex_runtime::harness::SUPERVISOR_SILENCE_NS`]), so that whenever
+/// they stepped as in a fault, the system is latched in one too.
+const STALL_BOUND: Duration =
+    Duration::from_nanos(reflex_runtime::harness::SUPERVISOR_SILENCE_NS / 2);
 
 /// Lockstep: the data channels the supervisor reads (teleop, master state,
 /// `sim/truth`) are drained this many times per loop round. Their
@@ -255,8 +262,18 @@ fn run_system(
         "supervisor up"
     );
 
+    let mut last_round = started;
     let outcome = loop {
         let now = Instant::now();
+        let gap = now.duration_since(last_round);
+        last_round = now;
+        if opts.clock == ClockMode::Realtime && gap > STALL_BOUND && core.is_running() {
+            // First, so that the stall is the fault the system latches.
+            events.push(Event::Stalled {
+                gap,
+                bound: STALL_BOUND,
+            });
+        }
         // Reap first, read heartbeats second, and hand the core the
         // heartbeats first: a child's last heartbeat (e.g. "finished the
         // run") was published before it exited, so it is read in this same

@@ -1,5 +1,7 @@
 //! What goes into the core (events) and what comes out of it (actions).
 
+use std::time::Duration;
+
 use crate::state::TeleopInput;
 use crate::status::StatusReport;
 
@@ -117,6 +119,14 @@ pub enum Event {
         id: u64,
         /// What the operator asked for.
         command: Command,
+    },
+    /// The supervisor's own loop did not run for `gap` (more than `bound`):
+    /// it was stopped or starved, and no watchdog ran meanwhile.
+    Stalled {
+        /// Since the previous loop round.
+        gap: Duration,
+        /// The bound it exceeded.
+        bound: Duration,
     },
     /// The run is to end.
     Shutdown(ShutdownCause),

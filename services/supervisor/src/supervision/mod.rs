@@ -301,6 +301,14 @@ impl SupervisorCore {
                 let reply = self.on_command(now, command, out);
                 out.push(Action::Reply { id, reply });
             }
+            Event::Stalled { gap, bound } => {
+                let reason = format!(
+                    "supervisor stalled for {} ms (bound {} ms): no watchdog ran meanwhile",
+                    gap.as_millis(),
+                    bound.as_millis()
+                );
+                self.trip(None, reason, out);
+            }
             Event::Shutdown(cause) => {
                 tracing::info!(?cause, "shutting down");
                 self.begin_shutdown();

@@ -4,7 +4,7 @@
 //!
 //! Every error names the file, the key path (`services[1].rate_hz`), the
 //! expected form and the line, e.g.
-//! `config/system.toml: services[1].rate_hz: expected a positive rate in Hz, got -5 (line 22)`.
+//! `config/system.toml: services[1].rate_hz: expected a positive rate in Hz, from 1e-9 to 1e9, got -5 (line 22)`.
 //!
 //! `raw` is the file's layout (serde, with the validated newtypes of
 //! `reflex_config`), `validate` the checks that need context and the

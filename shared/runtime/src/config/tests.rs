@@ -123,12 +123,12 @@ fn negative_rate_is_rejected() {
     let e = err(&BASE.replace("rate_hz = 250.0", "rate_hz = -5.0"));
     assert_eq!(
         e,
-        "config/system.toml: services[1].rate_hz: expected a positive rate in Hz, got -5 (line 16)"
+        "config/system.toml: services[1].rate_hz: expected a positive rate in Hz, from 1e-9 to 1e9, got -5 (line 16)"
     );
     let e = err(&BASE.replace("rate_hz = 1000.0", "rate_hz = 0.0"));
     assert_eq!(
         e,
-        "config/system.toml: system.rate_hz: expected a positive rate in Hz, got 0 (line 5)"
+        "config/system.toml: system.rate_hz: expected a positive rate in Hz, from 1e-9 to 1e9, got 0 (line 5)"
     );
 }
 
@@ -385,13 +385,13 @@ fn values_refused_while_parsing_name_key_and_line() {
             BASE.replace("heartbeat_timeout_s = 0.5", "heartbeat_timeout_s = nan"),
             "services[0].watchdog.heartbeat_timeout_s",
             "trigger_timeout_s",
-            "expected a positive number of seconds, got NaN",
+            "expected a positive number of seconds, at most 1e9, got NaN",
         ),
         (
             format!("{BASE}[supervisor]\nnode_scan_hz = inf\n"),
             "supervisor.node_scan_hz",
             "node_scan_hz",
-            "expected a positive rate in Hz, got inf",
+            "expected a positive rate in Hz, from 1e-9 to 1e9, got inf",
         ),
         (
             format!("{BASE}[safety]\nengage_max_angular_rate = -0.1\n"),
@@ -415,7 +415,7 @@ fn values_refused_while_parsing_name_key_and_line() {
             BASE.replace("backoff_s = 0.1", "backoff_s = 0"),
             "services[0].restart.backoff_s",
             "backoff_s = 0",
-            "expected a positive number of seconds, got 0",
+            "expected a positive number of seconds, at most 1e9, got 0",
         ),
     ];
     for (text, key, needle, message) in cases {
@@ -451,4 +451,15 @@ fn sched_fifo_defaults_on_and_can_be_turned_off() {
     );
     let e = err(&BASE.replace("rate_hz = 1000.0\n", "rate_hz = 1000.0\nsched_fifo = 1\n"));
     assert!(e.contains("sched_fifo"), "{e}");
+}
+
+#[test]
+fn a_state_rate_too_slow_for_the_services_silence_bound_is_refused() {
+    // Services judge the supervisor hung after 500 ms without a state.
+    let text = BASE.replace("[system]", "[supervisor]\nstate_rate_hz = 5.0\n\n[system]");
+    let e = load(&text).expect_err("5 Hz");
+    assert_eq!(e.key, "supervisor.state_rate_hz", "{e}");
+    assert!(e.message.starts_with("expected at least 20 Hz"), "{e}");
+    let text = BASE.replace("[system]", "[supervisor]\nstate_rate_hz = 20.0\n\n[system]");
+    assert!(load(&text).is_ok());
 }

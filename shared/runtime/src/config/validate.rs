@@ -51,6 +51,19 @@ pub(super) fn system(doc: &Document, raw: RawSystemFile) -> Result<SystemConfig,
         state_rate_hz: hz_or(sup.state_rate_hz, raw::STATE_RATE_HZ),
         node_scan_hz: hz_or(sup.node_scan_hz, raw::NODE_SCAN_HZ),
     };
+    // Realtime services judge their supervisor hung when its state is silent
+    // for SUPERVISOR_SILENCE_NS: it must publish far more often than that.
+    let min_state_rate_hz = 10.0 * 1e9 / crate::harness::SUPERVISOR_SILENCE_NS as f64;
+    if supervisor.state_rate_hz < min_state_rate_hz {
+        return Err(doc.error(
+            "supervisor.state_rate_hz",
+            format!(
+                "expected at least {min_state_rate_hz} Hz (services judge the supervisor hung after {} ms of silence), got {}",
+                crate::harness::SUPERVISOR_SILENCE_NS / 1_000_000,
+                supervisor.state_rate_hz
+            ),
+        ));
+    }
     let safety = SafetySettings {
         engage_max_linear_rate: raw
             .safety

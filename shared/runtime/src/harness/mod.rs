@@ -50,6 +50,7 @@ mod counted;
 mod heartbeat;
 mod lockstep;
 mod realtime;
+mod supervisor_watch;
 mod trigger;
 
 use std::time::Duration;
@@ -58,6 +59,8 @@ use reflex_msgs::{ReasonText, SystemMode, SystemState};
 
 pub use any::ANY_WAIT_SLICE;
 pub use counted::AllocCounted;
+pub use supervisor_watch::SUPERVISOR_SILENCE_NS;
+use supervisor_watch::SupervisorWatch;
 pub use trigger::{Trigger, TriggerInput, TriggerSet};
 
 use crate::channel::{ChannelError, Stamp, Subscriber};
@@ -157,7 +160,9 @@ impl StepContext {
     pub fn clock(&self) -> ClockMode {
         self.clock
     }
-    /// Latest `system/state`, if the supervisor has published one.
+    /// Latest `system/state`, if the supervisor has published one; in
+    /// realtime, a fault while the supervisor is judged hung (see
+    /// [`SUPERVISOR_SILENCE_NS`]).
     pub fn system(&self) -> Option<&SystemState> {
         self.system.as_ref()
     }
@@ -278,6 +283,10 @@ pub struct Runner {
     node: SystemNode,
     heartbeat: Heartbeat,
     system: Subscriber<SystemState>,
+    /// Judges the supervisor hung when `system/state` falls silent.
+    supervisor_watch: SupervisorWatch,
+    /// The system state the last step (or wait) saw, after the watch.
+    seen_system: Option<SystemState>,
     stats: CycleStats,
     last_fault: ReasonText,
     faulted: bool,
@@ -321,6 +330,8 @@ impl Runner {
             node,
             heartbeat,
             system,
+            supervisor_watch: SupervisorWatch::default(),
+            seen_system: None,
             stats: CycleStats::default(),
             last_fault: ReasonText::new(),
             faulted: false,
@@ -448,8 +459,7 @@ impl Runner {
             fault_active: self.faulted
                 && now.saturating_sub(self.last_fault_ns) <= FAULT_ACTIVE_HOLD_NS,
             system_fault: self
-                .system
-                .last()
+                .seen_system
                 .is_some_and(|s| s.mode() == SystemMode::Fault),
             stopping,
         };
@@ -458,14 +468,14 @@ impl Runner {
 
     /// Waiting chores: keep `system/state` drained, heartbeat, let the service refresh.
     fn housekeeping<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
-        self.system.latest()?;
+        self.observe_system()?;
         self.heartbeat(service.lost_samples(), None)?;
         service.idle()
     }
 
     /// Steps `service` once with `stamp`; returns CLOCK_MONOTONIC at the step's end.
     fn do_step<S: Service>(&mut self, service: &mut S, stamp: Stamp) -> Result<u64, ServiceError> {
-        let system = self.system.latest()?.copied();
+        let system = self.observe_system()?;
         let mut cx = StepContext {
             stamp,
             clock: self.node.clock(),
@@ -486,6 +496,19 @@ impl Runner {
             self.last_fault_ns = end;
         }
         Ok(end)
+    }
+
+    /// Drains `system/state` and judges it through the supervisor watch.
+    fn observe_system(&mut self) -> Result<Option<SystemState>, ServiceError> {
+        let latest = self.system.latest()?.copied();
+        let realtime = self.node.clock() == ClockMode::Realtime;
+        self.seen_system = self.supervisor_watch.judge(
+            &self.options.service,
+            latest.as_ref(),
+            monotonic_ns(),
+            realtime,
+        );
+        Ok(self.seen_system)
     }
 
     /// Base ticks per step of a periodic source (base rate / service rate, ≥ 1).

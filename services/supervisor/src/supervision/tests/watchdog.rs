@@ -118,3 +118,28 @@ fn one_death_seen_twice_keeps_the_first_reason_the_system_latched() {
         Some(latched.as_str())
     );
 }
+
+#[test]
+fn a_stall_of_the_supervisor_itself_latches_a_fault_that_a_reset_clears() {
+    let mut b = Bench::new(vec![spec("src", &[], RestartMode::Never, None)], vec![0]);
+    b.bring_up();
+    // The loop comes back after 1.2 s: heartbeats of the services arrive in
+    // the same round, so only the stall itself says that no watchdog ran.
+    b.now += 1200 * MS;
+    let stall = Event::Stalled {
+        gap: 1200 * MS,
+        bound: 250 * MS,
+    };
+    let pid = b.pid(0);
+    let a = b.step(vec![stall, hb(0, pid, 1)]);
+    assert!(a.contains(&Action::PublishState));
+    assert_eq!(
+        b.core.system().fault(),
+        Some("supervisor stalled for 1200 ms (bound 250 ms): no watchdog ran meanwhile")
+    );
+    assert!(matches!(
+        reply(&b.step(vec![req(1, Command::Reset)]), 1),
+        Reply::Ok(_)
+    ));
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+}
