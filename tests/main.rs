@@ -13,6 +13,7 @@ mod recording;
 mod replay;
 mod report;
 mod slave_site;
+mod soak;
 mod supervisor;
 mod supervisor_faults;
 mod support;
