@@ -1,8 +1,11 @@
-//! Applies the scenario's `[[world.faults]]` to the world at their ticks,
-//! through the servo CPU's injection hooks. Pure (no I/O): the shell calls
-//! [`FaultPlan::apply_due`] before every step, and closes the port when the
-//! step reports `close_port`.
+//! Applies the scenario's `[[world.faults]]` to the world at their ticks:
+//! serial and e-stop faults through the servo CPU's injection hooks, JR3
+//! faults through the board's delivery ([`Jr3Board`]). Pure (no I/O): the
+//! shell calls [`FaultPlan::apply_due`] before every step, closes the port
+//! when the step reports `close_port`, and publishes what
+//! [`FaultPlan::deliver_jr3`] makes of the step's JR3 reading.
 
+use crate::jr3_model::{Jr3Board, Jr3Fault, Jr3FaultLength, Jr3Reading};
 use crate::line::LINE_QUEUE_BYTES;
 use crate::rng::NoiseRng;
 use crate::world::SlaveWorld;
@@ -18,6 +21,7 @@ pub struct FaultPlan {
     faults: Vec<(u64, FaultKind)>,
     next: usize,
     rng: NoiseRng,
+    jr3: Jr3Board,
 }
 
 impl FaultPlan {
@@ -31,6 +35,7 @@ impl FaultPlan {
             faults: list,
             next: 0,
             rng: NoiseRng::new(seed ^ GARBAGE_STREAM),
+            jr3: Jr3Board::new(),
         }
     }
 
@@ -76,10 +81,43 @@ impl FaultPlan {
                 FaultKind::ClosePort => cpu.request_port_close(),
                 FaultKind::Estop => cpu.set_estop(true),
                 FaultKind::EstopRelease => cpu.set_estop(false),
+                FaultKind::Jr3Nan { samples } => {
+                    self.jr3
+                        .start(Jr3Fault::Nan, Jr3FaultLength::Samples(samples));
+                }
+                FaultKind::Jr3Saturate { samples } => {
+                    self.jr3
+                        .start(Jr3Fault::Saturate, Jr3FaultLength::Samples(samples));
+                }
+                FaultKind::Jr3Stuck { samples } => {
+                    self.jr3
+                        .start(Jr3Fault::Stuck, Jr3FaultLength::Samples(samples));
+                }
+                FaultKind::Jr3Silent { duration_ns } => self.jr3.start(
+                    Jr3Fault::Silent,
+                    duration_ns.map_or(Jr3FaultLength::ForGood, Jr3FaultLength::Duration),
+                ),
             }
             applied(tick, kind);
         }
         n
+    }
+
+    /// The JR3 sample the board delivers for the step's `reading`, taken at
+    /// `stamp_ns`, and the stamp it carries: the reading itself unless a
+    /// `jr3_*` fault is in force. `count_limit`: the calibration's rail.
+    pub fn deliver_jr3(
+        &mut self,
+        reading: &Jr3Reading,
+        stamp_ns: u64,
+        count_limit: i32,
+    ) -> (Jr3Reading, u64) {
+        self.jr3.deliver(reading, stamp_ns, count_limit)
+    }
+
+    /// The JR3 fault in force, if any.
+    pub fn jr3_fault(&self) -> Option<Jr3Fault> {
+        self.jr3.fault()
     }
 }
 

@@ -400,7 +400,11 @@ impl SimService {
     fn tick(&mut self, stamp: Stamp) -> Result<(), ServiceError> {
         let now_ns = stamp.stamp_ns;
         self.faults.apply_due(&mut self.world, |tick, kind| {
-            tracing::warn!(tick, fault = kind.name(), ?kind, "serial fault injected");
+            if kind.is_jr3() {
+                tracing::warn!(tick, fault = kind.name(), ?kind, "JR3 fault injected");
+            } else {
+                tracing::warn!(tick, fault = kind.name(), ?kind, "serial fault injected");
+            }
         });
         let n = match (self.clock, &self.link) {
             (ClockMode::Lockstep, Some(_)) => self.read_counted(now_ns),
@@ -453,9 +457,28 @@ impl SimService {
         }
         let master = self.master.as_ref().map(|m| m.world.outputs());
         let out = &self.out;
-        self.jr3.publish(stamp, |r| {
-            r.counts = out.jr3.counts;
-            r.status = out.jr3.status;
+        // A JR3 fault acts on what the board delivers; a silent sensor's
+        // sample keeps the stamp of its last measurement, so it ages.
+        let jr3_fault = self.faults.jr3_fault();
+        let count_limit = self.world.jr3().calibration().count_limit();
+        let (jr3, taken_ns) = self
+            .faults
+            .deliver_jr3(&out.jr3, stamp.stamp_ns, count_limit);
+        if jr3_fault.is_some() && self.faults.jr3_fault().is_none() {
+            tracing::warn!(tick = stamp.tick, fault = ?jr3_fault, "JR3 fault over");
+        }
+        let jr3_stamp = if taken_ns == stamp.stamp_ns {
+            stamp
+        } else {
+            Stamp {
+                stamp_ns: taken_ns,
+                source_stamp_ns: taken_ns,
+                ..stamp
+            }
+        };
+        self.jr3.publish(jr3_stamp, |r| {
+            r.counts = jr3.counts;
+            r.status = jr3.status;
         })?;
         let t = &out.truth;
         let servo_tx = self.servo_tx;
