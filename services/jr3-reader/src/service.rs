@@ -8,7 +8,7 @@
 //! `slave/<slave>/wrench` with `tick` and `source_stamp_ns` of the raw
 //! sample, and reports a fault
 //! to the harness (heartbeat `last_fault`) when a sample is stale,
-//! saturated, flagged by the board or refused.
+//! saturated, stuck, flagged by the board or refused.
 
 use std::path::{Path, PathBuf};
 
@@ -95,7 +95,8 @@ pub fn build_reader(
     let pipeline = Jr3Pipeline::new(&config, frames, &jr3_origin)?;
     let max_age_ticks = (MAX_POSE_AGE_S * rate_hz).ceil() as u64;
     let pose = PoseSource::new(&arm, initial_q, max_age_ticks)?;
-    Ok((Jr3Reader::new(pipeline, tare_ticks), pose))
+    let reader = Jr3Reader::new(pipeline, tare_ticks).with_stuck_after(config.stuck_after_samples);
+    Ok((reader, pose))
 }
 
 /// The reader service over any [`ForceSensor`].

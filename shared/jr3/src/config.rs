@@ -70,7 +70,15 @@ pub struct Jr3Config {
     pub payload: Payload,
     /// A sample older than this (s) is flagged stale.
     pub stale_after_s: f64,
+    /// `status.stuck_after_samples`: this many consecutive fresh samples
+    /// with identical counts on all six channels mean a dead sensor (a live
+    /// JR3 always shows count noise); `None` (the key absent): not checked,
+    /// as a noise-free simulated sensor reads identical counts at rest.
+    pub stuck_after_samples: Option<u32>,
 }
+
+/// The smallest `status.stuck_after_samples`: one sample is no run.
+pub const MIN_STUCK_AFTER_SAMPLES: u32 = 2;
 
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -121,6 +129,7 @@ struct RawPayload {
 #[serde(deny_unknown_fields)]
 struct RawStatus {
     stale_after_s: Seconds,
+    stuck_after_samples: Option<u32>,
 }
 
 impl Jr3Config {
@@ -172,6 +181,16 @@ impl Jr3Config {
         if raw.tare.samples == 0 {
             return Err(doc.error("tare.samples", "expected an integer ≥ 1, got 0"));
         }
+        if let Some(n) = raw.status.stuck_after_samples
+            && n < MIN_STUCK_AFTER_SAMPLES
+        {
+            return Err(doc.error(
+                "status.stuck_after_samples",
+                format!(
+                    "expected an integer ≥ {MIN_STUCK_AFTER_SAMPLES} (a run of identical samples), got {n}"
+                ),
+            ));
+        }
         let payload = Payload::new(
             raw.payload.mass_kg.get(),
             Vector3::from_column_slice(&raw.payload.com_m),
@@ -188,6 +207,50 @@ impl Jr3Config {
             },
             payload,
             stale_after_s: raw.status.stale_after_s.get(),
+            stuck_after_samples: raw.status.stuck_after_samples,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn shipped() -> String {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../config/jr3.toml");
+        std::fs::read_to_string(path).expect("config/jr3.toml")
+    }
+
+    fn with_status(extra: &str) -> String {
+        shipped().replace(
+            "stale_after_s = 0.02",
+            &format!("stale_after_s = 0.02\n{extra}"),
+        )
+    }
+
+    #[test]
+    fn stuck_after_samples_is_optional_and_at_least_two() {
+        let c = Jr3Config::from_toml_str(&shipped(), "jr3.toml").unwrap();
+        assert_eq!(c.stuck_after_samples, None);
+        let c =
+            Jr3Config::from_toml_str(&with_status("stuck_after_samples = 20"), "jr3.toml").unwrap();
+        assert_eq!(c.stuck_after_samples, Some(20));
+        let text = with_status("stuck_after_samples = 1");
+        let e = Jr3Config::from_toml_str(&text, "jr3.toml").unwrap_err();
+        assert_eq!(e.key, "status.stuck_after_samples", "{e}");
+        let line = text
+            .lines()
+            .position(|l| l.starts_with("stuck_after_samples"))
+            .unwrap()
+            + 1;
+        assert_eq!(e.line, Some(line), "{e}");
+        assert!(e.message.contains("≥ 2"), "{e}");
+        // Not an integer, or a misspelt key: refused by name too.
+        let e = Jr3Config::from_toml_str(&with_status("stuck_after_samples = -3"), "jr3.toml")
+            .unwrap_err();
+        assert_eq!(e.key, "status.stuck_after_samples", "{e}");
+        let e = Jr3Config::from_toml_str(&with_status("stuck_after_sample = 20"), "jr3.toml")
+            .unwrap_err();
+        assert!(e.to_string().contains("stuck_after_sample"), "{e}");
     }
 }

@@ -27,7 +27,7 @@ pub mod status;
 pub mod tare;
 
 pub use calibration::{Jr3Calibration, MAX_COUNT_LIMIT, MAX_DECOUPLING_CONDITION};
-pub use config::{FilterConfig, Jr3Config, TareConfig};
+pub use config::{FilterConfig, Jr3Config, MIN_STUCK_AFTER_SAMPLES, TareConfig};
 pub use filter::{Biquad, LowPass6};
 pub use frames::{
     Jr3Frames, exerted_from_load, load_from_exerted, wrench_mrf_to_crf, wrench_s_to_mrf,
