@@ -37,19 +37,18 @@ pub fn wrench_divider(config: &SystemConfig) -> Option<u64> {
 }
 
 /// A `slave/{slave}/wrench` sample as the core reads it: good unless the
-/// reader flagged it stale or a sensor error.
+/// reader flagged it with any of `WrenchStatus::FAULTS` (saturated, stale,
+/// sensor error).
 pub fn slave_wrench(w: &Wrench) -> SlaveWrenchInput {
     SlaveWrenchInput {
         crf: Vector6::from(w.crf.to_array()),
         stamp_ns: w.header.stamp_ns,
-        ok: !w
-            .status_flags()
-            .intersects(reflex_msgs::WrenchStatus::STALE | reflex_msgs::WrenchStatus::SENSOR_ERROR),
+        ok: !w.status_flags().is_fault(),
     }
 }
 
 /// The core's inputs for master state `state`: the slave wrench the step
-/// uses (flagged not ok when stale or a sensor error), the step's time and
+/// uses (flagged not ok when the reader flagged it untrustworthy), the step's time and
 /// the system state it sees; `None` when the reference pose is not a finite
 /// unit pose (the step then publishes nothing).
 pub fn reflection_inputs(

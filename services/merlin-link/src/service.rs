@@ -264,7 +264,8 @@ impl MerlinLinkService {
 
 /// The controller's inputs of one link cycle at `now_ns` from the latest
 /// command and wrench: ages in ticks × tick period in lockstep (bit-identical
-/// runs), from the stamps in realtime; a missing input counts as very old.
+/// runs), from the stamps in realtime; a missing input, or a wrench flagged
+/// with any of `WrenchStatus::FAULTS`, counts as very old.
 pub fn slave_inputs(
     command: Option<&TeleopCommand>,
     wrench: Option<&Wrench>,
@@ -300,7 +301,10 @@ pub fn slave_inputs(
         inputs.command_valid = c.valid && known;
         inputs.command_age_s = age(c.header.tick, c.header.stamp_ns);
     }
-    if let Some(w) = wrench {
+    // A wrench the reader flagged untrustworthy (saturated, stale, sensor
+    // error) is no wrench: the controller holds as for a missing one, at
+    // once, instead of acting on it until the system fault arrives.
+    if let Some(w) = wrench.filter(|w| !w.status_flags().is_fault()) {
         inputs.wrench = Vector6::from(w.crf.to_array());
         inputs.wrench_age_s = age(w.header.tick, w.header.stamp_ns);
     }
