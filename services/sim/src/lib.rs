@@ -26,6 +26,7 @@
 //! - [`service`]: the process shell under the harness;
 //! - [`launch`]: `reflex service sim` (arguments, files, start-up).
 
+pub mod catch_up;
 pub mod contact;
 pub mod freflex;
 pub mod inject;

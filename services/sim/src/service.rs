@@ -10,8 +10,10 @@
 //!   Without a `merlin-link` service nothing is waited for.
 //! - **realtime**: the harness wakes at the system rate; each wake steps the
 //!   world until its tick passes the harness's (at most
-//!   [`MAX_CATCH_UP_STEPS`]; further behind, ticks are skipped and counted),
-//!   reading whatever host bytes are there and never waiting.
+//!   [`MAX_CATCH_UP_NS`] of world time; further behind, the world pauses:
+//!   ticks are skipped and counted, and a pause beyond [`STALL_FAULT_NS`]
+//!   is reported as the machine stalling), reading whatever host bytes are
+//!   there and never waiting.
 //!
 //! - **the master site** (only when the scenario's command source is the
 //!   master: [`SimSetup::master`]): every tick also steps the FreFlex and its
@@ -40,8 +42,7 @@ use reflex_scenario::world::FaultConfig;
 pub const LINK_SERVICE: &str = "merlin-link";
 /// The master real-time service whose motor commands pace the sim in lockstep.
 pub const MASTER_SERVICE: &str = "master-rt";
-/// Realtime: most world steps per wake before ticks are skipped.
-pub const MAX_CATCH_UP_STEPS: u64 = 50;
+pub use crate::catch_up::{MAX_CATCH_UP_NS, STALL_FAULT_NS, catch_up_skip};
 /// Lockstep: longest wait for the host's bytes (only a restarted peer needs it).
 pub const BYTE_GUARD: Duration = Duration::from_millis(500);
 /// Lockstep: one blocking read waits at most this long before re-checking.
@@ -208,6 +209,10 @@ pub struct SimService {
     warn_tx: Throttle,
     warn_io: Throttle,
     warn_skip: Throttle,
+    /// Realtime: world steps one wake may run ([`MAX_CATCH_UP_NS`] in ticks).
+    max_catch_up_steps: u64,
+    /// The system tick, ns.
+    tick_ns: u64,
 }
 
 impl SimService {
@@ -279,6 +284,8 @@ impl SimService {
             warn_tx: Throttle::default(),
             warn_io: Throttle::default(),
             warn_skip: Throttle::default(),
+            max_catch_up_steps: (MAX_CATCH_UP_NS / tick_ns.max(1)).max(1),
+            tick_ns,
         })
     }
 
@@ -560,15 +567,24 @@ impl Service for SimService {
                 if target < self.next_tick {
                     return Ok(());
                 }
-                let behind = target + 1 - self.next_tick;
-                if behind > MAX_CATCH_UP_STEPS {
-                    let skip = behind - MAX_CATCH_UP_STEPS;
+                let skip = catch_up_skip(self.next_tick, target, self.max_catch_up_steps);
+                if skip > 0 {
                     self.skipped_ticks += skip;
                     self.next_tick += skip;
+                    let paused_ns = skip * self.tick_ns;
+                    if paused_ns > STALL_FAULT_NS {
+                        let reason = format!(
+                            "the machine stalled: the sim woke {} ms late and the world paused (bound {} ms)",
+                            paused_ns / 1_000_000,
+                            STALL_FAULT_NS / 1_000_000
+                        );
+                        cx.report_fault(&reason);
+                    }
                     if self.warn_skip.ready(cx.now_ns()) {
                         tracing::warn!(
+                            paused_ms = paused_ns / 1_000_000,
                             skipped_total = self.skipped_ticks,
-                            "the sim fell behind wall time: world ticks skipped"
+                            "the sim woke late: the world paused (ticks skipped, not replayed)"
                         );
                     }
                 }
