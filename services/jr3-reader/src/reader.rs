@@ -227,6 +227,21 @@ impl Jr3Reader {
         now_ns: u64,
         crf_from_mrf: &Isometry3<f64>,
     ) -> ReaderOutput {
+        self.step_after_own_stall(raw, now_ns, 0, crf_from_mrf)
+    }
+
+    /// [`Self::step`] by a reader that was itself not running for
+    /// `own_stall_ns` before this step (`StepContext::own_stall_ns`): that
+    /// time does not count towards the sample's staleness, since the reader
+    /// could not have seen a newer sample in it; the reported age is the
+    /// sample's true age.
+    pub fn step_after_own_stall(
+        &mut self,
+        raw: &RawSample,
+        now_ns: u64,
+        own_stall_ns: u64,
+        crf_from_mrf: &Isometry3<f64>,
+    ) -> ReaderOutput {
         while self.next_tare < self.tare_ticks.len() && self.tare_ticks[self.next_tare] <= raw.tick
         {
             self.next_tare += 1;
@@ -237,11 +252,12 @@ impl Jr3Reader {
             self.tare_requested = false;
         }
         // A stamp ahead of `now` (clock skew between processes) counts as fresh.
-        let age_s = now_ns.saturating_sub(raw.stamp_ns) as f64 * 1e-9;
+        let age_ns = now_ns.saturating_sub(raw.stamp_ns);
+        let age_s = age_ns as f64 * 1e-9;
         let sample = Jr3Sample {
             counts: raw.counts,
             raw_status: raw.status,
-            age_s,
+            age_s: age_ns.saturating_sub(own_stall_ns) as f64 * 1e-9,
         };
         let stuck = self.stuck(raw);
         match self.pipeline.process(&sample, crf_from_mrf) {

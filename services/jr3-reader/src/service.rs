@@ -267,7 +267,9 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
             tracing::info!(tick = raw.tick, ?origin, "MRF pose source");
             self.last_origin = Some(origin);
         }
-        let out = self.reader.step(&raw, cx.now_ns(), &crf_from_mrf);
+        let out =
+            self.reader
+                .step_after_own_stall(&raw, cx.now_ns(), cx.own_stall_ns(), &crf_from_mrf);
         self.save_new_bias(raw.tick);
         if let Some(f) = out.fault {
             cx.report_fault(f.reason());

@@ -158,6 +158,24 @@ fn a_late_sample_is_flagged_stale_and_reported() {
 }
 
 #[test]
+fn time_the_reader_itself_was_not_running_does_not_make_a_sample_stale() {
+    // A machine stall: the sample is 30 ms old when the reader runs, but the
+    // reader itself was descheduled for 20 of them (it could not have seen a
+    // newer one). Its age is reported as it is; it is not flagged stale.
+    let (mut r, pose) = reader(vec![]);
+    let x = *pose.initial();
+    let c = counts_for(&r, &x, Vector6::zeros(), Vector6::zeros());
+    let now = 10 * PERIOD_NS + 30_000_000;
+    let out = r.step_after_own_stall(&raw(10, c), now, 20_000_000, &x);
+    assert_eq!(out.status & status::STALE, 0, "{:#x}", out.status);
+    assert_eq!(out.fault, None);
+    assert!((out.age_s - 0.030).abs() < 1e-12, "{}", out.age_s);
+    // Running all along, the same age is stale.
+    let out = r.step_after_own_stall(&raw(11, c), 11 * PERIOD_NS + 30_000_000, 0, &x);
+    assert_eq!(out.fault, Some(ReaderFault::Stale));
+}
+
+#[test]
 fn tare_on_command_and_at_a_configured_tick() {
     let (mut r, pose) = reader(vec![1000]);
     let x = *pose.initial();

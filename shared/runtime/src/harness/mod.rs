@@ -138,6 +138,7 @@ pub struct StepContext {
     stamp: Stamp,
     clock: ClockMode,
     system: Option<SystemState>,
+    own_stall_ns: u64,
     fault: Option<ReasonText>,
 }
 
@@ -159,6 +160,14 @@ impl StepContext {
     /// The clock mode of the run.
     pub fn clock(&self) -> ClockMode {
         self.clock
+    }
+    /// Realtime: how long this service was not running before this step,
+    /// beyond its normal wait (its previous turn ended longer ago than it
+    /// ever waits): time in which it could not have seen an input arrive,
+    /// so a host judging a device silent leaves it out (the machine
+    /// stalled, not the device). 0 in lockstep.
+    pub fn own_stall_ns(&self) -> u64 {
+        self.own_stall_ns
     }
     /// Latest `system/state`, if the supervisor has published one; in
     /// realtime, a fault while the supervisor is judged hung (see
@@ -295,6 +304,9 @@ pub struct Runner {
     period_ns: u64,
     tick_period_ns: u64,
     last_stamp: Stamp,
+    /// CLOCK_MONOTONIC at the end of the previous loop turn (step or wait
+    /// chores); 0 before the first.
+    last_turn_end_ns: u64,
 }
 
 impl std::fmt::Debug for Runner {
@@ -339,6 +351,7 @@ impl Runner {
             period_ns,
             tick_period_ns,
             last_stamp: Stamp::default(),
+            last_turn_end_ns: 0,
             options,
         })
     }
@@ -470,7 +483,21 @@ impl Runner {
     fn housekeeping<S: Service>(&mut self, service: &mut S) -> Result<(), ServiceError> {
         self.observe_system()?;
         self.heartbeat(service.lost_samples(), None)?;
-        service.idle()
+        let idle = service.idle();
+        self.last_turn_end_ns = monotonic_ns();
+        idle
+    }
+
+    /// Realtime: how much longer ago than its longest normal wait (a
+    /// period, or a trigger wait slice) this service's previous turn ended.
+    fn own_stall_ns(&self, woke_ns: u64) -> u64 {
+        if self.node.clock() != ClockMode::Realtime || self.last_turn_end_ns == 0 {
+            return 0;
+        }
+        let longest_wait = self.period_ns.max(WAIT_SLICE.as_nanos() as u64);
+        woke_ns
+            .saturating_sub(self.last_turn_end_ns)
+            .saturating_sub(longest_wait)
     }
 
     /// Steps `service` once with `stamp`; returns CLOCK_MONOTONIC at the step's end.
@@ -480,6 +507,7 @@ impl Runner {
             stamp,
             clock: self.node.clock(),
             system,
+            own_stall_ns: self.own_stall_ns(monotonic_ns()),
             fault: None,
         };
         let start = monotonic_ns();
