@@ -11,6 +11,7 @@ mod jr3_faults;
 mod kin_cli;
 mod recording;
 mod replay;
+mod serial_faults;
 mod report;
 mod slave_site;
 mod soak;
