@@ -16,12 +16,10 @@
 //!   with the deadman released clears it, and the fresh press ramps the
 //!   reflection back in from zero.
 //!
-//! merlin-link's controller does not look at the wrench's flags (only its
-//! age): until the supervisor's system fault reaches it, a flagged wrench
-//! still drives the NTRFC (the zeros of a refused sample, the rail reading
-//! of a saturated one). That window is the supervisor's latency, in wall
-//! time, so the slave's motion in it depends on how fast lockstep runs; the
-//! test prints it with the system fault's delay in simulated time.
+//! merlin-link's controller treats a flagged wrench as none and holds at
+//! once, without waiting for the supervisor's system fault (which comes in
+//! wall time); the test prints the slave's motion with the system fault's
+//! delay in simulated time.
 
 use std::time::{Duration, Instant};
 
