@@ -145,13 +145,7 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
             && same == (failure == Failure::Hang)
             && sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
     });
-    let reset = sys.reflex(&["reset"]);
-    assert!(
-        reset.status.success(),
-        "{service}: reset with the deadman released: {}{}",
-        String::from_utf8_lossy(&reset.stdout),
-        String::from_utf8_lossy(&reset.stderr)
-    );
+    reset_after_the_release(&sys, service);
     let deadline = Instant::now() + support::recorded::RUN_LIMIT;
     let code = loop {
         if let Ok(Some(s)) = up.try_wait() {
@@ -236,6 +230,30 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
     assert_motor_torque_within_limits(service, &samples(&topics, "/hw/freflex/motor"));
     assert_master_torque_rate_limited(service, &samples(&topics, "/master/freflex/torque"));
     Outcome { detection, hold_mm }
+}
+
+/// `reflex reset` once the deadman is released (the world is past the
+/// release). The supervisor is not in lockstep: on a loaded machine its view
+/// of the master's switch may lag the world by a few of its rounds, so a
+/// refusal for a held deadman is tried again for a while, any other fails.
+pub(crate) fn reset_after_the_release(sys: &TempSystem, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let reset = sys.reflex(&["reset"]);
+        let said = format!(
+            "{}{}",
+            String::from_utf8_lossy(&reset.stdout),
+            String::from_utf8_lossy(&reset.stderr)
+        );
+        if reset.status.success() {
+            return;
+        }
+        assert!(
+            said.contains("release the deadman") && Instant::now() < deadline,
+            "{what}: reset with the deadman released: {said}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
 }
 
 /// Every part of the recording (a restarted logger continues in a new one;

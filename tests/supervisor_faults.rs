@@ -21,8 +21,8 @@ use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::SUPERVISOR_SILENCE_NS;
 
 use crate::fault_matrix::{
-    PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, read_parts, scenario, signal,
-    sim_tick,
+    PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, read_parts,
+    reset_after_the_release, scenario, signal, sim_tick,
 };
 use crate::support::recorded::{Topics, norm3, samples};
 use crate::support::teleop::sub;
@@ -118,14 +118,8 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     sys.wait_status("the deadman release", |st| {
         sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
     });
+    reset_after_the_release(&sys, "the stall");
     let reset_ns = monotonic_ns();
-    let reset = sys.reflex(&["reset"]);
-    assert!(
-        reset.status.success(),
-        "reset after the stall: {}{}",
-        String::from_utf8_lossy(&reset.stdout),
-        String::from_utf8_lossy(&reset.stderr)
-    );
     assert_eq!(
         wait_exit(&mut up, "the hang"),
         Some(1),
