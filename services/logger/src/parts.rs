@@ -3,7 +3,12 @@
 //! this at the end of the run, so a logger that died mid-run is reported
 //! with what its file still holds.
 
+use std::fs::File;
+use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
+
+use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, SummaryReadEvent, SummaryReader};
 
 /// The MCAP magic that opens and closes a finished file.
 const MAGIC: &[u8] = b"\x89MCAP0\r\n";
@@ -42,20 +47,32 @@ pub enum InspectError {
 }
 
 /// Reads `path` and counts what it holds: from the summary of a finished
-/// file, message by message up to the cut of one that was cut off.
+/// file, message by message up to the cut of one that was cut off. The file
+/// is read through a small buffer, never whole: `reflex up` inspects every
+/// part of a run's recording at its end, and a 10-minute lockstep run of the
+/// full loop records ~650 MB (read whole, that much resident in the supervisor).
 pub fn inspect(path: &Path) -> Result<FileContents, InspectError> {
-    let bytes = std::fs::read(path).map_err(|source| InspectError::Read {
+    let read_err = |source| InspectError::Read {
         path: path.to_path_buf(),
         source,
-    })?;
-    if !bytes.starts_with(MAGIC) {
+    };
+    let mut file = File::open(path).map_err(read_err)?;
+    let len = file.metadata().map_err(read_err)?.len();
+    let magic_len = MAGIC.len() as u64;
+    let mut magic = [0u8; MAGIC.len()];
+    if len < magic_len || file.read_exact(&mut magic).is_err() || magic != MAGIC {
         return Err(InspectError::NotMcap {
             path: path.to_path_buf(),
         });
     }
-    let complete = bytes.len() >= 2 * MAGIC.len() && bytes.ends_with(MAGIC);
+    let complete = len >= 2 * magic_len && {
+        file.seek(SeekFrom::End(-(magic_len as i64)))
+            .map_err(read_err)?;
+        file.read_exact(&mut magic).map_err(read_err)?;
+        magic == MAGIC
+    };
     if complete
-        && let Ok(Some(summary)) = mcap::Summary::read(&bytes)
+        && let Ok(Some(summary)) = read_summary(&mut file)
         && let Some(stats) = summary.stats
     {
         let times =
@@ -68,16 +85,28 @@ pub fn inspect(path: &Path) -> Result<FileContents, InspectError> {
         });
     }
     // Cut off (or no statistics): every message before the first unreadable record.
+    file.seek(SeekFrom::Start(0)).map_err(read_err)?;
     let mut messages = 0;
     let mut times: Option<(u64, u64)> = None;
-    if let Ok(stream) = mcap::MessageStream::new(&bytes) {
-        for message in stream {
-            let Ok(m) = message else { break };
-            messages += 1;
-            times = Some(match times {
-                None => (m.log_time, m.log_time),
-                Some((lo, hi)) => (lo.min(m.log_time), hi.max(m.log_time)),
-            });
+    let mut reader = LinearReader::new();
+    while let Some(Ok(event)) = reader.next_event() {
+        match event {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need)).map_err(read_err)?;
+                reader.notify_read(n);
+            }
+            LinearReadEvent::Record { opcode, data } => match mcap::parse_record(opcode, data) {
+                Ok(Record::Message { header, .. }) => {
+                    messages += 1;
+                    let t = header.log_time;
+                    times = Some(match times {
+                        None => (t, t),
+                        Some((lo, hi)) => (lo.min(t), hi.max(t)),
+                    });
+                }
+                Ok(_) => {}
+                Err(_) => break,
+            },
         }
     }
     Ok(FileContents {
@@ -86,6 +115,21 @@ pub fn inspect(path: &Path) -> Result<FileContents, InspectError> {
         messages,
         log_time_ns: times,
     })
+}
+
+/// The summary section of a finished file, read from its footer on.
+fn read_summary(file: &mut File) -> mcap::McapResult<Option<mcap::Summary>> {
+    let mut reader = SummaryReader::new();
+    while let Some(event) = reader.next_event() {
+        match event? {
+            SummaryReadEvent::ReadRequest(need) => {
+                let n = file.read(reader.insert(need))?;
+                reader.notify_read(n);
+            }
+            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to)?),
+        }
+    }
+    Ok(reader.finish())
 }
 
 #[cfg(test)]
