@@ -10,8 +10,11 @@
 //!   counted, nothing faults (docs/merlin-link.md §8), the contact goes on;
 //! - three faults that fault the link, each in a contact cycle of its own
 //!   (fault, release, `reflex reset`, fresh press, push again, as in
-//!   tests/jr3_faults.rs): `drop_tx` of 1000 bytes (≈ 98 ms of servo
-//!   output: the host's 50 ms `JointState` timeout), `drop_rx` of 264
+//!   tests/jr3_faults.rs): `drop_tx` of 640 bytes (≈ 60 ms of streamed
+//!   servo output: the host's 50 ms `JointState` timeout; once the servo
+//!   faults on the host's silence it sends only heartbeats, so a longer drop
+//!   would keep the port silent for seconds and, rightly, the reset refused
+//!   while nothing answers), `drop_rx` of 264
 //!   bytes (8 `JointTargets`, 32 ms: the servo's 20 ms command timeout,
 //!   reported by its `Fault` frame) and `close_port` (the host's read fails
 //!   at once). The sim never reopens a port it closed (services/sim
@@ -27,11 +30,10 @@
 //! no Merlin joint outside its limits, no master torque step beyond its rate
 //! limit, `/sim/truth` without a gap.
 //!
-//! After `close_port` the slave is asserted to hold to the end of the run;
-//! the reset and press of its cycle are only printed: merlin-link reports
-//! its link fault once, so the supervisor accepts the reset and engages on
-//! the press while the link is down (the slave cannot move, the reflection
-//! ramps back in on the held contact).
+//! After `close_port` the slave holds to the end of the run, and since
+//! merlin-link reports its link fault for as long as the link is not alive,
+//! the reset of that cycle is refused and the press never engages (no
+//! reflection comes back on a dead slave).
 
 use std::time::{Duration, Instant};
 
@@ -126,7 +128,7 @@ fn cases() -> Vec<Case> {
         // per link cycle (4 ms).
         Case {
             kind: "drop_tx",
-            keys: "bytes = 1000",
+            keys: "bytes = 640",
             at_s: cycle(0),
             bound: 62,
             outcome: Outcome::LinkFault {
@@ -263,24 +265,29 @@ fn run(sys: &TempSystem, cases: &[Case]) -> (Topics, Vec<ResetSeen>) {
             "{}: the link fault latched a system fault: {st:#}",
             c.kind
         );
-        // merlin-link reported the fault once; its FAULT_ACTIVE lapses
-        // 250 ms (wall) later, until then a reset is refused.
+        // A reset is refused while the fault condition persists (merlin-link
+        // reports a link fault while nothing answers on the port, and for
+        // 250 ms of wall time after its last report).
+        let mut first_refusal = None;
         let (out, tick) = loop {
             let out = sys.reflex(&["reset"]);
             let tick = sys.status().map_or(0, |st| sim_tick(&st));
             if out.status.success() || tick + 100 >= press {
                 break (out, tick);
             }
+            first_refusal.get_or_insert_with(|| String::from_utf8_lossy(&out.stderr).into_owned());
             std::thread::sleep(Duration::from_millis(100));
         };
+        let last = format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
         resets.push(ResetSeen {
             ok: out.status.success() && tick < press,
             tick,
-            text: format!(
-                "{}{}",
-                String::from_utf8_lossy(&out.stdout),
-                String::from_utf8_lossy(&out.stderr)
-            ),
+            // What refused it first (later ones may be past the release).
+            text: first_refusal.unwrap_or(last),
         });
     }
     let deadline = Instant::now() + RUN_LIMIT;
@@ -560,14 +567,24 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
                             .all(|s| s.status & LINK_DOWN != 0),
                         "{k}: the link came back"
                     );
-                    // Printed, not asserted: the supervisor accepts the
-                    // reset and engages on the press although the link is
-                    // down (merlin-link reports its lasting fault once).
+                    // The fault is a lasting condition while the link is
+                    // down: the reset is refused naming it, nothing engages
+                    // and no reflection comes back.
                     let reflected = torques
                         .iter()
                         .filter(|t| t.header.tick >= press)
                         .map(|t| t.reflection_scale)
                         .fold(0.0, f64::max);
+                    assert!(
+                        !reset.ok && reset.text.contains("Merlin"),
+                        "{k}: a reset with the link down is refused naming it: {}",
+                        reset.text
+                    );
+                    assert!(!engaged_again, "{k}: engaged with the link down");
+                    assert!(
+                        reflected == 0.0,
+                        "{k}: reflection {reflected} on a dead slave"
+                    );
                     let end = truth.last().expect("truth").header.tick;
                     format!(
                         "no recovery (the sim does not reopen the port): link down to the end; \

@@ -29,6 +29,9 @@ pub const TX_CAPACITY: usize = 2 * MAX_FRAME_WIRE_BYTES;
 const MS: u64 = 1_000_000;
 const STATE_TIMEOUT_NS: u64 = HOST_STATE_TIMEOUT_MS as u64 * MS;
 const IDLE_NS: u64 = IDLE_PERIOD_MS as u64 * MS;
+/// No servo frame for this long means nothing answers on the port: two
+/// heartbeat periods of an idle servo.
+pub const SERVO_SILENT_NS: u64 = 2 * IDLE_NS;
 /// Damaged frames are logged at most once per this interval (the counters
 /// keep the exact numbers).
 const LOG_INTERVAL_NS: u64 = 1_000 * MS;
@@ -107,6 +110,8 @@ pub struct HostLink {
     holding: bool,
     start_ns: Option<u64>,
     last_heartbeat_ns: Option<u64>,
+    /// When the last valid servo frame (any message) arrived.
+    last_frame_ns: Option<u64>,
     servo_heartbeat: Option<Heartbeat>,
     servo_period_ns: u64,
     measured: Option<Measurement>,
@@ -140,6 +145,7 @@ impl HostLink {
             holding: false,
             start_ns: None,
             last_heartbeat_ns: None,
+            last_frame_ns: None,
             servo_heartbeat: None,
             servo_period_ns: u64::from(DEFAULT_SERVO_PERIOD_US) * 1000,
             measured: None,
@@ -188,6 +194,14 @@ impl HostLink {
     pub fn alive(&self, now_ns: u64) -> bool {
         self.phase == LinkPhase::Streaming
             && now_ns.saturating_sub(self.last_state_ns) <= STATE_TIMEOUT_NS
+    }
+
+    /// No valid servo frame for [`SERVO_SILENT_NS`]: nothing answers on
+    /// the port (closed, unplugged), unlike a servo that reports a fault or
+    /// waits for a reset, which keeps sending its heartbeats.
+    pub fn servo_silent(&self, now_ns: u64) -> bool {
+        self.last_frame_ns
+            .is_none_or(|t| now_ns.saturating_sub(t) > SERVO_SILENT_NS)
     }
 
     /// The last `JointTargets` carried (or the next will carry) HOLD.
@@ -343,6 +357,7 @@ impl HostLink {
                 return;
             }
         };
+        self.last_frame_ns = Some(now_ns);
         match received.seq_check {
             SeqCheck::Repeat => return,
             SeqCheck::OutOfOrder => {

@@ -240,7 +240,14 @@ impl MerlinLinkService {
             .out
             .fault
             .or_else(|| self.core.host_mut().take_fresh_fault());
-        if let Some(f) = fresh {
+        // A latched link fault is a lasting condition while nothing answers
+        // on the port (closed, never reopened): reported every cycle, so the
+        // supervisor refuses a reset until the servo is heard again. A servo
+        // that reported a fault keeps sending heartbeats: its fault is
+        // cleared by the reset.
+        let host = self.core.host_mut();
+        let lasting = host.fault().filter(|_| host.servo_silent(now_ns));
+        if let Some(f) = fresh.or(lasting) {
             report(cx, &f);
         }
         let host_tx_bytes = self.tx_total;
