@@ -163,6 +163,8 @@ fn every_hop_and_chain_has_ordered_figures_against_the_floor_and_a_histogram() {
 
 #[test]
 fn no_rt_says_so_and_bad_arguments_are_usage_errors() {
+    // Busy-polling peers on both cores: no other system beside them.
+    let turn = lockstep_system_turn();
     let (out, doc, png, pid) = bench("nort", &["--no-rt", "--no-chains"]);
     assert!(
         out.status.success(),
@@ -178,6 +180,7 @@ fn no_rt_says_so_and_bad_arguments_are_usage_errors() {
     );
     assert_eq!(doc["hops"].as_object().map(|h| h.len()), Some(4), "{doc:#}");
     let _ = std::fs::remove_dir_all(png.parent().expect("dir"));
+    drop(turn);
 
     for (args, says) in [
         (&["--cores", "0"][..], "--cores"),

@@ -84,21 +84,8 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
     let scenario = scenario(&sys);
     let record = sys.dir.join("run.mcap");
     let _turn = support::lockstep_system_turn();
-    let log = sys.dir.join("up.stderr");
-    let mut up = std::process::Command::new(support::reflex_exe())
-        .arg("up")
-        .arg("--config")
-        .arg(&sys.config)
-        .arg("--scenario")
-        .arg(&scenario)
-        .arg("--record")
-        .arg(&record)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("spawn reflex up");
-    let log_text = || std::fs::read_to_string(&log).unwrap_or_default();
+    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &[]);
+    let log_text = || support::recorded::up_log(&sys);
 
     // Steady contact: 5 s into the run, pushing since 1.5 s.
     let st = sys.wait_status("5 s of simulated time", |st| sim_tick(st) >= 5000);
@@ -146,14 +133,7 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
             && sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
     });
     reset_after_the_release(&sys, service);
-    let deadline = Instant::now() + support::recorded::RUN_LIMIT;
-    let code = loop {
-        if let Ok(Some(s)) = up.try_wait() {
-            break s.code();
-        }
-        assert!(Instant::now() < deadline, "{service}: the run did not end");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let code = support::recorded::wait_up(&mut up);
     assert_eq!(
         code,
         Some(1),

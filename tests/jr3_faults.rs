@@ -25,7 +25,7 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
-use crate::support::recorded::{RUN_LIMIT, Topics, norm3, read_topics, samples};
+use crate::support::recorded::{Topics, norm3, read_topics, samples};
 use crate::support::teleop::{
     DT, REFLECT_RAMP_S, assert_torque_rate_limited, scenario_text, sub, task_norm, write_scenario,
 };
@@ -60,12 +60,12 @@ struct Case {
 
 /// Each contact cycle: steady contact until the fault, release, reset and
 /// a fresh press, a new push onto the wall.
-const CYCLE_S: f64 = 5.0;
+const CYCLE_S: f64 = 6.5;
 const FIRST_FAULT_S: f64 = 6.0;
 /// After the fault: the deadman is released, the hand returns to the start
 /// offset, presses again at rest and pushes down again.
 const RELEASE_AFTER_S: f64 = 0.6;
-const PRESS_AFTER_S: f64 = 2.0;
+const PRESS_AFTER_S: f64 = 3.5;
 
 fn cases() -> Vec<Case> {
     // Each lasts longer than the reflection ramp after its detection, so the
@@ -173,22 +173,9 @@ fn run(sys: &TempSystem, cases: &[Case]) -> Topics {
     let path = write_scenario(sys, "jr3-faults", &scenario(cases));
     let record = sys.dir.join("jr3-faults.mcap");
     let _turn = support::lockstep_system_turn();
-    let log = sys.dir.join("up.stderr");
     let started = Instant::now();
-    let mut up = std::process::Command::new(support::reflex_exe())
-        .arg("up")
-        .arg("--config")
-        .arg(&sys.config)
-        .arg("--scenario")
-        .arg(&path)
-        .arg("--record")
-        .arg(&record)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("spawn reflex up");
-    let log_text = || std::fs::read_to_string(&log).unwrap_or_default();
+    let mut up = support::recorded::spawn_up(sys, Some(&path), Some(&record), &[]);
+    let log_text = || support::recorded::up_log(sys);
     for c in cases {
         let release = tick_of(c.at_s + RELEASE_AFTER_S);
         let press = tick_of(c.at_s + PRESS_AFTER_S);
@@ -220,14 +207,7 @@ fn run(sys: &TempSystem, cases: &[Case]) -> Topics {
             String::from_utf8_lossy(&reset.0.stderr)
         );
     }
-    let deadline = Instant::now() + RUN_LIMIT;
-    let code = loop {
-        if let Ok(Some(s)) = up.try_wait() {
-            break s.code();
-        }
-        assert!(Instant::now() < deadline, "the run did not end");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let code = support::recorded::wait_up(&mut up);
     assert_eq!(code, Some(1), "faults were latched: {}", log_text());
     eprintln!(
         "jr3 faults: {} s of simulated time in {:.1} s of wall time",

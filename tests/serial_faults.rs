@@ -37,7 +37,7 @@
 
 use std::time::{Duration, Instant};
 
-use crate::support::recorded::{RUN_LIMIT, Topics, norm3, read_topics, samples};
+use crate::support::recorded::{Topics, norm3, read_topics, samples};
 use crate::support::teleop::{DT, assert_torque_rate_limited, scenario_text, sub, write_scenario};
 use crate::support::{self, TempSystem};
 use reflex_logger::decoded::{MasterTorque, SimTruth, SlaveState};
@@ -56,11 +56,11 @@ const FIRST_FAULT_S: f64 = 6.0;
 const ABSORBED_EVERY_S: f64 = 0.5;
 /// The first link fault, and one contact cycle per link fault after it.
 const FIRST_LINK_FAULT_S: f64 = 8.0;
-const CYCLE_S: f64 = 5.0;
+const CYCLE_S: f64 = 6.5;
 /// After a link fault: the deadman is released, the hand returns to the
 /// start offset, presses again at rest and pushes down again.
 const RELEASE_AFTER_S: f64 = 0.6;
-const PRESS_AFTER_S: f64 = 2.0;
+const PRESS_AFTER_S: f64 = 3.5;
 
 /// One fault of the run.
 struct Case {
@@ -237,22 +237,9 @@ fn run(sys: &TempSystem, cases: &[Case]) -> (Topics, Vec<ResetSeen>) {
     let path = write_scenario(sys, "serial-faults", &scenario(cases));
     let record = sys.dir.join("serial-faults.mcap");
     let _turn = support::lockstep_system_turn();
-    let log = sys.dir.join("up.stderr");
     let started = Instant::now();
-    let mut up = std::process::Command::new(support::reflex_exe())
-        .arg("up")
-        .arg("--config")
-        .arg(&sys.config)
-        .arg("--scenario")
-        .arg(&path)
-        .arg("--record")
-        .arg(&record)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("spawn reflex up");
-    let log_text = || std::fs::read_to_string(&log).unwrap_or_default();
+    let mut up = support::recorded::spawn_up(sys, Some(&path), Some(&record), &[]);
+    let log_text = || support::recorded::up_log(sys);
     let mut resets = Vec::new();
     for c in link_faults(cases) {
         let release = tick_of(c.at_s + RELEASE_AFTER_S);
@@ -290,14 +277,7 @@ fn run(sys: &TempSystem, cases: &[Case]) -> (Topics, Vec<ResetSeen>) {
             text: first_refusal.unwrap_or(last),
         });
     }
-    let deadline = Instant::now() + RUN_LIMIT;
-    let code = loop {
-        if let Ok(Some(s)) = up.try_wait() {
-            break s.code();
-        }
-        assert!(Instant::now() < deadline, "the run did not end");
-        std::thread::sleep(Duration::from_millis(100));
-    };
+    let code = support::recorded::wait_up(&mut up);
     assert_eq!(code, Some(1), "faults were latched: {}", log_text());
     eprintln!(
         "serial faults: {} s of simulated time in {:.1} s of wall time",

@@ -33,7 +33,6 @@
 use std::collections::{BTreeMap, HashMap};
 use std::io::Read;
 use std::path::Path;
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use mcap::records::Record;
@@ -317,24 +316,11 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
     let record = sys.dir.join("soak.mcap");
     let _turn = support::lockstep_system_turn();
     let load_before = loadavg();
-    let log = sys.dir.join("up.stderr");
     let summary_path = sys.dir.join("up.stdout");
     let started = Instant::now();
-    let mut up = Command::new(support::reflex_exe())
-        .arg("up")
-        .arg("--config")
-        .arg(&sys.config)
-        .arg("--scenario")
-        .arg(&scenario)
-        .arg("--record")
-        .arg(&record)
-        .stdin(Stdio::null())
-        .stdout(std::fs::File::create(&summary_path).expect("stdout file"))
-        .stderr(std::fs::File::create(&log).expect("stderr file"))
-        .spawn()
-        .expect("spawn reflex up");
+    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &[]);
     let supervisor = up.id();
-    let log_text = || std::fs::read_to_string(&log).unwrap_or_default();
+    let log_text = || support::recorded::up_log(&sys);
     // Not a time assertion: a guard that ends a hung run, far beyond any
     // real-time factor the loop has shown (≥ 1).
     let guard = Duration::from_secs(300 + 4 * soak_s);

@@ -11,7 +11,7 @@
 //!   signal within [`ORPHAN_BOUND`], none is left running, and the recording
 //!   is complete up to the kill.
 
-use std::process::{Child, Command, Stdio};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 use reflex_logger::decoded::{MasterTorque, SimTruth, SlaveState};
@@ -41,34 +41,9 @@ const ATTEMPTS: usize = 3;
 
 fn spawn_up(sys: &TempSystem, extra: &[&str]) -> (Child, std::path::PathBuf) {
     let record = sys.dir.join("run.mcap");
-    let log = sys.dir.join("up.stderr");
     let scenario = scenario(sys);
-    let child = Command::new(support::reflex_exe())
-        .arg("up")
-        .arg("--config")
-        .arg(&sys.config)
-        .arg("--scenario")
-        .arg(&scenario)
-        .arg("--record")
-        .arg(&record)
-        .args(extra)
-        .stdin(Stdio::null())
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("spawn reflex up");
+    let child = support::recorded::spawn_up(sys, Some(&scenario), Some(&record), extra);
     (child, record)
-}
-
-fn wait_exit(up: &mut Child, what: &str) -> Option<i32> {
-    let deadline = Instant::now() + support::recorded::RUN_LIMIT;
-    loop {
-        if let Ok(Some(s)) = up.try_wait() {
-            return s.code();
-        }
-        assert!(Instant::now() < deadline, "{what}: the run did not end");
-        std::thread::sleep(Duration::from_millis(100));
-    }
 }
 
 fn merged(record: &std::path::Path) -> Topics {
@@ -91,6 +66,9 @@ struct Hang {
 /// run faulted on its own before the stop (the attempt does not count).
 fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     let sys = support::shipped_system(&format!("sup-stop{attempt}"), |s| s);
+    // Alone on the machine: a realtime run beside another system would
+    // only measure the load.
+    let _turn = support::lockstep_system_turn();
     let (mut up, record) = spawn_up(&sys, &["--realtime"]);
     let st = sys.wait_status("5 s of contact, or a fault", |st| {
         st["system"]["state"] == "fault"
@@ -99,7 +77,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     if st["system"]["state"] == "fault" {
         let reason = st["system"]["fault"].to_string();
         signal("reflex up", u64::from(up.id()), libc::SIGTERM);
-        wait_exit(&mut up, "a faulted attempt");
+        support::recorded::wait_up(&mut up);
         return Err(reason);
     }
     let pid = u64::from(up.id());
@@ -121,7 +99,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     reset_after_the_release(&sys, "the stall");
     let reset_ns = monotonic_ns();
     assert_eq!(
-        wait_exit(&mut up, "the hang"),
+        support::recorded::wait_up(&mut up),
         Some(1),
         "a fault was latched"
     );
@@ -251,7 +229,11 @@ fn a_killed_supervisor_leaves_no_service_running_and_a_complete_recording() {
     assert!(pids.len() >= 6, "every service has a pid: {st:#}");
     let killed = Instant::now();
     signal("the supervisor", u64::from(up.id()), libc::SIGKILL);
-    assert_eq!(wait_exit(&mut up, "the kill"), None, "killed by a signal");
+    assert_eq!(
+        support::recorded::wait_up(&mut up),
+        None,
+        "killed by a signal"
+    );
     let mut left: Vec<&(String, u64)> = pids.iter().collect();
     while !left.is_empty() && killed.elapsed() < ORPHAN_BOUND + Duration::from_secs(3) {
         left.retain(|(_, pid)| running(*pid));

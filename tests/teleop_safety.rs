@@ -195,20 +195,7 @@ fn killed_force_reflection_leaves_gravity_only_and_the_grip_does_not_drop() {
     let scenario = write_scenario(&sys, "frkill", &text);
     let record = sys.dir.join("frkill.mcap");
     let _turn = support::lockstep_system_turn();
-    let log = sys.dir.join("frkill.stderr");
-    let mut child = std::process::Command::new(support::reflex_exe())
-        .arg("up")
-        .arg("--config")
-        .arg(&sys.config)
-        .arg("--scenario")
-        .arg(&scenario)
-        .arg("--record")
-        .arg(&record)
-        .stdin(std::process::Stdio::null())
-        .stdout(std::process::Stdio::null())
-        .stderr(std::fs::File::create(&log).expect("log"))
-        .spawn()
-        .expect("spawn reflex up");
+    let mut child = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &[]);
     let status = sys.wait_all_running();
     // Let the released exoskeleton settle under compensation first.
     std::thread::sleep(std::time::Duration::from_secs(3));
@@ -225,7 +212,7 @@ fn killed_force_reflection_leaves_gravity_only_and_the_grip_does_not_drop() {
         assert!(std::time::Instant::now() < deadline, "the run did not end");
         std::thread::sleep(std::time::Duration::from_millis(100));
     };
-    let log = std::fs::read_to_string(&log).unwrap_or_default();
+    let log = support::recorded::up_log(&sys);
     assert_eq!(code, Some(1), "a killed service is a fault: {log}");
     assert!(
         log.contains("force-reflection"),

@@ -26,19 +26,18 @@ pub struct Run {
     pub summary: String,
 }
 
-/// `reflex up --config SYS [--scenario S] [--record R] EXTRA`, one whole
-/// lockstep system at a time.
-pub fn run_up_with(
+/// `reflex up --config SYS [--scenario S] [--record R] EXTRA` started in
+/// the background: stderr to [`up_log_path`], stdout (the end summary) to
+/// `up.stdout` in the system's directory. Hold
+/// [`super::lockstep_system_turn`] while it runs a lockstep system.
+pub fn spawn_up(
     sys: &TempSystem,
     scenario: Option<&Path>,
     record: Option<&Path>,
     extra: &[&str],
-) -> Run {
-    let _turn = super::lockstep_system_turn();
-    let log_path = sys.dir.join("up.stderr");
-    let stderr = std::fs::File::create(&log_path).expect("create log");
-    let summary_path = sys.dir.join("up.stdout");
-    let stdout = std::fs::File::create(&summary_path).expect("create stdout file");
+) -> Child {
+    let stderr = std::fs::File::create(up_log_path(sys)).expect("create log");
+    let stdout = std::fs::File::create(sys.dir.join("up.stdout")).expect("create stdout file");
     let mut cmd = Command::new(super::reflex_exe());
     cmd.arg("up").arg("--config").arg(&sys.config);
     if let Some(s) = scenario {
@@ -47,30 +46,57 @@ pub fn run_up_with(
     if let Some(r) = record {
         cmd.arg("--record").arg(r);
     }
-    let mut child: Child = cmd
-        .args(extra)
+    cmd.args(extra)
         .stdin(Stdio::null())
         .stdout(stdout)
         .stderr(stderr)
         .spawn()
-        .expect("spawn reflex up");
+        .expect("spawn reflex up")
+}
+
+/// Where [`spawn_up`] writes the run's stderr.
+pub fn up_log_path(sys: &TempSystem) -> std::path::PathBuf {
+    sys.dir.join("up.stderr")
+}
+
+/// What the run started by [`spawn_up`] has written to stderr so far.
+pub fn up_log(sys: &TempSystem) -> String {
+    std::fs::read_to_string(up_log_path(sys)).unwrap_or_default()
+}
+
+/// Waits for `child` to end, at most [`RUN_LIMIT`] (then it is stopped and
+/// `None` returned): its exit code (`None` also when a signal ended it).
+pub fn wait_up(child: &mut Child) -> Option<i32> {
     let deadline = Instant::now() + RUN_LIMIT;
-    let code = loop {
+    loop {
         if let Ok(Some(status)) = child.try_wait() {
-            break status.code();
+            return status.code();
         }
         if Instant::now() > deadline {
             // SAFETY: kill(2) on our own unreaped child.
             unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
             let _ = child.wait();
-            break None;
+            return None;
         }
         std::thread::sleep(Duration::from_millis(100));
-    };
+    }
+}
+
+/// `reflex up --config SYS [--scenario S] [--record R] EXTRA` to its end,
+/// one whole lockstep system at a time.
+pub fn run_up_with(
+    sys: &TempSystem,
+    scenario: Option<&Path>,
+    record: Option<&Path>,
+    extra: &[&str],
+) -> Run {
+    let _turn = super::lockstep_system_turn();
+    let mut child = spawn_up(sys, scenario, record, extra);
+    let code = wait_up(&mut child);
     Run {
         code,
-        log: std::fs::read_to_string(&log_path).unwrap_or_default(),
-        summary: std::fs::read_to_string(&summary_path).unwrap_or_default(),
+        log: up_log(sys),
+        summary: std::fs::read_to_string(sys.dir.join("up.stdout")).unwrap_or_default(),
     }
 }
 

@@ -12,20 +12,10 @@ use std::path::Path;
 
 use nalgebra::{Isometry3, Matrix6, Translation3, UnitQuaternion, Vector6};
 use proptest::prelude::*;
-use proptest::test_runner::{Config as ProptestConfig, RngSeed};
 use reflex_jr3::{Jr3Calibration, Jr3Config, Jr3Error, Jr3Sample, MAX_COUNT_LIMIT, status};
-use reflex_test_kit::mutate::{self, Edit, Rejection};
+use reflex_test_kit::mutate::{self, Edit, Rejection, proptest_config as config};
 
 use crate::common;
-
-fn config(cases: u32) -> ProptestConfig {
-    ProptestConfig {
-        cases,
-        failure_persistence: None,
-        rng_seed: RngSeed::Fixed(mutate::proptest_seed()),
-        ..ProptestConfig::default()
-    }
-}
 
 /// Counts around the interesting places: zero, the limit, the i32 rails.
 fn count() -> impl Strategy<Value = i32> {

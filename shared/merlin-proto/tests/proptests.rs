@@ -10,18 +10,8 @@
 use std::path::Path;
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config as ProptestConfig, RngSeed};
 use reflex_merlin_proto::*;
-use reflex_test_kit::mutate::{self, Edit, Rejection};
-
-fn config(cases: u32) -> ProptestConfig {
-    ProptestConfig {
-        cases,
-        failure_persistence: None,
-        rng_seed: RngSeed::Fixed(mutate::proptest_seed()),
-        ..ProptestConfig::default()
-    }
-}
+use reflex_test_kit::mutate::{self, Edit, Rejection, proptest_config as config};
 
 fn flags() -> impl Strategy<Value = TargetFlags> {
     any::<u8>().prop_map(|b| TargetFlags::from_bits(b & TargetFlags::ALL).expect("masked"))

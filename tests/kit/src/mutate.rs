@@ -21,6 +21,17 @@ pub fn proptest_seed() -> u64 {
         .unwrap_or(0x5EED_2026_0012)
 }
 
+/// The configuration of every property test: `cases` cases from
+/// [`proptest_seed`], no failure files written into the source tree.
+pub fn proptest_config(cases: u32) -> proptest::test_runner::Config {
+    proptest::test_runner::Config {
+        cases,
+        failure_persistence: None,
+        rng_seed: proptest::test_runner::RngSeed::Fixed(proptest_seed()),
+        ..proptest::test_runner::Config::default()
+    }
+}
+
 /// One kind of damage to a config file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Edit {

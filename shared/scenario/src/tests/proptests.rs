@@ -8,20 +8,10 @@
 use std::path::{Path, PathBuf};
 
 use proptest::prelude::*;
-use proptest::test_runner::{Config as ProptestConfig, RngSeed};
 use reflex_config::ConfigError;
-use reflex_test_kit::mutate::{self, Edit, Rejection};
+use reflex_test_kit::mutate::{self, Edit, Rejection, proptest_config as config};
 
 use crate::Scenario;
-
-fn config(cases: u32) -> ProptestConfig {
-    ProptestConfig {
-        cases,
-        failure_persistence: None,
-        rng_seed: RngSeed::Fixed(mutate::proptest_seed()),
-        ..ProptestConfig::default()
-    }
-}
 
 /// The parts of `e` the property looks at.
 fn rejection<'a>(e: &'a ConfigError, display: &'a str) -> Rejection<'a> {
