@@ -116,7 +116,9 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
         // Alive but silent: the heartbeat watchdog, not the death check.
         assert!(reason.contains("heartbeat late"), "{service}: {reason:?}");
         signal(service, pid, libc::SIGCONT);
-        std::thread::sleep(Duration::from_millis(1500));
+        // Briefly: once resumed, a lockstep world runs several times faster
+        // than wall time, and the reset has to come inside the release.
+        std::thread::sleep(Duration::from_millis(200));
         let st = sys.status().expect("status");
         assert_eq!(
             st["system"]["state"], "fault",
