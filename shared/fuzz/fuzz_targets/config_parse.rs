@@ -15,17 +15,17 @@ use reflex_merlin_proto::LinkConfig;
 use reflex_runtime::config::SystemConfig;
 
 const ARMS: [&str; 2] = [
-    include_str!("../../config/arms/merlin.toml"),
-    include_str!("../../config/arms/freflex.toml"),
+    include_str!("../../../config/arms/merlin.toml"),
+    include_str!("../../../config/arms/freflex.toml"),
 ];
-const CONTROL: [&str; 1] = [include_str!("../../config/control.toml")];
-const SYSTEM: [&str; 1] = [include_str!("../../config/system.toml")];
-const LINK: [&str; 1] = [include_str!("../../config/merlin-link.toml")];
-const JR3: [&str; 1] = [include_str!("../../config/jr3.toml")];
+const CONTROL: [&str; 1] = [include_str!("../../../config/control.toml")];
+const SYSTEM: [&str; 1] = [include_str!("../../../config/system.toml")];
+const LINK: [&str; 1] = [include_str!("../../../config/merlin-link.toml")];
+const JR3: [&str; 1] = [include_str!("../../../config/jr3.toml")];
 
 fn system_path() -> PathBuf {
     // Where it lies, so that the iceoryx2 file it names is read as in a run.
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/system.toml")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/system.toml")
 }
 
 fuzz_target!(|data: &[u8]| {

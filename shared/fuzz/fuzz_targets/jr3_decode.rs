@@ -9,8 +9,8 @@ use nalgebra::{Isometry3, Matrix6, Quaternion, Translation3, UnitQuaternion, Vec
 use reflex_jr3::{Jr3Calibration, Jr3Config, Jr3Error, Jr3Frames, Jr3Pipeline, Jr3Sample};
 use reflex_kinematics::ArmSpec;
 
-const JR3: &str = include_str!("../../config/jr3.toml");
-const MERLIN: &str = include_str!("../../config/arms/merlin.toml");
+const JR3: &str = include_str!("../../../config/jr3.toml");
+const MERLIN: &str = include_str!("../../../config/arms/merlin.toml");
 
 /// Reads fixed-size values off the front of the fuzzer's bytes (zeros once
 /// they run out).
