@@ -26,6 +26,7 @@
 //!
 //! Start-up from files (`reflex service sim`) is [`crate::launch`].
 
+use std::fmt::Write as _;
 use std::time::{Duration, Instant};
 
 use reflex_msgs::{FreflexIo, Jr3Raw, MotorCommand, Pose, SimTruth, SlaveState, Wrench6};
@@ -573,12 +574,15 @@ impl Service for SimService {
                     self.next_tick += skip;
                     let paused_ns = skip * self.tick_ns;
                     if paused_ns > STALL_FAULT_NS {
-                        let reason = format!(
+                        // A fixed-size text: no allocation in the step.
+                        let mut reason = reflex_msgs::ReasonText::new();
+                        let _ = write!(
+                            reason,
                             "the machine stalled: the sim woke {} ms late and the world paused (bound {} ms)",
                             paused_ns / 1_000_000,
                             STALL_FAULT_NS / 1_000_000
                         );
-                        cx.report_fault(&reason);
+                        cx.report_fault(reason.as_str());
                     }
                     if self.warn_skip.ready(cx.now_ns()) {
                         tracing::warn!(
