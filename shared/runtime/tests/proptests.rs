@@ -30,6 +30,9 @@ fn shipped() -> Vec<(PathBuf, String)> {
     vec![(path, text)]
 }
 
+/// The shipped files, read once for every case.
+static SHIPPED: std::sync::LazyLock<Vec<(PathBuf, String)>> = std::sync::LazyLock::new(shipped);
+
 fn check(file: &Path, text: &str, mutant: Option<&mutate::Mutant>) -> Result<(), TestCaseError> {
     let result = SystemConfig::from_toml_str(file, text);
     let display = result
@@ -59,11 +62,7 @@ proptest! {
         edit in proptest::sample::select(Edit::ALL.to_vec()),
         pick in any::<usize>(),
     ) {
-        let files = shipped();
-        let (path, text) = &files[file % files.len()];
-        if let Some(m) = mutate::mutate(text, edit, pick) {
-            check(path, &m.text, Some(&m))?;
-        }
+        mutate::damaged_case(&SHIPPED, file, edit, pick, check)?;
     }
 
     /// TOML-like text from the files' own words.
@@ -72,9 +71,6 @@ proptest! {
         file in any::<usize>(),
         picks in proptest::collection::vec(any::<usize>(), 0..64),
     ) {
-        let files = shipped();
-        let (path, text) = &files[file % files.len()];
-        let text = mutate::tomlish(&mutate::vocabulary(text), &picks);
-        check(path, &text, None)?;
+        mutate::tomlish_case(&SHIPPED, file, &picks, check)?;
     }
 }

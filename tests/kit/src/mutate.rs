@@ -456,6 +456,35 @@ pub struct Rejection<'a> {
 /// `file`, has a message, and a key or a line that lies within the text (its
 /// `Display` showing them); an edit that no valid file can contain
 /// (`Edit::must_reject`, outside `free_tables`, whose keys are free-form) is
+/// One case of the damaged-file property: shipped file `file` (modulo how
+/// many there are) with `edit` at `pick`, handed to `check` with its mutant
+/// (nothing to check where the edit does not apply).
+pub fn damaged_case<E>(
+    files: &[(std::path::PathBuf, String)],
+    file: usize,
+    edit: Edit,
+    pick: usize,
+    check: impl Fn(&Path, &str, Option<&Mutant>) -> Result<(), E>,
+) -> Result<(), E> {
+    let (path, text) = &files[file % files.len()];
+    match mutate(text, edit, pick) {
+        Some(m) => check(path, &m.text, Some(&m)),
+        None => Ok(()),
+    }
+}
+
+/// One case of the TOML-like-text property: text from the words of shipped
+/// file `file` (modulo how many), chosen by `picks`, handed to `check`.
+pub fn tomlish_case<E>(
+    files: &[(std::path::PathBuf, String)],
+    file: usize,
+    picks: &[usize],
+    check: impl Fn(&Path, &str, Option<&Mutant>) -> Result<(), E>,
+) -> Result<(), E> {
+    let (path, text) = &files[file % files.len()];
+    check(path, &tomlish(&vocabulary(text), picks), None)
+}
+
 /// refused at its line. `Err` says what broke.
 pub fn check_rejection(
     file: &Path,
