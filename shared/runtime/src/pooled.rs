@@ -7,7 +7,9 @@
 //! single-threaded shared pointer, but a released block goes to a per-thread
 //! free list of its size and the next loan takes it from there. After the
 //! first cycle a publish therefore calls the allocator not at all (docs/architecture.md §9;
-//! the counting-allocator tests check it). Everything else (shared memory,
+//! the counting-allocator tests check it). Its persistent storage (one
+//! segment per prefix, the node counter) is [`crate::owner_only`]'s, which
+//! iceoryx2 cannot open to other users. Everything else (shared memory,
 //! connections, events, monitoring) is `ipc::Service`'s own, so the
 //! resources on disk and in `/dev/shm` are the same.
 
@@ -28,7 +30,8 @@ use iceoryx2_cal::{
     shared_memory, static_storage, zero_copy_connection,
 };
 
-/// `ipc::Service` with [`PooledRc`] as its thread-safety policy.
+/// `ipc::Service` with [`PooledRc`] as its thread-safety policy and an
+/// owner-only persistent storage.
 #[derive(Debug, Clone)]
 pub struct PooledIpc {}
 
@@ -36,7 +39,7 @@ impl iceoryx2::service::Service for PooledIpc {
     type StaticStorage = static_storage::recommended::Ipc;
     type ConfigSerializer = serialize::recommended::Recommended;
     type PersistentDynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
-        dynamic_storage::recommended::PersistentIpc<T>;
+        crate::owner_only::OwnerOnlyStorage<T>;
     type Bag = bag::recommended::Recommended;
     type DynamicStorage<T: Debug + Send + Sync + ZeroCopySend + 'static> =
         dynamic_storage::recommended::Ipc<T>;
