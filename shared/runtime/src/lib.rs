@@ -2,6 +2,7 @@
 //! prefix, typed zero-copy channels, the service harness and its clocks,
 //! heartbeats, configuration, tracing and core pinning.
 
+pub mod access;
 pub mod channel;
 pub mod clock;
 pub mod config;
@@ -9,6 +10,7 @@ pub mod devices;
 pub mod harness;
 pub mod logging;
 pub mod node;
+pub mod owner_only;
 pub mod pinning;
 pub mod pooled;
 pub mod recording_files;

@@ -34,7 +34,9 @@ pub struct SystemContext {
     pub instances: Instances,
     /// Base tick rate, Hz (lockstep stamps are `tick × 1e9 / rate`).
     pub tick_rate_hz: f64,
-    /// iceoryx2 settings to start from (the prefix is applied on top); `None`: defaults.
+    /// The system's iceoryx2 settings as [`SystemConfig::iceoryx2`] gives
+    /// them (the user's own root applied; the prefix is set again on top);
+    /// `None`: iceoryx2's defaults, with this user's root.
     pub iceoryx2: Option<Config>,
 }
 
@@ -78,7 +80,19 @@ impl SystemContext {
     /// The iceoryx2 config every node of this system uses.
     pub fn iceoryx2_config(&self) -> Result<Config, NodeError> {
         validate_prefix(&self.prefix)?;
-        let mut config = self.iceoryx2.clone().unwrap_or_default();
+        let mut config = match &self.iceoryx2 {
+            Some(config) => config.clone(),
+            None => {
+                let mut config = Config::default();
+                crate::access::apply_user_root(&mut config).map_err(|reason| {
+                    NodeError::Prefix {
+                        prefix: self.prefix.clone(),
+                        reason,
+                    }
+                })?;
+                config
+            }
+        };
         let prefix = self.iceoryx2_prefix();
         config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| NodeError::Prefix {
             prefix: self.prefix.clone(),
@@ -107,6 +121,9 @@ pub enum NodeError {
         /// What is wrong with it.
         reason: String,
     },
+    /// The system is another user's, or the user's iceoryx2 root is unsafe.
+    #[error(transparent)]
+    Access(#[from] crate::access::AccessError),
     /// iceoryx2 refused to create the node.
     #[error("cannot create iceoryx2 node `{name}` (prefix `{prefix}`): {reason}")]
     Create {
@@ -162,6 +179,7 @@ impl SystemNode {
             reason: e.to_string(),
         })?;
         let config = context.iceoryx2_config()?;
+        crate::access::prepare(&config, &context.prefix)?;
         let name = format!("reflex-{service}");
         let node_name = NodeName::new(&name).map_err(|e| NodeError::Name {
             name: name.clone(),
@@ -208,7 +226,8 @@ impl SystemNode {
 /// Why a system's iceoryx2 files could not be removed.
 #[derive(Debug, thiserror::Error)]
 pub enum CleanupError {
-    /// The system's iceoryx2 config could not be built (bad prefix).
+    /// The system's iceoryx2 config could not be built (bad prefix), or
+    /// its files are another user's.
     #[error(transparent)]
     Config(#[from] NodeError),
     /// Nodes of the system are still alive.
@@ -238,7 +257,7 @@ pub enum CleanupError {
 }
 
 /// Removes what a system's iceoryx2 use left in `/dev/shm` and under the
-/// iceoryx2 root (`/tmp/iceoryx2`): stale resources of dead nodes, and the
+/// user's iceoryx2 root (`/tmp/iceoryx2-<uid>`): stale resources of dead nodes, and the
 /// per-prefix files iceoryx2 never deletes (its `global_mgmt` segment).
 /// Refuses while any node of the system is alive. Returns the files removed.
 /// For `reflex down` and for tests, which must leave no shared memory behind.
@@ -247,6 +266,8 @@ pub fn remove_system_files(context: &SystemContext) -> Result<usize, CleanupErro
     use iceoryx2::prelude::NodeState;
 
     let config = context.iceoryx2_config()?;
+    // Another user's files are not ours to remove (root could).
+    crate::access::check_owner(&context.prefix).map_err(NodeError::from)?;
     let mut alive = 0;
     let mut dead = Vec::new();
     iceoryx2::node::Node::<Ipc>::list(&config, |state| {
@@ -272,9 +293,7 @@ pub fn remove_system_files(context: &SystemContext) -> Result<usize, CleanupErro
         let _ = view.try_remove_stale_resources();
     }
     let prefix = context.iceoryx2_prefix();
-    let root = std::str::from_utf8(config.global.root_path().as_bytes())
-        .unwrap_or("/tmp/iceoryx2")
-        .to_owned();
+    let root = String::from_utf8_lossy(config.global.root_path().as_bytes()).into_owned();
     let root = std::path::PathBuf::from(root);
     let mut removed = 0;
     let mut dirs = vec![

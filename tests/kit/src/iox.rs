@@ -6,7 +6,7 @@
 //! `reflex_runtime::node::remove_system_files`; [`remove_leftovers`] is the
 //! backstop for a test that panicked or SIGKILLed its processes.
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, Ordering};
 
 /// The longest system prefix `reflex_runtime::node::validate_prefix` takes.
@@ -44,6 +44,15 @@ pub fn iceoryx2_prefix(prefix: &str) -> String {
     format!("iox2_{prefix}_")
 }
 
+/// This user's iceoryx2 root with iceoryx2's default root path: what
+/// `reflex_runtime::access::user_root` makes of `/tmp/iceoryx2/`. The owner
+/// of `/proc/self` is this process's effective uid (the kit links no libc).
+pub fn iceoryx2_root() -> PathBuf {
+    use std::os::unix::fs::MetadataExt;
+    let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+    PathBuf::from(format!("/tmp/iceoryx2-{uid}"))
+}
+
 /// Names of the `/dev/shm` entries of system `prefix`, sorted.
 pub fn shm_entries(prefix: &str) -> Vec<String> {
     let start = iceoryx2_prefix(prefix);
@@ -60,7 +69,8 @@ pub fn shm_entries(prefix: &str) -> Vec<String> {
 }
 
 /// Removes whatever iceoryx2 files of system `prefix` remain in `/dev/shm`
-/// and under `/tmp/iceoryx2` (after a panic or a SIGKILL); how many.
+/// and under this user's iceoryx2 root, [`iceoryx2_root`] (after a panic
+/// or a SIGKILL); how many.
 /// Best effort: a file that cannot be removed is left.
 pub fn remove_leftovers(prefix: &str) -> usize {
     let mut removed = 0;
@@ -69,7 +79,7 @@ pub fn remove_leftovers(prefix: &str) -> usize {
             removed += 1;
         }
     }
-    removed + remove_matching(Path::new("/tmp/iceoryx2"), &iceoryx2_prefix(prefix), 0)
+    removed + remove_matching(&iceoryx2_root(), &iceoryx2_prefix(prefix), 0)
 }
 
 fn remove_matching(dir: &Path, start: &str, depth: u32) -> usize {

@@ -91,13 +91,28 @@ pub(super) fn system(doc: &Document, raw: RawSystemFile) -> Result<SystemConfig,
     }
     let start_order = dependency_order(doc, &services, &index_of)?;
 
+    // Each user's iceoryx2 files go below a root of their own (crate::access).
+    let user_root = |iox: &Document, cfg: &mut iceoryx2::config::Config| {
+        crate::access::apply_user_root(cfg).map_err(|reason| {
+            iox.error(
+                "global.root-path",
+                format!("expected a directory path: {reason}"),
+            )
+        })
+    };
     let (iceoryx2_path, mut iceoryx2) = match sys.iceoryx2_config {
         Some(p) => {
             let p = resolve(base, &p);
-            let cfg: iceoryx2::config::Config = Document::read(&p)?.parse()?;
+            let iox = Document::read(&p)?;
+            let mut cfg: iceoryx2::config::Config = iox.parse()?;
+            user_root(&iox, &mut cfg)?;
             (Some(p), cfg)
         }
-        None => (None, iceoryx2::config::Config::default()),
+        None => {
+            let mut cfg = iceoryx2::config::Config::default();
+            user_root(doc, &mut cfg)?;
+            (None, cfg)
+        }
     };
     let prefix = String::from(sys.prefix);
     let iox_prefix = iceoryx2_prefix(&prefix);
