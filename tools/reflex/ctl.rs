@@ -16,7 +16,8 @@ Exit codes:
   1  the supervisor refused the request (the message says why)
   2  usage or configuration error
   3  no supervisor is running on this system prefix
-  5  the supervisor did not answer, or iceoryx2 failed";
+  5  the supervisor did not answer, or iceoryx2 failed
+  6  the system on this prefix belongs to another user (permission denied)";
 
 /// How long a control command waits for the supervisor's answer.
 const TIMEOUT: Duration = Duration::from_secs(10);
@@ -61,6 +62,10 @@ fn send(config: &PathBuf, command: Command) -> Result<String, ExitCode> {
         Err(e @ ClientError::NoSupervisor(_)) => {
             eprintln!("error: {e}");
             Err(ExitCode::from(exit::NO_SUPERVISOR))
+        }
+        Err(e @ ClientError::Access(_)) => {
+            eprintln!("error: {e}");
+            Err(ExitCode::from(exit::NOT_OWNER))
         }
         Err(e) => {
             eprintln!("error: {e}");

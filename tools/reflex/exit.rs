@@ -14,6 +14,8 @@ pub const ANOTHER_SUPERVISOR: u8 = 3;
 pub const NO_SUPERVISOR: u8 = 3;
 /// iceoryx2 or the OS refused something; or the supervisor did not answer.
 pub const INTERNAL: u8 = 5;
+/// The system on this prefix belongs to another user (permission denied).
+pub const NOT_OWNER: u8 = 6;
 
 pub fn config_error(e: &ConfigError) -> ExitCode {
     eprintln!("error: {e}");

@@ -18,7 +18,7 @@ use reflex_runtime::config::{ServiceKind, SystemConfig};
 use reflex_runtime::{
     ChannelError, ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode,
 };
-use reflex_supervisor::control::{request, supervisor_alive};
+use reflex_supervisor::control::{ClientError, request, supervisor_alive};
 use reflex_supervisor::{Command, StatusReport};
 
 use crate::exit;
@@ -34,7 +34,8 @@ Exit codes:
   2  usage or configuration error
   3  no supervisor is running on this system prefix
   5  no completed tare within 2 s (no jr3-reader sample, or the tare did not
-     start or finish), or iceoryx2 failed";
+     start or finish), or iceoryx2 failed
+  6  the system on this prefix belongs to another user (permission denied)";
 
 /// How long `reflex tare` waits, from the moment its ports are open.
 const TIMEOUT: Duration = Duration::from_secs(2);
@@ -74,6 +75,10 @@ pub fn run(args: TareArgs) -> ExitCode {
                 cfg.prefix
             );
             return ExitCode::from(exit::NO_SUPERVISOR);
+        }
+        Err(e @ ClientError::Access(_)) => {
+            eprintln!("error: {e}");
+            return ExitCode::from(exit::NOT_OWNER);
         }
         Err(e) => {
             eprintln!("error: {e}");

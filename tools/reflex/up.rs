@@ -34,7 +34,9 @@ Exit codes:
   4  services did not all become healthy: one ended before its first
      heartbeat (its error is printed, nothing is restarted), or not all sent
      one within supervisor.startup_timeout_s
-  5  internal error (iceoryx2 or the operating system refused something)";
+  5  internal error (iceoryx2 or the operating system refused something)
+  6  the system prefix belongs to another user (permission denied), or this
+     user's iceoryx2 root directory is not private";
 
 /// Start the system: the supervisor and every configured service.
 #[derive(Debug, clap::Args)]
@@ -80,6 +82,11 @@ pub fn run(args: UpArgs) -> ExitCode {
         Ok(c) => c,
         Err(e) => return exit::config_error(&e),
     };
+    // Another user's system: refused before a run directory or log is made.
+    if let Err(e) = reflex_runtime::access::check_owner(&cfg.prefix) {
+        eprintln!("error: {e}");
+        return ExitCode::from(exit::NOT_OWNER);
+    }
     let mut args = args;
     if args.scenario.is_none() {
         args.scenario = cfg.scenario.clone();
@@ -224,6 +231,10 @@ pub fn run(args: UpArgs) -> ExitCode {
             eprintln!("error: {e}");
             ExitCode::from(exit::ANOTHER_SUPERVISOR)
         }
+        Err(e @ RunError::Access(_)) => {
+            eprintln!("error: {e}");
+            ExitCode::from(exit::NOT_OWNER)
+        }
         Err(e) => {
             eprintln!("error: {e}");
             ExitCode::from(exit::INTERNAL)
@@ -359,9 +370,9 @@ fn detach(args: &UpArgs, cfg: &SystemConfig, run_id: &str) -> ExitCode {
     let log_path = cfg.run_dir.join(run_id).join("supervisor.stderr");
     let log = match log_path
         .parent()
-        .map(std::fs::create_dir_all)
+        .map(reflex_runtime::access::create_run_dir)
         .unwrap_or(Ok(()))
-        .and_then(|()| std::fs::File::create(&log_path))
+        .and_then(|()| reflex_runtime::access::create_run_file(&log_path))
     {
         Ok(f) => f,
         Err(e) => {

@@ -131,6 +131,10 @@ pub fn control_service(node: &reflex_runtime::node::IoxNode) -> Result<ControlSe
 /// Why a CLI request failed.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
+    /// The system on this prefix is another user's: its channels are its
+    /// owner's only, so this process could not even open them.
+    #[error(transparent)]
+    Access(#[from] reflex_runtime::access::AccessError),
     /// No `reflex-supervisor` node is alive on the prefix it carries.
     #[error("no supervisor is running on prefix \"{0}\" (start one with `reflex up`)")]
     NoSupervisor(String),
@@ -147,8 +151,12 @@ pub enum ClientError {
     Ipc(String),
 }
 
-/// Whether an alive `reflex-supervisor` node exists on this prefix; its pid if so.
-pub fn supervisor_alive(cfg: &SystemConfig) -> Result<Option<u32>, String> {
+/// Whether an alive `reflex-supervisor` node exists on this prefix; its pid
+/// if so. A prefix whose segments are another user's is
+/// [`ClientError::Access`]: this user's iceoryx2 root holds no node of that
+/// system, and "not running" would be wrong.
+pub fn supervisor_alive(cfg: &SystemConfig) -> Result<Option<u32>, ClientError> {
+    reflex_runtime::access::check_owner(&cfg.prefix)?;
     let mut found = None;
     Node::<reflex_runtime::node::Ipc>::list(cfg.iceoryx2(), |state| {
         if let NodeState::Alive(view) = &state
@@ -160,7 +168,7 @@ pub fn supervisor_alive(cfg: &SystemConfig) -> Result<Option<u32>, String> {
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| format!("cannot list nodes: {e:?}"))?;
+    .map_err(|e| ClientError::Ipc(format!("cannot list nodes: {e:?}")))?;
     Ok(found)
 }
 
@@ -172,9 +180,10 @@ pub fn request(
     timeout: Duration,
 ) -> Result<(bool, String), ClientError> {
     let prefix = cfg.prefix.clone();
-    if supervisor_alive(cfg).map_err(ClientError::Ipc)?.is_none() {
+    if supervisor_alive(cfg)?.is_none() {
         return Err(ClientError::NoSupervisor(prefix));
     }
+    reflex_runtime::access::prepare(cfg.iceoryx2(), &cfg.prefix)?;
     let node_name = NodeName::new("reflex-cli").map_err(|e| ClientError::Ipc(format!("{e:?}")))?;
     let node = NodeBuilder::new()
         .name(&node_name)

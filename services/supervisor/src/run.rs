@@ -11,7 +11,9 @@ use iceoryx2::prelude::*;
 use reflex_runtime::config::{ClockMode, Invocation, ServiceKind, SystemConfig};
 use reflex_runtime::node::{SystemContext, SystemNode};
 
-use crate::control::{ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive};
+use crate::control::{
+    ClientError, ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive,
+};
 use crate::ipc::Channels;
 use crate::process::{Children, LaunchSpec, StderrSink};
 use crate::state::{DeadmanSource, SystemStateMachine};
@@ -103,6 +105,10 @@ pub enum RunError {
         /// The other supervisor's pid, when known.
         pid: Option<u32>,
     },
+    /// The system prefix is another user's (or this user's iceoryx2 root
+    /// is unsafe): nothing was started, and nothing of it is touched.
+    #[error(transparent)]
+    Access(#[from] reflex_runtime::access::AccessError),
     /// iceoryx2 or the operating system refused something at set-up.
     #[error("{0}")]
     Setup(String),
@@ -155,7 +161,10 @@ pub fn run_observed(
 ) -> Result<RunReport, RunError> {
     let ctx = SystemContext::from_config(&opts.config, opts.clock);
     let result = run_system(opts, &ctx, observer);
-    if !matches!(result, Err(RunError::AnotherSupervisor { .. })) {
+    if !matches!(
+        result,
+        Err(RunError::AnotherSupervisor { .. } | RunError::Access(_))
+    ) {
         // Every node of the run is gone now (a CLI still connected keeps them).
         match reflex_runtime::node::remove_system_files(&ctx) {
             Ok(n) => tracing::debug!(files = n, "removed the system's iceoryx2 files"),
@@ -188,7 +197,11 @@ fn run_system(
     observer: &mut dyn RunObserver,
 ) -> Result<RunReport, RunError> {
     let cfg = effective_watchdogs(opts.config.clone(), opts.clock);
-    if let Some(pid) = supervisor_alive(&cfg).map_err(RunError::Setup)? {
+    let alive = supervisor_alive(&cfg).map_err(|e| match e {
+        ClientError::Access(e) => RunError::Access(e),
+        e => RunError::Setup(e.to_string()),
+    })?;
+    if let Some(pid) = alive {
         return Err(RunError::AnotherSupervisor {
             prefix: cfg.prefix.clone(),
             pid: Some(pid),
@@ -197,8 +210,12 @@ fn run_system(
     reflex_runtime::stop::install_signal_handlers()
         .map_err(|e| RunError::Setup(format!("cannot install signal handlers: {e}")))?;
     // Creating the node also removes the stale resources of dead nodes of this prefix.
-    let node = SystemNode::new(ctx, SUPERVISOR_NODE.trim_start_matches("reflex-"))
-        .map_err(|e| RunError::Setup(e.to_string()))?;
+    let node = SystemNode::new(ctx, SUPERVISOR_NODE.trim_start_matches("reflex-")).map_err(
+        |e| match e {
+            reflex_runtime::node::NodeError::Access(e) => RunError::Access(e),
+            e => RunError::Setup(e.to_string()),
+        },
+    )?;
     let control = control_service(node.iceoryx()).map_err(RunError::Setup)?;
     let server = control.server_builder().create().map_err(|e| {
         // max_servers is 1: a second server means a second supervisor (started at the same time).

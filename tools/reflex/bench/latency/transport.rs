@@ -4,6 +4,7 @@
 //! swapped.
 
 use std::fs::{File, OpenOptions};
+use std::os::unix::fs::OpenOptionsExt;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -188,6 +189,8 @@ impl FloorFile {
             .read(true)
             .write(true)
             .create_new(true)
+            // Like iceoryx2's segments: its owner's only.
+            .mode(0o600)
             .open(&path)
             .with_context(|| format!("create {}", path.display()))?;
         file.set_len(4096)
@@ -280,6 +283,7 @@ struct Raw {
 impl Raw {
     fn open(ctx: &SystemContext, role: Role, tx: &str, rx: &str) -> Result<Self> {
         let config = ctx.iceoryx2_config()?;
+        reflex_runtime::access::prepare(&config, &ctx.prefix)?;
         let node = NodeBuilder::new()
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
