@@ -58,7 +58,9 @@ pub fn save(path: &Path, tick: u64, bias: &Vector6<f64>) -> anyhow::Result<()> {
     };
     let text = toml::to_string(&saved)?;
     let tmp = path.with_extension("toml.tmp");
-    std::fs::write(&tmp, text)
+    // Created 0640: a bias another user could write would bend every wrench.
+    reflex_runtime::access::create_run_file(&tmp)
+        .and_then(|mut f| std::io::Write::write_all(&mut f, text.as_bytes()))
         .and_then(|()| std::fs::rename(&tmp, path))
         .map_err(|e| anyhow::anyhow!("{}: cannot save the bias: {e}", path.display()))
 }

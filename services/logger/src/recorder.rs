@@ -95,14 +95,16 @@ impl Recorder {
     /// left): that is a [`RecordError::Create`] with `AlreadyExists`.
     pub fn create(path: &Path, chunk_period: Duration) -> Result<Recorder, RecordError> {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|source| RecordError::Create {
+            reflex_runtime::access::create_run_dir(dir).map_err(|source| RecordError::Create {
                 path: path.to_path_buf(),
                 source,
             })?;
         }
-        let file = File::create_new(path).map_err(|source| RecordError::Create {
-            path: path.to_path_buf(),
-            source,
+        let file = reflex_runtime::access::create_new_run_file(path).map_err(|source| {
+            RecordError::Create {
+                path: path.to_path_buf(),
+                source,
+            }
         })?;
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))

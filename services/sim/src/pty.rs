@@ -145,7 +145,8 @@ impl SimPty {
             source,
         };
         if let Some(dir) = link.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| link_err("create directory", e))?;
+            reflex_runtime::access::create_run_dir(dir)
+                .map_err(|e| link_err("create directory", e))?;
         }
         let mut tmp = link.as_os_str().to_owned();
         tmp.push(format!(".tmp-{}", std::process::id()));

@@ -5,7 +5,6 @@
 //! so one run's logs share a directory) or, when unset, the UTC start time.
 //! The filter comes from `RUST_LOG` (default `info`).
 
-use std::fs::{self, File};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -114,15 +113,13 @@ pub fn init_with(
     let (json, path) = match run_dir {
         Some(dir) => {
             let path = dir.join(format!("{service}.log"));
-            fs::create_dir_all(dir).map_err(|source| LoggingError::File {
+            // Not world-writable whatever the umask (crate::access).
+            crate::access::create_run_dir(dir).map_err(|source| LoggingError::File {
                 path: path.clone(),
                 source,
             })?;
-            let file = File::options()
-                .create(true)
-                .append(true)
-                .open(&path)
-                .map_err(|source| LoggingError::File {
+            let file =
+                crate::access::append_run_file(&path).map_err(|source| LoggingError::File {
                     path: path.clone(),
                     source,
                 })?;
