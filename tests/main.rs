@@ -3,6 +3,7 @@
 //! far faster than one per file). Each test runs its systems under a
 //! prefix of its own, so they run in parallel safely.
 
+mod access_control;
 mod bench_latency;
 mod bench_lockstep;
 mod config_errors;
