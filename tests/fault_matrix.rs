@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 use crate::support::recorded::{Topics, samples};
 use crate::support::teleop::{DT, TORQUE_RATE_LIMIT_NM_S, scenario_text, sub, write_scenario};
 use crate::support::{self, TempSystem, recorded::norm3};
-use reflex_logger::decoded::{MasterTorque, MotorCommand, SimTruth};
+use reflex_logger::decoded::{MasterTorque, MotorCommand, SimTruth, SlaveState, TeleopCommand};
 use reflex_logger::events::SystemEvent;
 
 /// From the kill until `reflex status` shows the fault (wall time; a death is
@@ -56,6 +56,11 @@ pub(crate) fn sim_tick(st: &serde_json::Value) -> u64 {
 struct Outcome {
     detection: Duration,
     hold_mm: f64,
+    /// The latched fault's reason, as `reflex status` showed it.
+    reason: String,
+    /// Other services with a fault of their own at the detection (a
+    /// cascade: service, its fault).
+    others: Vec<(String, String)>,
 }
 
 /// How the service is made to fail.
@@ -111,6 +116,17 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
         reason.contains(service),
         "{service}: the fault names it: {reason:?}"
     );
+    let others: Vec<(String, String)> = support::services(&st)
+        .iter()
+        .filter(|s| s["name"] != service)
+        .filter_map(|s| {
+            let f = s["last_fault"].as_str()?;
+            Some((
+                s["name"].as_str().unwrap_or_default().to_string(),
+                f.to_string(),
+            ))
+        })
+        .collect();
 
     if failure == Failure::Hang {
         // Alive but silent: the heartbeat watchdog, not the death check.
@@ -211,7 +227,12 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
     }
     assert_motor_torque_within_limits(service, &samples(&topics, "/hw/freflex/motor"));
     assert_master_torque_rate_limited(service, &samples(&topics, "/master/freflex/torque"));
-    Outcome { detection, hold_mm }
+    Outcome {
+        detection,
+        hold_mm,
+        reason,
+        others,
+    }
 }
 
 /// `reflex reset` once the deadman is released (the world is past the
@@ -347,4 +368,210 @@ fn kill_9_of_each_restartable_service_in_contact_is_detected_holds_and_recovers(
         ));
     }
     println!("{}", lines.join("\n"));
+}
+
+/// The sim (the world, and in lockstep the clock) stopped in steady contact
+/// (SIGSTOP): its heartbeat goes late by the lockstep bound, and the latched
+/// fault names the sim as the stalled clock, not the services left waiting
+/// for its ticks (they keep beating). SIGCONT leaves it latched; the sim was
+/// not killed, so a reset and a fresh press engage again. The slave holds.
+#[test]
+fn sigstop_of_the_sim_stalls_the_lockstep_clock_and_the_fault_names_the_clock() {
+    // 1 s heartbeat timeout + the 2 s lockstep block limit, + slack.
+    let bound = Duration::from_millis(3000 + 1500);
+    let o = fail_and_recover("sim", Failure::Hang);
+    assert!(
+        o.reason.starts_with("service sim: heartbeat late") && o.reason.contains("clock stalled"),
+        "the fault names the stalled clock: {:?}",
+        o.reason
+    );
+    assert!(
+        o.others.is_empty(),
+        "no service waiting on the clock is blamed: {:?}",
+        o.others
+    );
+    assert!(
+        o.detection <= bound,
+        "sim: detected {:?} after SIGSTOP (bound {bound:?})",
+        o.detection
+    );
+    println!(
+        "SIGSTOP sim (the lockstep clock) detected in {:.1} ms (status poll, bound {} ms), \
+         slave moved {:.3} mm while faulted; reason: {}",
+        o.detection.as_secs_f64() * 1e3,
+        bound.as_millis(),
+        o.hold_mm,
+        o.reason
+    );
+}
+
+/// Steps of every service the clock drives (not the sim, nor the logger,
+/// which polls its channels on its own), from `reflex status`.
+fn other_cycles(st: &serde_json::Value) -> Vec<(String, u64)> {
+    support::services(st)
+        .iter()
+        .filter(|s| s["name"] != "sim" && s["name"] != "logger")
+        .map(|s| {
+            (
+                s["name"].as_str().unwrap_or_default().to_string(),
+                s["cycles"].as_u64().unwrap_or(0),
+            )
+        })
+        .collect()
+}
+
+/// `kill -9` of the sim in steady contact. Its restart policy is `never` (a
+/// new world would start over from the scenario's first pose), so:
+/// - the death is seen at once and the fault names the sim;
+/// - it stays failed, never restarted; without the clock no other service
+///   steps again, so no joint target, teleop command or motor torque is
+///   computed past the world's last tick (what was recorded stops there);
+/// - `reflex reset` is refused, saying the run cannot go on without it;
+/// - `reflex down` ends the run, exit 1 (a fault was latched), and the
+///   recording holds every `sim/truth` sample without a gap up to the kill
+///   and the fault in `/system/events`.
+#[test]
+fn kill_9_of_the_sim_in_contact_faults_naming_it_refuses_reset_and_down_ends_the_run() {
+    let sys = support::shipped_system("fmk-sim", |s| s);
+    let scenario = scenario(&sys);
+    let record = sys.dir.join("run.mcap");
+    let _turn = support::lockstep_system_turn();
+    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &[]);
+    let log_text = || support::recorded::up_log(&sys);
+
+    let st = sys.wait_status("5 s of simulated time", |st| sim_tick(st) >= 5000);
+    let pid = support::service(&st, "sim")["pid"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("sim pid: {st:#}"));
+    let killed_at = Instant::now();
+    signal("sim", pid, libc::SIGKILL);
+    let st = sys.wait_status("the fault", |st| st["system"]["state"] == "fault");
+    let detection = killed_at.elapsed();
+    let reason = st["system"]["fault"]
+        .as_str()
+        .unwrap_or_default()
+        .to_string();
+    assert!(
+        reason.starts_with("service sim exited") && reason.contains("signal"),
+        "the fault names the killed sim: {reason:?}"
+    );
+    assert!(
+        detection <= DETECTION_BOUND,
+        "sim: detected {detection:?} after the kill (bound {DETECTION_BOUND:?})"
+    );
+
+    // Never restarted, and nothing steps without the clock (a step in
+    // flight at the kill may still finish: settle first).
+    std::thread::sleep(Duration::from_millis(1000));
+    let settled = sys.status().expect("status");
+    std::thread::sleep(Duration::from_millis(1500));
+    let later = sys.status().expect("status");
+    let sim = support::service(&later, "sim");
+    assert_eq!(
+        sim["state"], "failed",
+        "the sim is not restarted: {later:#}"
+    );
+    assert_eq!(sim["restarts"], 0, "{later:#}");
+    assert!(sim["pid"].is_null(), "{later:#}");
+    assert_eq!(
+        other_cycles(&settled),
+        other_cycles(&later),
+        "no service the clock drives steps without it"
+    );
+    assert!(
+        support::services(&later)
+            .iter()
+            .filter(|s| s["name"] != "sim")
+            .all(|s| s["state"] == "running"),
+        "the other services wait, alive: {later:#}"
+    );
+    assert_eq!(later["system"]["state"], "fault");
+
+    let reset = sys.reflex(&["reset"]);
+    let said = format!(
+        "{}{}",
+        String::from_utf8_lossy(&reset.stdout),
+        String::from_utf8_lossy(&reset.stderr)
+    );
+    assert!(!reset.status.success(), "reset refused: {said}");
+    assert!(
+        said.contains("service sim failed")
+            && said.contains("restart policy is \"never\"")
+            && said.contains("reflex down"),
+        "the refusal says why and what to do: {said}"
+    );
+
+    let down_at = Instant::now();
+    let down = sys.reflex(&["down"]);
+    assert!(
+        down.status.success(),
+        "reflex down: {}",
+        String::from_utf8_lossy(&down.stderr)
+    );
+    let code = support::recorded::wait_up(&mut up);
+    let down_took = down_at.elapsed();
+    assert_eq!(code, Some(1), "a fault was latched: {}", log_text());
+
+    let parts = read_parts(&record);
+    assert_eq!(
+        parts.len(),
+        1,
+        "one recording part (the logger was not killed)"
+    );
+    let topics = &parts[0];
+    let truth: Vec<SimTruth> = samples(topics, "/sim/truth");
+    assert!(
+        truth
+            .windows(2)
+            .all(|w| w[1].header.seq == w[0].header.seq + 1),
+        "sim/truth without a gap"
+    );
+    let first = truth.first().expect("sim/truth recorded");
+    let last = truth.last().expect("sim/truth recorded");
+    assert_eq!(first.header.tick, 0, "from the first tick");
+    assert!(
+        last.header.tick >= 5000,
+        "up to the kill: {}",
+        last.header.tick
+    );
+    // What the world's last tick let the services compute, and nothing after.
+    let last_t = last.header.t();
+    let slave: Vec<SlaveState> = samples(topics, "/slave/merlin/state");
+    let teleop: Vec<TeleopCommand> = samples(topics, "/teleop/merlin/command");
+    let motor: Vec<MotorCommand> = samples(topics, "/hw/freflex/motor");
+    for (what, t) in [
+        (
+            "slave state (joint targets)",
+            slave.last().map(|s| s.header.t()),
+        ),
+        ("teleop command", teleop.last().map(|s| s.header.t())),
+        ("motor command", motor.last().map(|s| s.header.t())),
+    ] {
+        let t = t.unwrap_or_else(|| panic!("{what} recorded"));
+        assert!(
+            t <= last_t + 1e-9,
+            "{what} at {t:.3} s, after the world's last tick at {last_t:.3} s"
+        );
+    }
+    let events: Vec<SystemEvent> = samples(topics, "/system/events");
+    let fault = events
+        .iter()
+        .find(|e| e.kind == "fault")
+        .unwrap_or_else(|| panic!("no fault event: {events:#?}"));
+    assert!(
+        fault.reason.starts_with("service sim exited"),
+        "{:?}",
+        fault.reason
+    );
+    assert_master_torque_rate_limited("sim", &samples(topics, "/master/freflex/torque"));
+    println!(
+        "kill -9 sim (restart policy never) detected in {:.1} ms (status poll); \
+         world's last tick {} ({} sim/truth samples, no gap); no step after it; \
+         reset refused: {}; reflex down ended the run in {:.0} ms, exit 1",
+        detection.as_secs_f64() * 1e3,
+        last.header.tick,
+        truth.len(),
+        said.trim(),
+        down_took.as_secs_f64() * 1e3
+    );
 }

@@ -2,9 +2,12 @@
 
 use std::time::Instant;
 
+use reflex_msgs::SystemMode;
+
 use super::events::{Action, Reply};
 use super::slots::RunState;
 use super::{Phase, SupervisorCore};
+use crate::state::ResetRefused;
 
 /// Operator requests (`reflex status|stop|start|restart|down|reset`).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -38,6 +41,11 @@ impl SupervisorCore {
                 Reply::Ok("shutting down".into())
             }
             Command::Reset => {
+                if self.system.mode() == SystemMode::Fault
+                    && let Some(c) = self.lost_for_good()
+                {
+                    return Reply::Err(ResetRefused::StillFaulty(c).to_string());
+                }
                 let active = self.active_condition();
                 match self.system.reset(active.as_deref()) {
                     Ok(true) => {

@@ -17,7 +17,7 @@ mod watchdog;
 
 use std::time::{Duration, Instant};
 
-use reflex_runtime::config::SystemConfig;
+use reflex_runtime::config::{ServiceKind, SystemConfig};
 
 use crate::state::{
     DeadmanSource, EngageLimits, OperatorInputs, SystemStateMachine, TeleopInput, mode_name,
@@ -124,9 +124,16 @@ impl SupervisorCore {
                 specs.push(s);
             }
         }
+        // `effective_watchdogs` (run.rs) turns every trigger watchdog off in
+        // lockstep only: a realtime system keeps at least one.
+        let lockstep = cfg
+            .services
+            .iter()
+            .all(|s| s.watchdog.trigger_timeout.is_none());
         let specs = specs
             .into_iter()
             .map(|s| ServiceSpec {
+                clock: lockstep && matches!(&s.kind, ServiceKind::Builtin(b) if b == "sim"),
                 name: s.name.clone(),
                 restart: s.restart.clone(),
                 watchdog: s.watchdog.clone(),

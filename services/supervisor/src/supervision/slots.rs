@@ -20,6 +20,9 @@ pub struct ServiceSpec {
     pub watchdog: WatchdogBounds,
     /// Indices of the services that must be running before this one starts.
     pub depends_on: Vec<usize>,
+    /// The lockstep clock (the sim): when it stalls, every other service
+    /// waits for its ticks, so a late heartbeat of it names the clock.
+    pub clock: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]

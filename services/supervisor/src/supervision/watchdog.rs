@@ -4,10 +4,10 @@
 
 use std::time::{Duration, Instant};
 
-use reflex_runtime::config::{HEARTBEAT_RATE_HZ, WatchdogBounds};
+use reflex_runtime::config::{HEARTBEAT_RATE_HZ, RestartMode};
 
 use super::events::Action;
-use super::slots::RunState;
+use super::slots::{RunState, ServiceSpec};
 use super::{Phase, SupervisorCore};
 
 /// Watchdog conditions that are levels (evaluated every step); a rising edge trips.
@@ -25,8 +25,14 @@ fn observation_slack() -> Duration {
     Duration::from_secs_f64(2.0 / HEARTBEAT_RATE_HZ)
 }
 
-fn describe(name: &str, c: &Condition, bounds: &WatchdogBounds) -> String {
+fn describe(name: &str, c: &Condition, spec: &ServiceSpec) -> String {
+    let bounds = &spec.watchdog;
     match c {
+        Condition::HeartbeatLate if spec.clock => format!(
+            "service {name}: heartbeat late (none for more than {:?}): the lockstep clock \
+             stalled (every other service waits for its ticks and is not at fault)",
+            bounds.heartbeat_timeout
+        ),
         Condition::HeartbeatLate => format!(
             "service {name}: heartbeat late (none for more than {:?})",
             bounds.heartbeat_timeout
@@ -40,6 +46,13 @@ fn describe(name: &str, c: &Condition, bounds: &WatchdogBounds) -> String {
             format!("service {name}: no heartbeat within the startup timeout after a restart")
         }
     }
+}
+
+fn lost_for_good(name: &str) -> String {
+    format!(
+        "service {name} failed and its restart policy is \"never\": this run cannot continue \
+         without it; end it with `reflex down`"
+    )
 }
 
 impl SupervisorCore {
@@ -82,11 +95,10 @@ impl SupervisorCore {
                 .filter(|c| !slot.conditions.contains(c))
                 .cloned()
                 .collect();
-            let name = slot.spec.name.clone();
-            let bounds = bounds.clone();
             self.slots[i].conditions = conditions;
             for c in new {
-                self.trip(Some(i), describe(&name, &c, &bounds), out);
+                let reason = describe(&self.slots[i].spec.name, &c, &self.slots[i].spec);
+                self.trip(Some(i), reason, out);
             }
             if let Some(pid) = kill {
                 // Stays Starting until reaped; the exit then follows the restart policy.
@@ -96,6 +108,18 @@ impl SupervisorCore {
         }
     }
 
+    /// A service that failed and is never restarted: its config says a new
+    /// instance would not continue this run (the sim: a new world starts
+    /// over from the scenario's first pose, and in lockstep it is the
+    /// clock). No deadman release helps then (the operator's switch may be
+    /// in the world that is gone), so a reset is refused for this first.
+    pub(super) fn lost_for_good(&self) -> Option<String> {
+        self.slots
+            .iter()
+            .find(|s| s.state == RunState::Failed && s.spec.restart.mode == RestartMode::Never)
+            .map(|s| lost_for_good(&s.spec.name))
+    }
+
     /// A fault condition that is still present (reset is refused while one is).
     pub(super) fn active_condition(&self) -> Option<String> {
         for s in &self.slots {
@@ -103,6 +127,9 @@ impl SupervisorCore {
             match s.state {
                 RunState::Backoff { .. } => {
                     return Some(format!("service {name} is waiting to be restarted"));
+                }
+                RunState::Failed if s.spec.restart.mode == RestartMode::Never => {
+                    return Some(lost_for_good(name));
                 }
                 RunState::Failed | RunState::Exited => {
                     return Some(format!(
@@ -115,7 +142,7 @@ impl SupervisorCore {
                 _ => {}
             }
             if let Some(c) = s.conditions.first() {
-                return Some(describe(name, c, &s.spec.watchdog));
+                return Some(describe(name, c, &s.spec));
             }
         }
         None

@@ -25,6 +25,7 @@ fn spec(name: &str, deps: &[usize], mode: RestartMode, trigger: Option<u64>) -> 
             trigger_timeout: trigger.map(Duration::from_millis),
         },
         depends_on: deps.to_vec(),
+        clock: false,
     }
 }
 

@@ -143,3 +143,86 @@ fn a_stall_of_the_supervisor_itself_latches_a_fault_that_a_reset_clears() {
     ));
     assert_eq!(b.core.system().mode(), SystemMode::Disabled);
 }
+
+/// The lockstep clock (the sim) stops: its late heartbeat names the clock
+/// as the cause, while the services waiting on it, still beating, are not
+/// blamed; the fault stays latched until a reset after its beats resume.
+#[test]
+fn a_stalled_lockstep_clock_is_named_as_the_cause_not_the_services_waiting_on_it() {
+    let mut clock = spec("sim", &[], RestartMode::Never, None);
+    clock.clock = true;
+    let mut b = Bench::new(
+        vec![clock, spec("link", &[0], RestartMode::OnFailure, None)],
+        vec![0, 1],
+    );
+    b.bring_up();
+    let link = b.pid(1);
+    for _ in 0..6 {
+        b.now += 100 * MS;
+        b.step(vec![hb(1, link, 0)]);
+    }
+    let fault = b.core.system().fault().unwrap_or_default().to_string();
+    assert!(
+        fault.starts_with("service sim: heartbeat late")
+            && fault.contains("lockstep clock stalled"),
+        "{fault}"
+    );
+    assert_eq!(
+        b.core.system().faults().len(),
+        1,
+        "{:?}",
+        b.core.system().faults()
+    );
+    b.beat_all(1);
+    assert_eq!(
+        b.core.system().mode(),
+        SystemMode::Fault,
+        "beats resuming do not clear it"
+    );
+    assert!(matches!(
+        reply(&b.step(vec![req(1, Command::Reset)]), 1),
+        Reply::Ok(_)
+    ));
+}
+
+/// A service whose restart policy is "never" died: a reset is refused,
+/// saying that the run cannot go on without it and how to end it, before
+/// (and whatever) the deadman says.
+#[test]
+fn reset_after_the_death_of_a_never_restarted_service_is_refused_naming_the_policy() {
+    let mut b = Bench::new(
+        vec![
+            spec("sim", &[], RestartMode::Never, None),
+            spec("link", &[0], RestartMode::OnFailure, None),
+        ],
+        vec![0, 1],
+    );
+    b.bring_up();
+    // Engaged, the deadman held: the operator in the lost world never lets go.
+    b.step(vec![Event::Teleop(TeleopInput {
+        deadman: true,
+        linear_rate: 0.0,
+        angular_rate: 0.0,
+    })]);
+    assert_eq!(b.core.system().mode(), SystemMode::Engaged);
+    let pid = b.pid(0);
+    let a = b.step(vec![Event::Exited {
+        pid,
+        exit: ExitKind::Signal(libc::SIGKILL),
+        error: None,
+    }]);
+    assert!(spawns(&a).is_empty(), "not restarted: {a:?}");
+    assert_eq!(service_state(&b.core, 0), "failed");
+    let fault = b.core.system().fault().unwrap_or_default().to_string();
+    assert!(fault.starts_with("service sim exited"), "{fault}");
+    b.advance(5000 * MS);
+    assert!(spawns(&b.advance(5000 * MS)).is_empty(), "never restarted");
+    let r = reply(&b.step(vec![req(1, Command::Reset)]), 1);
+    assert!(
+        matches!(&r, Reply::Err(m) if m.contains("service sim failed")
+            && m.contains("restart policy is \"never\"")
+            && m.contains("reflex down")),
+        "{r:?}"
+    );
+    assert_eq!(b.core.system().mode(), SystemMode::Fault);
+}
