@@ -17,9 +17,10 @@
 //!   while nothing answers), `drop_rx` of 264
 //!   bytes (8 `JointTargets`, 32 ms: the servo's 20 ms command timeout,
 //!   reported by its `Fault` frame) and `close_port` (the host's read fails
-//!   at once). The sim never reopens a port it closed (services/sim
-//!   `service.rs`: the pty and its link are gone; `SlaveWorld::port_reopened`
-//!   has no caller), so `close_port` comes last and the link stays down.
+//!   at once), answered by a `reopen_port` 2.95 s later: the sim opens a new
+//!   pty at the same link, merlin-link (which tries its device every 100 ms)
+//!   opens it and hears the servo again. That cycle's press comes later,
+//!   so that a reset can be asked for on either side of the reopen.
 //!
 //! For each case, from the recording: detection (the host's counters in
 //! `/slave/merlin/state`, or its LINK_FAULT bit and the fault in
@@ -30,18 +31,22 @@
 //! no Merlin joint outside its limits, no master torque step beyond its rate
 //! limit, `/sim/truth` without a gap.
 //!
-//! After `close_port` the slave holds to the end of the run, and since
-//! merlin-link reports its link fault for as long as the link is not alive,
-//! the reset of that cycle is refused and the press never engages (no
-//! reflection comes back on a dead slave).
+//! While the port is closed the slave holds and, since merlin-link reports
+//! its link fault for as long as nothing answers on the port, a reset is
+//! refused naming the link; after the reopen the servo answers, the reset
+//! is accepted, the fresh press engages and the contact force comes back.
 
-use std::time::{Duration, Instant};
-
-use crate::support::recorded::{Topics, norm3, read_topics, samples};
-use crate::support::teleop::{DT, assert_torque_rate_limited, scenario_text, sub, write_scenario};
-use crate::support::{self, TempSystem};
+use crate::support;
+use crate::support::recorded::{norm3, samples};
+use crate::support::teleop::{DT, assert_torque_rate_limited, scenario_text, sub};
 use reflex_logger::decoded::{MasterTorque, SimTruth, SlaveState};
 use reflex_logger::events::SystemEvent;
+
+mod checks;
+mod session;
+
+use checks::{absorbed, faults_between, mean_fz, reopened};
+use session::run;
 
 /// `SlaveStatus::LINK_DOWN | LINK_FAULT` (the recorded word).
 const LINK_DOWN: u32 = 1 << 4;
@@ -62,12 +67,28 @@ const CYCLE_S: f64 = 6.5;
 const RELEASE_AFTER_S: f64 = 0.6;
 const PRESS_AFTER_S: f64 = 3.5;
 
+/// The port closed: the sim reopens it this long after (between two of
+/// merlin-link's attempts, 100 ms apart from its failure: which attempt
+/// opens it does not depend on the two processes' race within a link cycle).
+const REOPEN_AFTER_S: f64 = 2.95;
+/// That cycle's press: late enough for a reset to be refused before the
+/// reopen and accepted after it (wall time runs 2–5× slower than the world).
+const REOPEN_PRESS_AFTER_S: f64 = 6.5;
+/// From the reopen until the servo streams to the host again, ticks: the
+/// next attempt (≤ 100 ms), the servo's idle heartbeat (≤ 100 ms), the
+/// handshake's frames.
+const REOPEN_BOUND: u64 = 250;
+
 /// One fault of the run.
 struct Case {
     kind: &'static str,
     /// The `[[world.faults]]` keys after `kind`.
     keys: &'static str,
     at_s: f64,
+    /// A `reopen_port` this long after (a `close_port` only).
+    reopen_after_s: Option<f64>,
+    /// The fresh press after a link fault, s after the injection.
+    press_after_s: f64,
     /// Most ticks from the injection to the detection.
     bound: u64,
     outcome: Outcome,
@@ -83,12 +104,16 @@ enum Outcome {
     /// fewer (41 bytes fewer in `sim/truth.servo_tx_bytes`), no counter
     /// and no fault.
     ReplyMissing,
-    /// The link faults with a reason holding this text; `recovers`: after
-    /// the reset and a fresh press the system engages and the slave follows.
-    LinkFault {
-        reason: &'static str,
-        recovers: bool,
-    },
+    /// The link faults with a reason holding this text; after the reset
+    /// and a fresh press the system engages and the slave follows.
+    LinkFault { reason: &'static str },
+}
+
+impl Case {
+    /// The contact cycle of a link fault: a later press lengthens it.
+    fn cycle_s(&self) -> f64 {
+        CYCLE_S + self.press_after_s - PRESS_AFTER_S
+    }
 }
 
 fn cases() -> Vec<Case> {
@@ -101,6 +126,8 @@ fn cases() -> Vec<Case> {
             kind: "garbage",
             keys: "bytes = 16",
             at_s: absorbed(0),
+            reopen_after_s: None,
+            press_after_s: PRESS_AFTER_S,
             bound: 12,
             outcome: Outcome::Counted { seq: false },
         },
@@ -110,6 +137,8 @@ fn cases() -> Vec<Case> {
             kind: "drop_tx",
             keys: "bytes = 5",
             at_s: absorbed(1),
+            reopen_after_s: None,
+            press_after_s: PRESS_AFTER_S,
             bound: 12,
             outcome: Outcome::Counted { seq: true },
         },
@@ -120,6 +149,8 @@ fn cases() -> Vec<Case> {
             kind: "drop_rx",
             keys: "bytes = 5",
             at_s: absorbed(2),
+            reopen_after_s: None,
+            press_after_s: PRESS_AFTER_S,
             bound: 12,
             outcome: Outcome::ReplyMissing,
         },
@@ -130,10 +161,11 @@ fn cases() -> Vec<Case> {
             kind: "drop_tx",
             keys: "bytes = 640",
             at_s: cycle(0),
+            reopen_after_s: None,
+            press_after_s: PRESS_AFTER_S,
             bound: 62,
             outcome: Outcome::LinkFault {
                 reason: "no valid JointState",
-                recovers: true,
             },
         },
         // The servo's command timeout (> 20 ms after its last JointTargets,
@@ -143,21 +175,24 @@ fn cases() -> Vec<Case> {
             kind: "drop_rx",
             keys: "bytes = 264",
             at_s: cycle(1),
+            reopen_after_s: None,
+            press_after_s: PRESS_AFTER_S,
             bound: 34,
             outcome: Outcome::LinkFault {
                 reason: "command timeout",
-                recovers: true,
             },
         },
-        // The host's next link cycle reads a hung-up port.
+        // The host's next link cycle reads a hung-up port; the sim opens
+        // a new one later, the host takes it back.
         Case {
             kind: "close_port",
             keys: "",
             at_s: cycle(2),
+            reopen_after_s: Some(REOPEN_AFTER_S),
+            press_after_s: REOPEN_PRESS_AFTER_S,
             bound: 5,
             outcome: Outcome::LinkFault {
                 reason: "serial port failed",
-                recovers: false,
             },
         },
     ]
@@ -170,7 +205,9 @@ fn link_faults(cases: &[Case]) -> impl Iterator<Item = &Case> {
 }
 
 fn end_s(cases: &[Case]) -> f64 {
-    FIRST_LINK_FAULT_S + link_faults(cases).count() as f64 * CYCLE_S
+    link_faults(cases)
+        .last()
+        .map_or(FIRST_LINK_FAULT_S, |c| c.at_s + c.cycle_s())
 }
 
 /// teleop-wall held in contact through the absorbed faults, then one
@@ -191,13 +228,13 @@ fn scenario(cases: &[Case]) -> String {
     // As shipped up to steady contact: grasp, press at rest, push 4 cm.
     let mut ops = segment(0.5, 0.0, false) + &segment(1.0, 0.0, true) + &segment(2.0, -0.04, true);
     ops += &segment(FIRST_LINK_FAULT_S + RELEASE_AFTER_S - 3.5, -0.04, true);
-    for _ in link_faults(cases) {
+    for c in link_faults(cases) {
         ops += &segment(1.0, 0.0, false); // released: the hand goes back up
-        ops += &segment(PRESS_AFTER_S - RELEASE_AFTER_S - 1.0, 0.0, false);
+        ops += &segment(c.press_after_s - RELEASE_AFTER_S - 1.0, 0.0, false);
         ops += &segment(0.4, 0.0, true); // pressed at rest: engage
         ops += &segment(1.0, -0.04, true); // push onto the wall again
         ops += &segment(
-            CYCLE_S - (PRESS_AFTER_S - RELEASE_AFTER_S) - 1.4,
+            c.cycle_s() - (c.press_after_s - RELEASE_AFTER_S) - 1.4,
             -0.04,
             true,
         );
@@ -208,6 +245,12 @@ fn scenario(cases: &[Case]) -> String {
             "\n[[world.faults]]\nat_s = {:?}\nkind = \"{}\"\n{}\n",
             c.at_s, c.kind, c.keys
         );
+        if let Some(r) = c.reopen_after_s {
+            faults += &format!(
+                "\n[[world.faults]]\nat_s = {:?}\nkind = \"reopen_port\"\n",
+                c.at_s + r
+            );
+        }
     }
     format!("{head}{ops}{tail}{faults}")
 }
@@ -222,88 +265,6 @@ fn t_of(e: &SystemEvent) -> f64 {
 
 fn tick_of(t_s: f64) -> u64 {
     (t_s / DT).round() as u64
-}
-
-/// What the test saw of a reset it asked for in a link fault's release.
-struct ResetSeen {
-    ok: bool,
-    /// Sim tick when it answered.
-    tick: u64,
-    text: String,
-}
-
-/// Runs the scenario, resetting in each link fault's release.
-fn run(sys: &TempSystem, cases: &[Case]) -> (Topics, Vec<ResetSeen>) {
-    let path = write_scenario(sys, "serial-faults", &scenario(cases));
-    let record = sys.dir.join("serial-faults.mcap");
-    let _turn = support::lockstep_system_turn();
-    let started = Instant::now();
-    let mut up = support::recorded::spawn_up(sys, Some(&path), Some(&record), &[]);
-    let log_text = || support::recorded::up_log(sys);
-    let mut resets = Vec::new();
-    for c in link_faults(cases) {
-        let release = tick_of(c.at_s + RELEASE_AFTER_S);
-        let press = tick_of(c.at_s + PRESS_AFTER_S);
-        let st = sys.wait_status(&format!("{}: the release", c.kind), |st| {
-            sim_tick(st) >= release + 200
-        });
-        assert_eq!(
-            st["system"]["state"], "fault",
-            "{}: the link fault latched a system fault: {st:#}",
-            c.kind
-        );
-        // A reset is refused while the fault condition persists (merlin-link
-        // reports a link fault while nothing answers on the port, and for
-        // 250 ms of wall time after its last report).
-        let mut first_refusal = None;
-        let (out, tick) = loop {
-            let out = sys.reflex(&["reset"]);
-            let tick = sys.status().map_or(0, |st| sim_tick(&st));
-            if out.status.success() || tick + 100 >= press {
-                break (out, tick);
-            }
-            first_refusal.get_or_insert_with(|| String::from_utf8_lossy(&out.stderr).into_owned());
-            std::thread::sleep(Duration::from_millis(100));
-        };
-        let last = format!(
-            "{}{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        resets.push(ResetSeen {
-            ok: out.status.success() && tick < press,
-            tick,
-            // What refused it first (later ones may be past the release).
-            text: first_refusal.unwrap_or(last),
-        });
-    }
-    let code = support::recorded::wait_up(&mut up);
-    assert_eq!(code, Some(1), "faults were latched: {}", log_text());
-    eprintln!(
-        "serial faults: {} s of simulated time in {:.1} s of wall time",
-        end_s(cases),
-        started.elapsed().as_secs_f64()
-    );
-    (read_topics(&record), resets)
-}
-
-/// Mean true contact force along z over ticks `from..to`, N.
-fn mean_fz(truth: &[SimTruth], from: u64, to: u64) -> f64 {
-    let w: Vec<f64> = truth
-        .iter()
-        .filter(|s| (from..to).contains(&s.header.tick))
-        .map(|s| s.contact_wrench_crf.force[2])
-        .collect();
-    assert!(!w.is_empty(), "no truth in ticks {from}..{to}");
-    w.iter().sum::<f64>() / w.len() as f64
-}
-
-/// The system's fault events stamped in `[t0, t1)` (simulated time).
-fn faults_between(events: &[SystemEvent], t0: f64, t1: f64) -> Vec<&SystemEvent> {
-    events
-        .iter()
-        .filter(|e| e.kind == "fault" && (t0..t1).contains(&t_of(e)))
-        .collect()
 }
 
 fn errors(s: &SlaveState) -> u32 {
@@ -473,9 +434,9 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
                     c.bound
                 ));
             }
-            Outcome::LinkFault { reason, recovers } => {
+            Outcome::LinkFault { reason } => {
                 let release = tick_of(c.at_s + RELEASE_AFTER_S);
-                let press = tick_of(c.at_s + PRESS_AFTER_S);
+                let press = tick_of(c.at_s + c.press_after_s);
                 let detected = states
                     .iter()
                     .find(|s| s.header.tick >= at && s.status & LINK_FAULT != 0)
@@ -501,11 +462,12 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
                 let fault_ms = (t_of(fault) - c.at_s) * 1e3;
                 // The slave holds from the detection on: until the release
                 // (the operator's own motion after it is held too, but the
-                // hand lets go), or to the end of the run for a dead link.
-                let hold_to = if recovers {
-                    release
+                // hand lets go), or to the press while a port is closed.
+                let hold_to = if c.reopen_after_s.is_some() {
+                    // Faulted, then disabled after the reset: held to the press.
+                    press
                 } else {
-                    tick_of(end_s(&cases))
+                    release
                 };
                 let moved = moved_mm(detected, hold_to.min(truth.last().unwrap().header.tick));
                 assert!(
@@ -514,11 +476,11 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
                 );
                 let reset = resets.next().expect("a reset per link fault");
                 let p0 = press as f64 * DT - 1e-6;
-                let next = c.at_s + CYCLE_S - 0.2;
+                let next = c.at_s + c.cycle_s() - 0.2;
                 let engaged_again = events.iter().any(|e| {
                     e.kind == "state" && e.state == "engaged" && (p0..next).contains(&t_of(e))
                 });
-                let recovery = if recovers {
+                let recovery = {
                     assert!(
                         reset.ok,
                         "{k}: reset in the release (sim tick {}, press at {press}): {}",
@@ -537,48 +499,13 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
                     );
                     let fz = mean_fz(late.start, late.end);
                     assert!(fz > 5.0, "{k}: not back in contact: {fz:.2} N");
-                    format!("reset, engaged at the press, contact again at {fz:.2} N")
-                } else {
-                    // The port stays closed: the link stays down to the end.
-                    assert!(
-                        states
-                            .iter()
-                            .filter(|s| s.header.tick >= detected)
-                            .all(|s| s.status & LINK_DOWN != 0),
-                        "{k}: the link came back"
-                    );
-                    // The fault is a lasting condition while the link is
-                    // down: the reset is refused naming it, nothing engages
-                    // and no reflection comes back.
-                    let reflected = torques
-                        .iter()
-                        .filter(|t| t.header.tick >= press)
-                        .map(|t| t.reflection_scale)
-                        .fold(0.0, f64::max);
-                    assert!(
-                        !reset.ok && reset.text.contains("Merlin"),
-                        "{k}: a reset with the link down is refused naming it: {}",
-                        reset.text
-                    );
-                    assert!(!engaged_again, "{k}: engaged with the link down");
-                    assert!(
-                        reflected == 0.0,
-                        "{k}: reflection {reflected} on a dead slave"
-                    );
-                    let end = truth.last().expect("truth").header.tick;
-                    format!(
-                        "no recovery (the sim does not reopen the port): link down to the end; \
-                         reset {} at sim tick {}, system {} after the press, reflection scale \
-                         up to {reflected:.3} after it, contact {:.2} N at the end",
-                        if reset.ok { "accepted" } else { "refused" },
-                        reset.tick,
-                        if engaged_again {
-                            "ENGAGED"
-                        } else {
-                            "not engaged"
-                        },
-                        mean_fz(end - 300, end),
-                    )
+                    match c.reopen_after_s {
+                        Some(r) => format!(
+                            "{}; reset, engaged at the press, contact again at {fz:.2} N",
+                            reopened(&k, c, r, &states, &reset, press)
+                        ),
+                        None => format!("reset, engaged at the press, contact again at {fz:.2} N"),
+                    }
                 };
                 lines.push(format!(
                     "{k:<18} link fault {latency:>2} ms after injection (bound {} ms), system fault \
@@ -592,36 +519,4 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
     for l in &lines {
         eprintln!("{l}");
     }
-}
-
-/// An absorbed fault: no link fault, no system fault, the contact force at
-/// its level (mean over the 300 ms after within 5 % of the 300 ms before).
-fn absorbed(
-    k: &str,
-    c: &Case,
-    states: &[SlaveState],
-    truth: &[SimTruth],
-    events: &[SystemEvent],
-) -> (String, String) {
-    let at = tick_of(c.at_s);
-    let window = at..at + tick_of(ABSORBED_EVERY_S);
-    assert!(
-        states
-            .iter()
-            .filter(|s| window.contains(&s.header.tick))
-            .all(|s| s.status & (LINK_DOWN | LINK_FAULT) == 0),
-        "{k}: the link faulted"
-    );
-    let faults = faults_between(events, c.at_s - 1e-6, c.at_s + ABSORBED_EVERY_S);
-    assert!(faults.is_empty(), "{k}: a system fault: {faults:#?}");
-    let before = mean_fz(truth, at - 300, at);
-    let after = mean_fz(truth, at, at + 300);
-    assert!(
-        (after - before).abs() <= 0.05 * before,
-        "{k}: contact force {before:.3} N before, {after:.3} N after"
-    );
-    (
-        "no fault, link up".into(),
-        format!("contact Fz {before:.3} N before, {after:.3} N after"),
-    )
 }

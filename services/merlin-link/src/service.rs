@@ -11,7 +11,9 @@
 //!   port holds (non-blocking), inputs as latest values, ages from stamps.
 //!
 //! A read/write error or hang-up latches a link fault at once; the port is
-//! reopened every `IDLE_PERIOD_MS` after that. Faults go to the supervisor
+//! tried again every `IDLE_PERIOD_MS` after that until it opens (failed
+//! attempts logged once per second at most), and the fault can be reset
+//! once the servo answers on it. Faults go to the supervisor
 //! through `cx.report_fault`. Nothing is allocated per cycle.
 
 use std::fmt::Write as _;
@@ -41,6 +43,16 @@ const READ_SLICE: Duration = Duration::from_millis(1);
 const DEVICE_WAIT: Duration = Duration::from_secs(5);
 /// Reopen attempts after a port failure, ns apart.
 const REOPEN_NS: u64 = reflex_merlin_proto::IDLE_PERIOD_MS as u64 * 1_000_000;
+/// Failed reopen attempts are logged at most this often, ns.
+const REOPEN_LOG_NS: u64 = 1_000_000_000;
+
+/// Attempts to reopen the port since it failed.
+#[derive(Debug, Default)]
+struct Reopen {
+    failed: u64,
+    /// The next failed attempt is logged at or after this time.
+    log_at_ns: Option<u64>,
+}
 /// An input with no sample yet counts as this old (finite: the controller
 /// treats non-finite ages as a fault), s.
 const NEVER_AGE_S: f64 = 1.0e9;
@@ -63,6 +75,7 @@ pub struct MerlinLinkService {
     baud: u32,
     opener: PortOpener,
     next_reopen_ns: u64,
+    reopen: Reopen,
     rx: [u8; RX_BYTES],
     /// Bytes read / written since the port was opened.
     rx_total: u64,
@@ -104,6 +117,7 @@ impl MerlinLinkService {
             baud,
             opener,
             next_reopen_ns: 0,
+            reopen: Reopen::default(),
             rx: [0; RX_BYTES],
             rx_total: 0,
             tx_total: 0,
@@ -134,6 +148,10 @@ impl MerlinLinkService {
         self.next_reopen_ns = now_ns.saturating_add(REOPEN_NS);
     }
 
+    /// Opens the port when it is not, at most once per [`REOPEN_NS`]: a
+    /// device that went away (the sim's `close_port`, an unplugged adapter)
+    /// is taken back as soon as it is there again. Failed attempts are
+    /// logged at most once per [`REOPEN_LOG_NS`], with their count.
     fn ensure_open(&mut self, now_ns: u64) {
         if self.port.is_some() || now_ns < self.next_reopen_ns {
             return;
@@ -141,14 +159,32 @@ impl MerlinLinkService {
         self.next_reopen_ns = now_ns.saturating_add(REOPEN_NS);
         match (self.opener)(&self.path, self.baud) {
             Ok(p) => {
-                tracing::info!(port = %self.path.display(), baud = self.baud, "Merlin serial port open");
+                tracing::info!(
+                    port = %self.path.display(),
+                    baud = self.baud,
+                    failed_attempts = self.reopen.failed,
+                    "Merlin serial port open"
+                );
                 self.port = Some(p);
                 self.rx_total = 0;
                 self.tx_total = 0;
                 self.rebase_rx = true;
+                self.reopen = Reopen::default();
                 self.core.host_mut().port_reopened();
             }
-            Err(e) => tracing::debug!(error = %e, "Merlin serial port not reopened yet"),
+            Err(e) => {
+                self.reopen.failed += 1;
+                if self.reopen.log_at_ns.is_none_or(|t| now_ns >= t) {
+                    self.reopen.log_at_ns = Some(now_ns.saturating_add(REOPEN_LOG_NS));
+                    tracing::warn!(
+                        port = %self.path.display(),
+                        attempts = self.reopen.failed,
+                        every_ms = REOPEN_NS / 1_000_000,
+                        error = %e,
+                        "Merlin serial port not reopened yet; trying again"
+                    );
+                }
+            }
         }
     }
 

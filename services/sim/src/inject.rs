@@ -2,7 +2,8 @@
 //! serial and e-stop faults through the servo CPU's injection hooks, JR3
 //! faults through the board's delivery ([`Jr3Board`]). Pure (no I/O): the
 //! shell calls [`FaultPlan::apply_due`] before every step, closes the port
-//! when the step reports `close_port`, and publishes what
+//! when the step reports `close_port`, opens a new one when
+//! [`FaultPlan::take_reopen`] says so (then tells the world), and publishes what
 //! [`FaultPlan::deliver_jr3`] makes of the step's JR3 reading.
 
 use crate::jr3_model::{Jr3Board, Jr3Fault, Jr3FaultLength, Jr3Reading};
@@ -22,6 +23,8 @@ pub struct FaultPlan {
     next: usize,
     rng: NoiseRng,
     jr3: Jr3Board,
+    /// A `reopen_port` came due and the shell has not reopened the port yet.
+    reopen_due: bool,
 }
 
 impl FaultPlan {
@@ -36,6 +39,7 @@ impl FaultPlan {
             next: 0,
             rng: NoiseRng::new(seed ^ GARBAGE_STREAM),
             jr3: Jr3Board::new(),
+            reopen_due: false,
         }
     }
 
@@ -78,7 +82,12 @@ impl FaultPlan {
                 }
                 FaultKind::DropTx { bytes } => cpu.drop_tx_bytes(bytes),
                 FaultKind::DropRx { bytes } => cpu.drop_rx_bytes(bytes),
-                FaultKind::ClosePort => cpu.request_port_close(),
+                FaultKind::ClosePort => {
+                    self.reopen_due = false;
+                    cpu.request_port_close();
+                }
+                // The shell opens the pty (I/O), then calls `port_reopened`.
+                FaultKind::ReopenPort => self.reopen_due = cpu.port_close_requested(),
                 FaultKind::Estop => cpu.set_estop(true),
                 FaultKind::EstopRelease => cpu.set_estop(false),
                 FaultKind::Jr3Nan { samples } => {
@@ -101,6 +110,18 @@ impl FaultPlan {
             applied(tick, kind);
         }
         n
+    }
+
+    /// True once when a `reopen_port` is due: the shell opens a new port
+    /// and then calls `SlaveWorld::port_reopened`. When opening fails, it
+    /// calls [`Self::retry_reopen`] to be asked again on the next tick.
+    pub fn take_reopen(&mut self) -> bool {
+        std::mem::take(&mut self.reopen_due)
+    }
+
+    /// The reopen failed: ask again on the next tick.
+    pub fn retry_reopen(&mut self) {
+        self.reopen_due = true;
     }
 
     /// The JR3 sample the board delivers for the step's `reading`, taken at

@@ -106,56 +106,61 @@ fn poll(fd: i32, events: libc::c_short, timeout: Duration) -> io::Result<bool> {
     Ok(false)
 }
 
+/// Creates a configured pair and points `link` at its slave (see [`SimPty::open`]).
+fn create(link: &Path, baud: u32) -> Result<(TTYPort, TTYPort, PathBuf), PtyError> {
+    let (master, mut slave) = TTYPort::pair().map_err(PtyError::Pair)?;
+    let name = slave
+        .name()
+        .ok_or_else(|| configure("(unnamed)", "name", "the slave has no device name"))?;
+    slave
+        .set_baud_rate(baud)
+        .map_err(|e| configure(&name, "baud", e))?;
+    slave
+        .set_data_bits(DataBits::Eight)
+        .and_then(|()| slave.set_parity(Parity::None))
+        .and_then(|()| slave.set_stop_bits(StopBits::One))
+        .and_then(|()| slave.set_flow_control(FlowControl::None))
+        .map_err(|e| configure(&name, "8N1", e))?;
+    // Clears TIOCEXCL so merlin-link can open the path. set_exclusive
+    // also takes a shared flock, which would refuse a peer opening in
+    // serialport's default exclusive mode: release it, the sim's handle
+    // must not lock anyone out.
+    slave
+        .set_exclusive(false)
+        .map_err(|e| configure(&name, "non-exclusive", e))?;
+    // SAFETY: flock on the slave's live descriptor; no pointers.
+    if unsafe { libc::flock(slave.as_raw_fd(), libc::LOCK_UN) } < 0 {
+        return Err(configure(&name, "unlock", io::Error::last_os_error()));
+    }
+    set_nonblocking(master.as_raw_fd()).map_err(|e| configure(&name, "master O_NONBLOCK", e))?;
+
+    let slave_path = PathBuf::from(&name);
+    let link_err = |what, source| PtyError::Link {
+        path: link.to_owned(),
+        what,
+        source,
+    };
+    if let Some(dir) = link.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| link_err("create directory", e))?;
+    }
+    let mut tmp = link.as_os_str().to_owned();
+    tmp.push(format!(".tmp-{}", std::process::id()));
+    let tmp = PathBuf::from(tmp);
+    let _ = std::fs::remove_file(&tmp); // a leftover of a crashed run, if any
+    std::os::unix::fs::symlink(&slave_path, &tmp).map_err(|e| link_err("symlink", e))?;
+    if let Err(e) = std::fs::rename(&tmp, link) {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(link_err("rename", e));
+    }
+    Ok((master, slave, slave_path))
+}
+
 impl SimPty {
     /// Creates the pair, configures the line (raw 8N1 at `baud`, no flow
     /// control) and points `link` at the slave, replacing a stale link
     /// atomically (symlink to a temporary name, then rename).
     pub fn open(link: &Path, baud: u32) -> Result<Self, PtyError> {
-        let (master, mut slave) = TTYPort::pair().map_err(PtyError::Pair)?;
-        let name = slave
-            .name()
-            .ok_or_else(|| configure("(unnamed)", "name", "the slave has no device name"))?;
-        slave
-            .set_baud_rate(baud)
-            .map_err(|e| configure(&name, "baud", e))?;
-        slave
-            .set_data_bits(DataBits::Eight)
-            .and_then(|()| slave.set_parity(Parity::None))
-            .and_then(|()| slave.set_stop_bits(StopBits::One))
-            .and_then(|()| slave.set_flow_control(FlowControl::None))
-            .map_err(|e| configure(&name, "8N1", e))?;
-        // Clears TIOCEXCL so merlin-link can open the path. set_exclusive
-        // also takes a shared flock, which would refuse a peer opening in
-        // serialport's default exclusive mode: release it, the sim's handle
-        // must not lock anyone out.
-        slave
-            .set_exclusive(false)
-            .map_err(|e| configure(&name, "non-exclusive", e))?;
-        // SAFETY: flock on the slave's live descriptor; no pointers.
-        if unsafe { libc::flock(slave.as_raw_fd(), libc::LOCK_UN) } < 0 {
-            return Err(configure(&name, "unlock", io::Error::last_os_error()));
-        }
-        set_nonblocking(master.as_raw_fd())
-            .map_err(|e| configure(&name, "master O_NONBLOCK", e))?;
-
-        let slave_path = PathBuf::from(&name);
-        let link_err = |what, source| PtyError::Link {
-            path: link.to_owned(),
-            what,
-            source,
-        };
-        if let Some(dir) = link.parent() {
-            std::fs::create_dir_all(dir).map_err(|e| link_err("create directory", e))?;
-        }
-        let mut tmp = link.as_os_str().to_owned();
-        tmp.push(format!(".tmp-{}", std::process::id()));
-        let tmp = PathBuf::from(tmp);
-        let _ = std::fs::remove_file(&tmp); // a leftover of a crashed run, if any
-        std::os::unix::fs::symlink(&slave_path, &tmp).map_err(|e| link_err("symlink", e))?;
-        if let Err(e) = std::fs::rename(&tmp, link) {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(link_err("rename", e));
-        }
+        let (master, slave, slave_path) = create(link, baud)?;
         Ok(Self {
             master: Some(master),
             slave: Some(slave),
@@ -163,6 +168,20 @@ impl SimPty {
             link: link.to_owned(),
             baud,
         })
+    }
+
+    /// After [`Self::close`]: a new pair on the same link and line settings
+    /// (a `reopen_port` fault). The host's descriptor of the old pair stays
+    /// hung up; it must open the link again. A no-op while open.
+    pub fn reopen(&mut self) -> Result<(), PtyError> {
+        if self.is_open() {
+            return Ok(());
+        }
+        let (master, slave, slave_path) = create(&self.link, self.baud)?;
+        self.master = Some(master);
+        self.slave = Some(slave);
+        self.slave_path = slave_path;
+        Ok(())
     }
 
     /// The pty slave, `/dev/pts/N`.

@@ -27,7 +27,7 @@
 //! Start-up from files (`reflex service sim`) is [`crate::launch`].
 
 use std::fmt::Write as _;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use reflex_msgs::{FreflexIo, Jr3Raw, MotorCommand, Pose, SimTruth, SlaveState, Wrench6};
 use reflex_runtime::harness::{Service, ServiceError, StepContext, Trigger};
@@ -38,6 +38,8 @@ use crate::inject::FaultPlan;
 use crate::pty::SimPty;
 use crate::world::{SlaveWorld, WorldOutputs};
 use reflex_scenario::world::FaultConfig;
+
+mod serial;
 
 /// The link service whose state paces the sim in lockstep.
 pub const LINK_SERVICE: &str = "merlin-link";
@@ -320,89 +322,6 @@ impl SimService {
         self.pty.is_open()
     }
 
-    /// Consumes every available link state; a `seq` that does not grow or a
-    /// byte count that shrinks means the peer restarted: its count rebases.
-    fn consume_states(&mut self) -> Result<(), ServiceError> {
-        let Some((states, _)) = &mut self.link else {
-            return Ok(());
-        };
-        let peer = &mut self.peer;
-        states.drain(|s| {
-            let (seq, tick, tx) = (s.header.seq, s.header.tick, s.host_tx_bytes);
-            if let Some((last_seq, _, last_tx)) = peer.newest
-                && (seq <= last_seq || tx < last_tx)
-            {
-                peer.read = 0;
-                peer.restarts += 1;
-                tracing::warn!(
-                    seq,
-                    tick,
-                    host_tx_bytes = tx,
-                    "merlin-link restarted: host byte count rebased to 0"
-                );
-            }
-            peer.newest = Some((seq, tick, tx));
-        })?;
-        Ok(())
-    }
-
-    /// Lockstep: reads until `peer.read` reaches the newest state's count
-    /// (or the buffer is full, or the guard expires); returns bytes read.
-    fn read_counted(&mut self, now_ns: u64) -> usize {
-        let target = self.peer.newest.map_or(0, |(_, _, tx)| tx);
-        let start = Instant::now();
-        let mut got = 0;
-        while self.peer.read < target && got < self.rx.len() && self.pty.is_open() {
-            let need = (target - self.peer.read).min((self.rx.len() - got) as u64) as usize;
-            match self
-                .pty
-                .read_within(&mut self.rx[got..got + need], READ_SLICE)
-            {
-                Ok(n) => {
-                    got += n;
-                    self.peer.read += n as u64;
-                }
-                Err(e) => {
-                    if self.warn_io.ready(now_ns) {
-                        tracing::warn!(error = %e, "reading the pty failed");
-                    }
-                    break;
-                }
-            }
-            if self.peer.read < target && start.elapsed() > BYTE_GUARD {
-                if self.warn_guard.ready(now_ns) {
-                    tracing::warn!(
-                        read = self.peer.read,
-                        expected = target,
-                        "host bytes did not arrive within 0.5 s; going on without them"
-                    );
-                }
-                // Accept the loss rather than wait again on every tick.
-                self.peer.read = target;
-            }
-        }
-        got
-    }
-
-    /// Reads what the host has sent, without waiting.
-    fn read_now(&mut self, now_ns: u64) -> usize {
-        if !self.pty.is_open() {
-            return 0;
-        }
-        match self.pty.read_available(&mut self.rx) {
-            Ok(n) => {
-                self.peer.read += n as u64;
-                n
-            }
-            Err(e) => {
-                if self.warn_io.ready(now_ns) {
-                    tracing::warn!(error = %e, "reading the pty failed");
-                }
-                0
-            }
-        }
-    }
-
     /// One world tick: faults due, host bytes in, step, servo bytes out,
     /// close the port if asked, publish with `stamp`.
     fn tick(&mut self, stamp: Stamp) -> Result<(), ServiceError> {
@@ -414,51 +333,15 @@ impl SimService {
                 tracing::warn!(tick, fault = kind.name(), ?kind, "serial fault injected");
             }
         });
+        if self.faults.take_reopen() {
+            self.reopen_port(stamp.tick, now_ns);
+        }
         let n = match (self.clock, &self.link) {
             (ClockMode::Lockstep, Some(_)) => self.read_counted(now_ns),
             _ => self.read_now(now_ns),
         };
         self.world.step(&self.rx[..n], &mut self.out);
-
-        let tx = self.out.tx_bytes();
-        if !tx.is_empty() {
-            let written = if self.pty.is_open() {
-                let wait = match self.clock {
-                    ClockMode::Lockstep => BYTE_GUARD,
-                    ClockMode::Realtime => Duration::ZERO,
-                };
-                match self.pty.write_within(tx, wait) {
-                    Ok(w) => w,
-                    Err(e) => {
-                        if self.warn_io.ready(now_ns) {
-                            tracing::warn!(error = %e, "writing the pty failed");
-                        }
-                        0
-                    }
-                }
-            } else {
-                0
-            };
-            self.servo_tx += written as u64;
-            let lost = (tx.len() - written) as u64;
-            if lost > 0 {
-                self.tx_lost += lost;
-                if self.pty.is_open() && self.warn_tx.ready(now_ns) {
-                    tracing::warn!(
-                        lost_total = self.tx_lost,
-                        "the pty did not take every servo byte (nobody reading it?)"
-                    );
-                }
-            }
-        }
-        if self.out.close_port && self.pty.is_open() {
-            self.pty.close();
-            tracing::warn!(
-                tick = stamp.tick,
-                link = %self.pty.link_path().display(),
-                "serial fault: the sim closed the pty (the arm holds by its command timeout)"
-            );
-        }
+        self.write_servo_bytes(stamp.tick, now_ns);
 
         if let Some(m) = &mut self.master {
             m.tick(stamp)?;

@@ -211,3 +211,80 @@ fn garbage_is_seeded_and_contains_zeros() {
     );
     assert_eq!(a, collect(), "same seed, same bytes");
 }
+
+#[test]
+fn a_reopen_needs_an_earlier_close_and_is_refused_naming_the_fault() {
+    let e = err("[[world.faults]]\nat_s = 1.0\nkind = \"reopen_port\"\n");
+    assert_names(&e, "world.faults[0].kind");
+    assert!(e.message.contains("no earlier `close_port`"), "{e}");
+    // Before its close in time, whatever the file order.
+    let e = err("[[world.faults]]\nat_s = 2.0\nkind = \"close_port\"\n\
+         [[world.faults]]\nat_s = 1.0\nkind = \"reopen_port\"\n");
+    assert_names(&e, "world.faults[1].kind");
+    // On the close's own tick.
+    let e = err("[[world.faults]]\nat_s = 2.0\nkind = \"close_port\"\n\
+         [[world.faults]]\nat_s = 2.0002\nkind = \"reopen_port\"\n");
+    assert_names(&e, "world.faults[1].kind");
+    assert!(e.message.contains("expected a later at_s"), "{e}");
+    // Two reopens for one close; two closes in a row.
+    let e = err("[[world.faults]]\nat_s = 1.0\nkind = \"close_port\"\n\
+         [[world.faults]]\nat_s = 2.0\nkind = \"reopen_port\"\n\
+         [[world.faults]]\nat_s = 3.0\nkind = \"reopen_port\"\n");
+    assert_names(&e, "world.faults[2].kind");
+    let e = err("[[world.faults]]\nat_s = 1.0\nkind = \"close_port\"\n\
+         [[world.faults]]\nat_s = 2.0\nkind = \"close_port\"\n");
+    assert_names(&e, "world.faults[1].kind");
+    assert!(
+        e.message.contains("already closed by world.faults[0]"),
+        "{e}"
+    );
+    let e = err("[[world.faults]]\nat_s = 1.0\nkind = \"close_port\"\n\
+         [[world.faults]]\nat_s = 2.0\nkind = \"reopen_port\"\nbytes = 3\n");
+    assert_names(&e, "world.faults[1].bytes");
+    // Close, reopen, close again, reopen again.
+    let ok = "[world]\n[[world.faults]]\nat_s = 1.0\nkind = \"close_port\"\n\
+              [[world.faults]]\nat_s = 2.0\nkind = \"reopen_port\"\n\
+              [[world.faults]]\nat_s = 3.0\nkind = \"close_port\"\n\
+              [[world.faults]]\nat_s = 4.0\nkind = \"reopen_port\"\n";
+    let w = WorldConfig::from_scenario_str(ok, "ok.toml").unwrap();
+    assert_eq!(w.faults[1].kind, FaultKind::ReopenPort);
+}
+
+#[test]
+fn reopen_port_asks_the_shell_once_and_the_servo_sends_again_after_port_reopened() {
+    let text = "[world]\n[[world.faults]]\nat_s = 0.1\nkind = \"close_port\"\n\
+                [[world.faults]]\nat_s = 0.5\nkind = \"reopen_port\"\n";
+    let cfg = WorldConfig::from_scenario_str(text, "r.toml").unwrap();
+    let mut world = common::world(text);
+    let mut plan = FaultPlan::new(&cfg.faults, world.tick_period_ns(), cfg.seed);
+    let mut out = WorldOutputs::default();
+    let mut sent_closed = 0;
+    let mut sent_after = 0;
+    for _ in 0..1000 {
+        plan.apply_due(&mut world, |_, _| {});
+        let tick = world.tick_count();
+        let reopen = plan.take_reopen();
+        assert_eq!(reopen, tick == 500, "asked once, at tick 500 (tick {tick})");
+        if reopen {
+            assert!(!plan.take_reopen(), "once");
+            // The shell could not open it this tick: asked again on the next.
+            plan.retry_reopen();
+            assert!(plan.take_reopen());
+            world.port_reopened();
+        }
+        world.step(&[], &mut out);
+        if (100..500).contains(&tick) {
+            assert!(
+                out.close_port,
+                "closed from tick 100 to the reopen (tick {tick})"
+            );
+            sent_closed += out.tx_bytes().len();
+        } else if tick >= 500 {
+            assert!(!out.close_port, "open again after the reopen (tick {tick})");
+            sent_after += out.tx_bytes().len();
+        }
+    }
+    assert_eq!(sent_closed, 0, "a closed port sends nothing");
+    // An idle servo sends its heartbeat and a JointState every 100 ms.
+    assert!(sent_after > 0, "the servo sends again after the reopen");
+}

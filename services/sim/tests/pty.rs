@@ -1,6 +1,6 @@
 //! The shell's pseudo-terminal: the symlink, bytes both ways with their
 //! counts, a peer opening in serialport's default (exclusive) mode, atomic
-//! replacement of a stale link, and close.
+//! replacement of a stale link, close, and reopen.
 
 use std::io::{Read, Write};
 use std::path::PathBuf;
@@ -118,5 +118,50 @@ fn after_close_the_peer_read_fails_and_the_sim_io_errors_cleanly() {
     );
     assert!(pty.read_available(&mut buf).is_err());
     assert!(pty.write_within(b"x", Duration::ZERO).is_err());
+    let _ = std::fs::remove_dir(link.parent().unwrap());
+}
+
+#[test]
+fn reopen_after_close_serves_a_new_pair_at_the_same_link() {
+    let link = link_path("reopen");
+    let mut pty = SimPty::open(&link, 115_200).unwrap();
+    let mut old_peer = open_peer(&link);
+    pty.close();
+    assert!(
+        std::fs::symlink_metadata(&link).is_err(),
+        "gone while closed"
+    );
+    pty.reopen().unwrap();
+    assert!(pty.is_open());
+    assert_eq!(pty.baud(), 115_200);
+    assert_eq!(std::fs::read_link(&link).unwrap(), pty.slave_path());
+    // The old descriptor stays hung up: the host must open the link again.
+    let mut buf = [0u8; 16];
+    assert!(old_peer.read(&mut buf).is_err(), "the old pair is gone");
+    let mut peer = open_peer(&link);
+    peer.write_all(b"\x00host\x00").unwrap();
+    let mut got = Vec::new();
+    let deadline = Instant::now() + Duration::from_secs(5);
+    while got.len() < 6 {
+        assert!(Instant::now() < deadline, "got only {got:?}");
+        let n = pty.read_within(&mut buf, Duration::from_millis(5)).unwrap();
+        got.extend_from_slice(&buf[..n]);
+    }
+    assert_eq!(got, b"\x00host\x00");
+    assert_eq!(
+        pty.write_within(b"servo", Duration::from_millis(100))
+            .unwrap(),
+        5
+    );
+    let mut back = [0u8; 5];
+    peer.read_exact(&mut back).unwrap();
+    assert_eq!(&back, b"servo");
+    // Open already: a no-op that keeps the pair.
+    let path = pty.slave_path().to_owned();
+    pty.reopen().unwrap();
+    assert_eq!(pty.slave_path(), path);
+    drop(peer);
+    drop(pty);
+    assert!(std::fs::symlink_metadata(&link).is_err());
     let _ = std::fs::remove_dir(link.parent().unwrap());
 }

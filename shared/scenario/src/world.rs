@@ -41,7 +41,7 @@
 //! pot_bits = 16                             # pot resolution over the pot's 340° range
 //! [[world.faults]]                          # serial fault script (see `faults`)
 //! at_s = 3.0
-//! kind = "garbage"                          # drop_tx, drop_rx, close_port, estop, estop_release
+//! kind = "garbage"                          # drop_tx, drop_rx, close_port, reopen_port, estop, estop_release
 //! bytes = 64
 //! ```
 

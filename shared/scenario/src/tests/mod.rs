@@ -598,3 +598,16 @@ fn a_script_that_cannot_engage_is_a_warning() {
     assert_eq!(w[0].key, "command.segment");
     assert!(w[0].message.contains("never played"), "{}", w[0]);
 }
+
+#[test]
+fn a_reopen_without_a_close_before_it_is_refused_at_its_kind() {
+    let e = refused("[[world.faults]]\nat_s = 1.0\nkind = \"reopen_port\"\n");
+    assert_at(&e, "world.faults[0].kind", 3);
+    assert!(e.message.contains("no earlier `close_port`"), "{e}");
+    let s = parse(
+        "[[world.faults]]\nat_s = 1.0\nkind = \"close_port\"\n\
+         [[world.faults]]\nat_s = 2.0\nkind = \"reopen_port\"\n",
+    )
+    .unwrap();
+    assert_eq!(s.world.faults[1].kind, FaultKind::ReopenPort);
+}

@@ -3,7 +3,8 @@
 //! ```toml
 //! [[world.faults]]
 //! at_s = 3.0          # simulated time of injection, s (≥ 0)
-//! kind = "garbage"    # "garbage" | "drop_tx" | "drop_rx" | "close_port" | "estop" | "estop_release"
+//! kind = "garbage"    # "garbage" | "drop_tx" | "drop_rx" | "close_port" | "reopen_port"
+//!                     # | "estop" | "estop_release"
 //!                     # | "jr3_nan" | "jr3_saturate" | "jr3_stuck" | "jr3_silent"
 //! bytes = 64          # garbage, drop_tx, drop_rx only
 //! samples = 50        # jr3_nan, jr3_saturate, jr3_stuck only
@@ -17,6 +18,9 @@
 //! - `drop_tx` / `drop_rx`: the next `bytes` servo → host / host → servo
 //!   bytes are lost on the line;
 //! - `close_port`: the sim closes the pseudo-terminal (the host must fault);
+//! - `reopen_port`: the sim opens a new pseudo-terminal at the same link
+//!   path (the host reopens it and the link can be reset); it needs an
+//!   earlier `close_port` that no other `reopen_port` answered;
 //! - `estop` / `estop_release`: the emergency-stop input is pressed / released.
 //!
 //! The JR3 (the sim's `hw/jr3/raw`, one sample per tick):
@@ -71,6 +75,8 @@ pub enum FaultKind {
     },
     /// The sim closes the port.
     ClosePort,
+    /// The sim opens the port again after a [`FaultKind::ClosePort`].
+    ReopenPort,
     /// Emergency stop pressed.
     Estop,
     /// Emergency stop released.
@@ -105,6 +111,7 @@ impl FaultKind {
             Self::DropTx { .. } => "drop_tx",
             Self::DropRx { .. } => "drop_rx",
             Self::ClosePort => "close_port",
+            Self::ReopenPort => "reopen_port",
             Self::Estop => "estop",
             Self::EstopRelease => "estop_release",
             Self::Jr3Nan { .. } => "jr3_nan",
@@ -151,6 +158,7 @@ enum RawFaultKind {
     DropTx,
     DropRx,
     ClosePort,
+    ReopenPort,
     Estop,
     EstopRelease,
     Jr3Nan,
@@ -166,6 +174,7 @@ impl RawFaultKind {
             Self::DropTx => "drop_tx",
             Self::DropRx => "drop_rx",
             Self::ClosePort => "close_port",
+            Self::ReopenPort => "reopen_port",
             Self::Estop => "estop",
             Self::EstopRelease => "estop_release",
             Self::Jr3Nan => "jr3_nan",
@@ -258,6 +267,10 @@ pub(super) fn fault(doc: &Document, i: usize, r: &RawFault) -> Result<FaultConfi
             bare()?;
             FaultKind::ClosePort
         }
+        RawFaultKind::ReopenPort => {
+            bare()?;
+            FaultKind::ReopenPort
+        }
         RawFaultKind::Estop => {
             bare()?;
             FaultKind::Estop
@@ -288,4 +301,58 @@ pub(super) fn fault(doc: &Document, i: usize, r: &RawFault) -> Result<FaultConfi
         at_s: r.at_s.0,
         kind,
     })
+}
+
+/// Checks that every `reopen_port` answers an earlier `close_port` (in
+/// simulated time; a reopen on the close's own tick would undo it before
+/// the port ever closed) and that the port is not closed twice over.
+pub(super) fn check_port_sequence(
+    doc: &Document,
+    faults: &[FaultConfig],
+    period_ns: u64,
+) -> Result<(), ConfigError> {
+    let mut order: Vec<usize> = (0..faults.len()).collect();
+    // Stable: file order within a tick, as the sim applies them.
+    order.sort_by_key(|&i| faults[i].tick(period_ns));
+    let mut closed: Option<usize> = None;
+    for i in order {
+        let f = &faults[i];
+        let key = format!("world.faults[{i}].kind");
+        match (f.kind, closed) {
+            (FaultKind::ClosePort, Some(c)) => {
+                return Err(doc.error(
+                    &key,
+                    format!(
+                        "the port is already closed by world.faults[{c}] (at_s = {}): \
+                         expected a `reopen_port` between two `close_port`s",
+                        faults[c].at_s
+                    ),
+                ));
+            }
+            (FaultKind::ClosePort, None) => closed = Some(i),
+            (FaultKind::ReopenPort, None) => {
+                return Err(doc.error(
+                    &key,
+                    format!(
+                        "`reopen_port` at_s = {} has no earlier `close_port` to reopen: \
+                         expected a `close_port` fault at a smaller at_s",
+                        f.at_s
+                    ),
+                ));
+            }
+            (FaultKind::ReopenPort, Some(c)) if faults[c].tick(period_ns) == f.tick(period_ns) => {
+                return Err(doc.error(
+                    &key,
+                    format!(
+                        "`reopen_port` at_s = {} falls on the tick of its `close_port` \
+                         (world.faults[{c}]): expected a later at_s",
+                        f.at_s
+                    ),
+                ));
+            }
+            (FaultKind::ReopenPort, Some(_)) => closed = None,
+            _ => {}
+        }
+    }
+    Ok(())
 }

@@ -7,7 +7,7 @@ use reflex_config::{ConfigError, Deg, Document, Finite, Hz, NonNegative, Positiv
 use reflex_merlin_proto::{DEFAULT_COUNTS_PER_REV, DEFAULT_SERVO_PERIOD_US, EncoderScale};
 use serde::Deserialize;
 
-use super::faults::{RawFault, fault};
+use super::faults::{RawFault, check_port_sequence, fault};
 use super::{
     DEFAULT_AMPLIFIER_WATCHDOG_S, DEFAULT_FREFLEX_INITIAL_Q_DEG, DEFAULT_FRICTION_VELOCITY_M_S,
     DEFAULT_INITIAL_Q_DEG, DEFAULT_POT_BITS, DEFAULT_SERVO_BANDWIDTH_RAD_S, FREFLEX_JOINTS,
@@ -233,6 +233,7 @@ impl RawWorld {
             .enumerate()
             .map(|(i, r)| fault(doc, i, r))
             .collect::<Result<Vec<_>, _>>()?;
+        check_port_sequence(doc, &faults, u64::from(period_us) * 1_000)?;
 
         let f = &self.freflex;
         let pot_bits = f.pot_bits.unwrap_or(DEFAULT_POT_BITS);
