@@ -487,11 +487,16 @@ pub(crate) fn report_of(h: &reflex_msgs::Health) -> HealthReport {
             t.to_string()
         }
     });
+    // Beside a fault, `last_fault` holds the fault's text, not the warning's.
+    let warning = (h.status & reflex_msgs::Health::STATUS_WARNING != 0
+        && h.status & reflex_msgs::Health::STATUS_FAULT == 0)
+        .then(|| h.last_fault.as_str().to_string());
     HealthReport {
         pid: h.pid,
         cycles: h.cycles,
         misses: h.deadline_misses,
         fault,
+        warning,
         finished: h.status & reflex_msgs::Health::STATUS_FINISHED != 0,
     }
 }

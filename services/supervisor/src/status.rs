@@ -37,6 +37,10 @@ pub struct ServiceStatus {
     pub restarts: u32,
     /// Reason of the last watchdog trip blamed on this service this run; null if none.
     pub last_fault: Option<String>,
+    /// The last warning the service reported this run (a loss it went on
+    /// without, e.g. the logger's recording on a full disk); null if none.
+    #[serde(default)]
+    pub warning: Option<String>,
 }
 
 impl StatusReport {
@@ -61,7 +65,11 @@ impl StatusReport {
                 svc.cycles,
                 svc.misses,
                 svc.restarts,
-                svc.last_fault.as_deref().unwrap_or("-")
+                match (&svc.last_fault, &svc.warning) {
+                    (Some(f), _) => f.clone(),
+                    (None, Some(w)) => format!("warning: {w}"),
+                    (None, None) => "-".to_string(),
+                }
             ));
         }
         s

@@ -473,7 +473,8 @@ pub struct Health {
     pub lost_samples: u64,
     /// Service name.
     pub service: NameText,
-    /// Last fault the service reported (empty if none).
+    /// Last fault the service reported (empty if none); with
+    /// [`Health::STATUS_WARNING`] and no [`Health::STATUS_FAULT`], its warning.
     pub last_fault: ReasonText,
 }
 
@@ -488,6 +489,8 @@ impl Health {
     pub const STATUS_FINISHED: u32 = HealthStatus::FINISHED.bits();
     /// [`HealthStatus::FAULT_ACTIVE`] as a raw word.
     pub const STATUS_FAULT_ACTIVE: u32 = HealthStatus::FAULT_ACTIVE.bits();
+    /// [`HealthStatus::WARNING`] as a raw word.
+    pub const STATUS_WARNING: u32 = HealthStatus::WARNING.bits();
 
     /// The typed view of `status` (unknown bits kept).
     pub const fn status_flags(&self) -> HealthStatus {

@@ -169,6 +169,11 @@ bitflags! {
         /// (within the last `FAULT_ACTIVE_HOLD`, see the harness). A fault it
         /// no longer reports has gone, so `reflex reset` may clear the system.
         const FAULT_ACTIVE = 1 << 4;
+        /// The service reports a warning: a loss it goes on without (the
+        /// logger's recording on a full disk). Not a fault: the system keeps
+        /// its state. Without [`FAULT`](Self::FAULT), `last_fault` holds the
+        /// warning's text.
+        const WARNING = 1 << 5;
     }
 }
 
@@ -216,6 +221,7 @@ mod tests {
         assert_eq!(HealthStatus::SYSTEM_FAULT.bits(), 0x04);
         assert_eq!(HealthStatus::FINISHED.bits(), 0x08);
         assert_eq!(HealthStatus::FAULT_ACTIVE.bits(), 0x10);
+        assert_eq!(HealthStatus::WARNING.bits(), 0x20);
     }
 
     #[test]

@@ -53,6 +53,9 @@ pub struct HealthReport {
     pub misses: u64,
     /// Set when the service reports a fault of its own (`Health::STATUS_FAULT`).
     pub fault: Option<String>,
+    /// Set when the service reports a warning (`Health::STATUS_WARNING`): a
+    /// loss it goes on without, shown and logged, never latched.
+    pub warning: Option<String>,
     /// The service completed its run (`Health::STATUS_FINISHED`, e.g. the
     /// lockstep clock reached the scenario's end): its exit ends the run.
     pub finished: bool,

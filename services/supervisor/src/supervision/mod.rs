@@ -208,6 +208,7 @@ impl SupervisorCore {
                     misses: s.misses,
                     restarts: s.restarts,
                     last_fault: s.last_fault.clone(),
+                    warning: s.warning.clone(),
                 })
                 .collect(),
         }

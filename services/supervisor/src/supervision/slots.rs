@@ -108,6 +108,9 @@ pub(super) struct Slot {
     pub(super) instance_faulted: bool,
     /// What the latest heartbeat reported as the service's own fault.
     pub(super) reported_fault: Option<String>,
+    /// The last warning the service reported this run (kept once seen, for
+    /// `reflex status` and the run's summary).
+    pub(super) warning: Option<String>,
     /// Conditions active at the last evaluation (a new one trips).
     pub(super) conditions: Vec<Condition>,
     /// Its last heartbeat said it completed its run.
@@ -129,6 +132,7 @@ impl Slot {
             last_fault: None,
             instance_faulted: false,
             reported_fault: None,
+            warning: None,
             conditions: Vec::new(),
             finished: false,
         }
@@ -271,6 +275,13 @@ impl SupervisorCore {
         slot.misses = report.misses;
         slot.last_heartbeat = Some(now);
         slot.reported_fault = report.fault;
+        if let Some(w) = report.warning
+            && slot.warning.as_ref() != Some(&w)
+        {
+            // The supervisor's log (and the terminal) get each new warning once.
+            tracing::warn!(service = %slot.spec.name, warning = %w, "service warning");
+            slot.warning = Some(w);
+        }
         slot.finished = report.finished;
     }
 

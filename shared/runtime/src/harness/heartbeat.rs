@@ -18,6 +18,8 @@ pub(super) struct Report<'a> {
     pub fault: Option<ReasonText>,
     /// It reported that fault within the last [`super::FAULT_ACTIVE_HOLD_NS`].
     pub fault_active: bool,
+    /// The warning the service still reports (within the hold), if any.
+    pub warning: Option<ReasonText>,
     /// The system is latched in fault (`system/state`).
     pub system_fault: bool,
     /// `Some(finished)` for the last heartbeat of the run.
@@ -63,6 +65,9 @@ impl Heartbeat {
                 status |= Health::STATUS_FINISHED;
             }
         }
+        if report.warning.is_some() {
+            status |= Health::STATUS_WARNING;
+        }
         if report.system_fault {
             status |= Health::STATUS_SYSTEM_FAULT;
         }
@@ -76,7 +81,8 @@ impl Heartbeat {
             h.mean_cycle_ns = stats.mean_cycle_ns();
             h.lost_samples = report.lost_samples;
             h.service.set(report.service);
-            h.last_fault = report.fault.unwrap_or_default();
+            // A fault's text wins: it is what the supervisor latches.
+            h.last_fault = report.fault.or(report.warning).unwrap_or_default();
         })?;
         Ok(())
     }

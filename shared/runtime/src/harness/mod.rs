@@ -140,6 +140,7 @@ pub struct StepContext {
     system: Option<SystemState>,
     own_stall_ns: u64,
     fault: Option<ReasonText>,
+    warning: Option<ReasonText>,
 }
 
 impl StepContext {
@@ -185,6 +186,14 @@ impl StepContext {
     /// lasting fault every step). No allocation.
     pub fn report_fault(&mut self, reason: &str) {
         self.fault = Some(ReasonText::from_str_truncating(reason));
+    }
+    /// Records a warning of this service: a loss it goes on without (the
+    /// logger's recording on a full disk), which the supervisor shows and
+    /// logs but does not latch as a fault. Flagged `Health::STATUS_WARNING`
+    /// until [`FAULT_ACTIVE_HOLD_NS`] after the last report, its text in
+    /// `last_fault` unless the service also faulted. No allocation.
+    pub fn report_warning(&mut self, reason: &str) {
+        self.warning = Some(ReasonText::from_str_truncating(reason));
     }
 }
 
@@ -301,6 +310,8 @@ pub struct Runner {
     faulted: bool,
     /// CLOCK_MONOTONIC of the last fault report (step or failure).
     last_fault_ns: u64,
+    /// The latest warning reported and when (CLOCK_MONOTONIC), if any.
+    warning: Option<(ReasonText, u64)>,
     period_ns: u64,
     tick_period_ns: u64,
     last_stamp: Stamp,
@@ -348,6 +359,7 @@ impl Runner {
             last_fault: ReasonText::new(),
             faulted: false,
             last_fault_ns: 0,
+            warning: None,
             period_ns,
             tick_period_ns,
             last_stamp: Stamp::default(),
@@ -471,6 +483,10 @@ impl Runner {
             fault: self.faulted.then_some(self.last_fault),
             fault_active: self.faulted
                 && now.saturating_sub(self.last_fault_ns) <= FAULT_ACTIVE_HOLD_NS,
+            warning: self
+                .warning
+                .filter(|(_, at)| now.saturating_sub(*at) <= FAULT_ACTIVE_HOLD_NS)
+                .map(|(w, _)| w),
             system_fault: self
                 .seen_system
                 .is_some_and(|s| s.mode() == SystemMode::Fault),
@@ -509,6 +525,7 @@ impl Runner {
             system,
             own_stall_ns: self.own_stall_ns(monotonic_ns()),
             fault: None,
+            warning: None,
         };
         let start = monotonic_ns();
         service.step(&mut cx)?;
@@ -522,6 +539,12 @@ impl Runner {
             self.last_fault = reason;
             self.faulted = true;
             self.last_fault_ns = end;
+        }
+        if let Some(reason) = cx.warning {
+            if self.warning.is_none_or(|(w, _)| w != reason) {
+                tracing::warn!(service = %self.options.service, reason = %reason, "service warning");
+            }
+            self.warning = Some((reason, end));
         }
         Ok(end)
     }

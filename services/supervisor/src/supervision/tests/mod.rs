@@ -48,6 +48,7 @@ fn hb(service: usize, pid: u32, cycles: u64) -> Event {
             cycles,
             misses: 0,
             fault: None,
+            warning: None,
             finished: false,
         },
     }

@@ -66,6 +66,7 @@ fn reported_fault_trips() {
             cycles: 5,
             misses: 2,
             fault: Some("input not finite".into()),
+            warning: None,
             finished: false,
         },
     }]);
@@ -74,6 +75,32 @@ fn reported_fault_trips() {
         Some("service src reports a fault: input not finite")
     );
     assert_eq!(b.core.status().services[0].misses, 2);
+}
+
+#[test]
+fn a_reported_warning_is_shown_but_never_latched() {
+    let mut b = Bench::new(vec![spec("src", &[], RestartMode::Never, None)], vec![0]);
+    b.bring_up();
+    let pid = b.pid(0);
+    let warning = "recording /x.mcap: No space left on device (os error 28)";
+    for cycles in [5, 6] {
+        b.step(vec![Event::Heartbeat {
+            service: 0,
+            report: HealthReport {
+                pid,
+                cycles,
+                misses: 0,
+                fault: None,
+                warning: Some(warning.into()),
+                finished: false,
+            },
+        }]);
+    }
+    assert_eq!(b.core.system().mode(), SystemMode::Disabled);
+    let status = b.core.status();
+    assert_eq!(status.services[0].warning.as_deref(), Some(warning));
+    assert_eq!(status.services[0].last_fault, None);
+    assert!(status.to_text().contains(&format!("warning: {warning}")));
 }
 
 #[test]
