@@ -56,6 +56,29 @@ pub enum RestartMode {
     OnFailure,
 }
 
+/// What a recording the logger can no longer write (a full disk, any I/O
+/// error) is to the run (`[logger] on_write_error`). Either way the logger
+/// stops recording, keeps the file readable up to its last complete chunk,
+/// and stays up and heartbeating, so it is not restarted into the same disk.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordingLoss {
+    /// The logger reports a warning: the system goes on controlling; the
+    /// warning shows in `reflex status`, the supervisor's log and the summary.
+    #[default]
+    Warning,
+    /// The logger reports a fault: the supervisor latches it, the slave
+    /// holds and the master ramps to gravity.
+    Fault,
+}
+
+/// Logger settings (`[logger]`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LoggerSettings {
+    /// What a lost recording is to the run.
+    pub on_write_error: RecordingLoss,
+}
+
 /// Restart policy of one service. A restart never clears a latched fault.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RestartPolicy {
@@ -177,6 +200,8 @@ pub struct SystemConfig {
     pub supervisor: SupervisorSettings,
     /// `[safety]`.
     pub safety: SafetySettings,
+    /// `[logger]`.
+    pub logger: LoggerSettings,
     /// In config order.
     pub services: Vec<ServiceConfig>,
     /// Indices into `services` in dependency order (dependencies first).

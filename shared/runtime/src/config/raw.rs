@@ -9,7 +9,7 @@ use std::time::Duration;
 use reflex_config::{ClockMode, Hz, Name, Positive, Seconds};
 use serde::Deserialize;
 
-use super::RestartMode;
+use super::{RecordingLoss, RestartMode};
 
 /// `[supervisor] startup_timeout_s` when omitted.
 pub(super) const STARTUP_TIMEOUT: Duration = Duration::from_secs(10);
@@ -42,6 +42,8 @@ pub(super) struct RawSystemFile {
     pub supervisor: RawSupervisor,
     #[serde(default)]
     pub safety: RawSafety,
+    #[serde(default)]
+    pub logger: RawLogger,
     #[serde(default)]
     pub services: Vec<RawService>,
 }
@@ -83,6 +85,12 @@ pub(super) struct RawSupervisor {
 pub(super) struct RawSafety {
     pub engage_max_linear_rate: Option<Positive>,
     pub engage_max_angular_rate: Option<Positive>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub(super) struct RawLogger {
+    pub on_write_error: Option<RecordingLoss>,
 }
 
 #[derive(Debug, Deserialize)]

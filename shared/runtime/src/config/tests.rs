@@ -103,6 +103,24 @@ fn unknown_key_names_file_and_key() {
 }
 
 #[test]
+fn a_lost_recording_is_a_warning_unless_the_logger_table_says_fault() {
+    use crate::config::RecordingLoss;
+    assert_eq!(
+        load(BASE).unwrap().logger.on_write_error,
+        RecordingLoss::Warning
+    );
+    let fault = load(&format!("{BASE}\n[logger]\non_write_error = \"fault\"\n")).unwrap();
+    assert_eq!(fault.logger.on_write_error, RecordingLoss::Fault);
+    let e = err(&format!("{BASE}\n[logger]\non_write_error = \"ignore\"\n"));
+    assert!(e.starts_with("config/system.toml: logger.on_write_error: unknown variant `ignore`, expected `warning` or `fault`"), "{e}");
+    let e = err(&format!("{BASE}\n[logger]\non_full_disk = \"fault\"\n"));
+    assert!(
+        e.starts_with("config/system.toml: logger.on_full_disk: unknown field"),
+        "{e}"
+    );
+}
+
+#[test]
 fn unknown_top_level_key() {
     let e = err(&format!("{BASE}\n[extra]\nx = 1\n"));
     assert!(

@@ -12,8 +12,9 @@ use reflex_msgs::Instances;
 
 use super::raw::{self, RawService, RawSystemFile};
 use super::{
-    BUILTIN_SERVICES, HEARTBEAT_RATE_HZ, RestartMode, RestartPolicy, SafetySettings, ServiceConfig,
-    ServiceKind, SupervisorSettings, SystemConfig, WatchdogBounds, iceoryx2_prefix,
+    BUILTIN_SERVICES, HEARTBEAT_RATE_HZ, LoggerSettings, RestartMode, RestartPolicy,
+    SafetySettings, ServiceConfig, ServiceKind, SupervisorSettings, SystemConfig, WatchdogBounds,
+    iceoryx2_prefix,
 };
 
 fn resolve(base: &Path, p: &Path) -> PathBuf {
@@ -120,6 +121,9 @@ pub(super) fn system(doc: &Document, raw: RawSystemFile) -> Result<SystemConfig,
         instances,
         supervisor,
         safety,
+        logger: LoggerSettings {
+            on_write_error: raw.logger.on_write_error.unwrap_or_default(),
+        },
         services,
         start_order,
         iceoryx2_path,
