@@ -9,8 +9,9 @@ use serde::{Deserialize, Serialize};
 pub const SCHEMA_NAME: &str = "reflex_msgs/msg/SystemEvent";
 
 /// One event. `kind` is `state` (a state change that is not a fault),
-/// `fault` (the system latched FAULT) or `service_fault` (a service reported a
-/// fault of its own in its heartbeat).
+/// `fault` (the system latched FAULT), `service_fault` (a service reported a
+/// fault of its own in its heartbeat) or `service_warning` (a service reported
+/// a warning: a loss it goes on without, which the system does not latch).
 #[derive(Serialize, Deserialize, Clone, Debug, Default, PartialEq)]
 #[serde(rename = "SystemEvent")]
 pub struct SystemEvent {
@@ -18,7 +19,7 @@ pub struct SystemEvent {
     pub stamp: Time,
     /// Control tick of the sample the event was seen in.
     pub tick: u64,
-    /// `state`, `fault` or `service_fault` (see the struct doc).
+    /// `state`, `fault`, `service_fault` or `service_warning` (see the struct doc).
     pub kind: String,
     /// `supervisor` for system state changes, else the service name.
     pub source: String,
@@ -120,7 +121,7 @@ impl EventTracker {
     }
 
     /// An event when service `index` (named `service`) reports a new fault
-    /// text, stamped `time_ns` (the recording's time base).
+    /// or warning text, stamped `time_ns` (the recording's time base).
     pub fn health(
         &mut self,
         index: usize,
@@ -136,10 +137,17 @@ impl EventTracker {
         slot.clear();
         slot.push_str(text);
         let state = self.state.map_or("unknown", |s| mode_name(s.mode));
+        let warning =
+            h.status & Health::STATUS_WARNING != 0 && h.status & Health::STATUS_FAULT == 0;
         Some(SystemEvent {
             stamp: Time::from_ns(time_ns),
             tick: h.header.tick,
-            kind: "service_fault".to_string(),
+            kind: if warning {
+                "service_warning"
+            } else {
+                "service_fault"
+            }
+            .to_string(),
             source: service.to_string(),
             previous_state: state.to_string(),
             state: state.to_string(),
@@ -213,6 +221,14 @@ mod tests {
         assert!(t.health(1, "sim", &h, 0).is_none());
         assert!(t.health(0, "other", &h, 0).is_some());
         assert!(t.health(5, "bad index", &h, 0).is_none());
+        let mut w = Health {
+            status: Health::STATUS_WARNING,
+            ..Default::default()
+        };
+        w.last_fault
+            .set("recording r.mcap: No space left on device");
+        let e = t.health(0, "logger", &w, 0).unwrap();
+        assert_eq!(e.kind, "service_warning");
     }
 
     #[test]

@@ -307,6 +307,11 @@ where
             let Some(sample) = self.subscriber.try_recv()? else {
                 break;
             };
+            n += 1;
+            if !sink.recorder.recording() {
+                // Lost to a failed write: drained, not recorded.
+                continue;
+            }
             sink.time = sink.time_base.time_ns(sample.header().stamp_ns);
             Sink::view(
                 &mut sink.recorder,
@@ -316,7 +321,6 @@ where
                 &Rec(&sample),
             )?;
             sample.derive(sink, self.index, &self.source)?;
-            n += 1;
         }
         Ok(n)
     }

@@ -6,7 +6,9 @@
 //! our schemas (joint states, poses, wrenches, twist, `/tf`, `/tf_static`)
 //! and `/system/events`. Bodies are CDR (little-endian, with the
 //! encapsulation header `00 01 00 00`), schemas `ros2msg`, chunks zstd and
-//! ended at least every 100 ms. Every message's `log_time`, `publish_time`
+//! ended at 4 MiB of messages or after 500 ms of wall time, whichever is
+//! first. A failed write (a full disk) stops the recording, not the logger
+//! (`[logger] on_write_error`). Every message's `log_time`, `publish_time`
 //! and view header stamp are on one clock ([`inputs::TimeBase`]): physics
 //! time in lockstep, UTC in realtime.
 //!
@@ -16,6 +18,7 @@
 
 pub mod cdr;
 pub mod decoded;
+mod disk;
 pub mod events;
 pub mod inputs;
 pub mod msgdef;
@@ -95,6 +98,7 @@ pub fn plan_from_args(
         None => recorder::default_path(&cfg.run_dir, unix_ns()),
     };
     let mut plan = RecordingPlan::new(context, &args.name, path);
+    plan.on_write_error = cfg.logger.on_write_error;
     plan.services = cfg.services.iter().map(|s| s.name.clone()).collect();
     // The supervisor heartbeats too, but is not one of the configured services.
     if !plan.services.iter().any(|s| s == "supervisor") {
@@ -133,7 +137,7 @@ fn unix_ns() -> u128 {
 
 /// `reflex service logger`: records until SIGINT/SIGTERM, then writes the
 /// summary and index and returns. A SIGKILL leaves the file readable up to
-/// its last chunk (at most ~100 ms of data lost). Tracing must already be
+/// its last complete chunk (at most ~500 ms of data lost, the chunk period). Tracing must already be
 /// initialised by the caller.
 pub fn run(args: LoggerArgs) -> Result<RecordingSummary, LoggerError> {
     record(plan_from_args(&args, None)?)

@@ -1,10 +1,17 @@
-//! The MCAP file: ros2msg schemas, CDR channels, zstd chunks ended on a timer.
+//! The MCAP file: ros2msg schemas, CDR channels, zstd chunks ended on size
+//! or on a timer, whichever comes first.
 //!
 //! Chunks are assembled in memory (`disable_seeking`) and written whole, so
 //! the file on disk only ever holds complete records plus, at worst, the tail
 //! of one chunk being written at the moment of a SIGKILL; a reader recovers
 //! everything before it. Each ended chunk is also flushed to the OS, which
 //! keeps it when the process dies.
+//!
+//! A failed write (a full disk, any I/O error) loses the recording, not the
+//! logger: the file is cut back to the end of its last complete chunk, every
+//! later write is refused below the MCAP writer (so nothing lands after the
+//! cut), and [`Recorder::write`] becomes a no-op. The caller reports the
+//! [`RecordError::Lost`] it got once.
 
 use crate::cdr::CdrBuffer;
 use mcap::records::MessageHeader;
@@ -13,12 +20,23 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use crate::disk::{Disk, DiskState};
 use std::time::{Duration, Instant};
 
 /// The longest a received message waits in memory before its chunk is ended
-/// and written out (docs/architecture.md §8: at least every 100 ms; half that leaves room
-/// for a late wake-up of the logger loop).
-pub const DEFAULT_CHUNK_PERIOD: Duration = Duration::from_millis(50);
+/// and written out: what a SIGKILL can lose (docs/architecture.md §8). Not
+/// shorter, because the MCAP writer keeps ~0.9 KiB of index per chunk until
+/// the file's summary is written: 2 chunks per second keep a 10-minute run's
+/// index under 1.1 MiB (20 chunks per second, as at 50 ms, made it 10 MiB).
+pub const DEFAULT_CHUNK_PERIOD: Duration = Duration::from_millis(500);
+
+/// Uncompressed bytes at which a chunk ends before its period: a lockstep
+/// run records several times faster than real time, and bigger chunks would
+/// only grow the in-memory chunk buffer (its compressed size, ~1.3 MiB).
+pub const CHUNK_SIZE: u64 = 4 * 1024 * 1024;
 
 /// Why creating or writing the recording failed; each error names the file.
 #[derive(Debug, thiserror::Error)]
@@ -32,7 +50,7 @@ pub enum RecordError {
         source: std::io::Error,
     },
     /// The MCAP writer failed (I/O or format error).
-    #[error("recording {path}: {source}")]
+    #[error("recording {path}: {}", mcap_text(.source))]
     Mcap {
         /// The recording file.
         path: PathBuf,
@@ -63,6 +81,27 @@ pub enum RecordError {
         /// The recording file.
         path: PathBuf,
     },
+    /// A write failed (a full disk, an I/O error): recording stopped, the
+    /// file cut back to its last complete chunk.
+    // Short: it travels in a heartbeat's 160-byte reason text.
+    #[error("recording {path}: {}; recording stopped, {kept_bytes} bytes kept", mcap_text(.source))]
+    Lost {
+        /// The recording file.
+        path: PathBuf,
+        /// Its length after the cut.
+        kept_bytes: u64,
+        /// The MCAP writer's error (the OS error, for an I/O failure).
+        source: mcap::McapError,
+    },
+}
+
+/// An MCAP error as text, the OS error itself for an I/O failure (the
+/// writer's own text for it names no cause).
+fn mcap_text(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::Io(io) => io.to_string(),
+        other => other.to_string(),
+    }
 }
 
 /// Handle of a registered topic.
@@ -79,7 +118,14 @@ struct Topic {
 /// One MCAP recording being written: its topics, the CDR buffer and the chunk timer.
 pub struct Recorder {
     path: PathBuf,
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: mcap::Writer<BufWriter<Disk>>,
+    /// A second handle of the file, to cut it back after a failed write.
+    cut: File,
+    disk: Arc<DiskState>,
+    /// Bytes on disk after the last successful flush: a record boundary.
+    complete_bytes: u64,
+    /// Set once a write failed: nothing more is recorded.
+    lost: bool,
     topics: Vec<Topic>,
     cdr: CdrBuffer,
     chunk_period: Duration,
@@ -104,15 +150,24 @@ impl Recorder {
             path: path.to_path_buf(),
             source,
         })?;
+        let cut = file.try_clone().map_err(|source| RecordError::Create {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let disk = Arc::new(DiskState::default());
+        let file = Disk {
+            file,
+            state: disk.clone(),
+        };
         let options = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .profile("ros2")
             .library(concat!("reflex-logger ", env!("CARGO_PKG_VERSION")))
-            // Chunks end on the timer; this only caps a burst.
-            .chunk_size(Some(4 * 1024 * 1024))
+            .chunk_size(Some(CHUNK_SIZE))
             .disable_seeking(true)
-            // One compression thread: the machine has two cores shared with
-            // the control loops, and a 50 ms chunk compresses in ~1 ms.
+            // No compression thread: the machine has two cores shared with
+            // the control loops, and zstd compresses as messages come (a
+            // block at a time), so a chunk's end costs little more than its write.
             .compression_threads(0);
         let writer = options
             .create(BufWriter::with_capacity(1 << 20, file))
@@ -123,6 +178,10 @@ impl Recorder {
         Ok(Recorder {
             path: path.to_path_buf(),
             writer,
+            cut,
+            disk,
+            complete_bytes: 0,
+            lost: false,
             topics: Vec::new(),
             cdr: CdrBuffer::with_capacity(4096),
             chunk_period,
@@ -156,11 +215,46 @@ impl Recorder {
             .map_err(|e| self.mcap_err(e))
     }
 
-    fn mcap_err(&self, source: mcap::McapError) -> RecordError {
-        RecordError::Mcap {
+    /// A failed write of the MCAP writer: the recording is lost. Refuses
+    /// every later write, cuts the file back to its last complete chunk and
+    /// returns [`RecordError::Lost`]; an error after that is only noted.
+    fn mcap_err(&mut self, source: mcap::McapError) -> RecordError {
+        if self.lost {
+            return RecordError::Mcap {
+                path: self.path.clone(),
+                source,
+            };
+        }
+        self.lost = true;
+        // The writer's own finish (on drop) must not try again either.
+        self.finished = true;
+        self.pending_since = None;
+        self.disk.stopped.store(true, Ordering::Relaxed);
+        let written = self.disk.written.load(Ordering::Relaxed);
+        if written > self.complete_bytes
+            && let Err(e) = self.cut.set_len(self.complete_bytes)
+        {
+            tracing::error!(
+                path = %self.path.display(), error = %e, bytes = written,
+                "cannot cut the recording back to its last complete chunk: \
+                 a reader stops at the partial one"
+            );
+        }
+        RecordError::Lost {
             path: self.path.clone(),
+            kept_bytes: self.complete_bytes.min(written),
             source,
         }
+    }
+
+    /// False once a write failed: nothing more is recorded.
+    pub fn recording(&self) -> bool {
+        !self.lost
+    }
+
+    /// Bytes on disk up to the end of the last complete chunk flushed.
+    pub fn complete_bytes(&self) -> u64 {
+        self.complete_bytes
     }
 
     /// Registers a CDR topic with a ros2msg schema (schemas with the same
@@ -229,6 +323,9 @@ impl Recorder {
         message: &T,
         now: Instant,
     ) -> Result<(), RecordError> {
+        if self.lost {
+            return Ok(());
+        }
         if self.finished {
             return Err(RecordError::Finished {
                 path: self.path.clone(),
@@ -284,7 +381,13 @@ impl Recorder {
         if self.finished {
             return Ok(());
         }
-        self.writer.flush().map_err(|e| self.mcap_err(e))
+        match self.writer.flush() {
+            Ok(()) => {
+                self.complete_bytes = self.disk.written.load(Ordering::Relaxed);
+                Ok(())
+            }
+            Err(e) => Err(self.mcap_err(e)),
+        }
     }
 
     /// How long until [`flush_if_due`](Self::flush_if_due) has work, if anything is pending.
@@ -308,7 +411,11 @@ impl Recorder {
             return Ok(());
         }
         self.finished = true;
-        self.writer.finish().map_err(|e| self.mcap_err(e))?;
+        if let Err(e) = self.writer.finish() {
+            // Not finished after all: cut back and report it lost.
+            self.finished = false;
+            return Err(self.mcap_err(e));
+        }
         Ok(())
     }
 }
@@ -396,6 +503,57 @@ mod tests {
             !channel_metadata(Durability::Volatile, "a/msg/B", "x/Y y\n")
                 .contains_key("topic_type_hash")
         );
+    }
+
+    #[test]
+    fn a_failed_write_cuts_the_file_back_to_its_last_complete_chunk_and_stops_recording() {
+        let dir = std::env::temp_dir().join(format!("reflex-logger-full-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("full.mcap");
+        let mut r = Recorder::create(&path, Duration::from_secs(3600)).unwrap();
+        let t = r.add_topic("/a", "a/msg/B", "float64 x\n").unwrap();
+        let now = Instant::now();
+        for i in 0..100u64 {
+            r.write(t, i, i, &(i as f64), now).unwrap();
+        }
+        r.flush().unwrap();
+        let kept = r.complete_bytes();
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), kept);
+        // The next chunk finds room for only part of itself.
+        r.disk.capacity.store(kept + 64, Ordering::Relaxed);
+        for i in 100..5_000u64 {
+            r.write(t, i, i, &(i as f64 * 0.37).sin(), now).unwrap();
+        }
+        let e = r.flush().unwrap_err();
+        let text = e.to_string();
+        assert!(
+            matches!(e, RecordError::Lost { kept_bytes, .. } if kept_bytes == kept),
+            "{text}"
+        );
+        assert!(
+            text.starts_with(&format!(
+                "recording {}: No space left on device",
+                path.display()
+            )),
+            "{text}"
+        );
+        assert!(!r.recording());
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), kept, "cut back");
+        // Nothing more is written, and nothing fails any more.
+        r.write(t, 9, 9, &1.0f64, now).unwrap();
+        r.flush().unwrap();
+        r.finish().unwrap();
+        drop(r);
+        assert_eq!(
+            std::fs::metadata(&path).unwrap().len(),
+            kept,
+            "nothing after the cut"
+        );
+        let c = crate::parts::inspect(&path).unwrap();
+        assert!(!c.complete);
+        assert_eq!(c.messages, 100);
+        assert_eq!(c.log_time_ns, Some((0, 99)));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]

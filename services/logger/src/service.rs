@@ -18,6 +18,7 @@ use reflex_msgs::{
     SimTruth, SlaveState, SystemState, TeleopCommand, Wrench,
 };
 use reflex_runtime::channel::{ChannelError, Subscriber};
+use reflex_runtime::config::RecordingLoss;
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger, TriggerInput, TriggerSet,
 };
@@ -127,6 +128,9 @@ pub struct RecordingPlan {
     pub chunk_period: Duration,
     /// Written into the file's `reflex` metadata record.
     pub metadata: BTreeMap<String, String>,
+    /// What a recording lost to a failed write is to the run
+    /// (`[logger] on_write_error`).
+    pub on_write_error: RecordingLoss,
 }
 
 impl RecordingPlan {
@@ -142,6 +146,7 @@ impl RecordingPlan {
             path,
             chunk_period: DEFAULT_CHUNK_PERIOD,
             metadata: BTreeMap::new(),
+            on_write_error: RecordingLoss::default(),
         }
     }
 }
@@ -155,6 +160,9 @@ pub struct RecordingSummary {
     pub messages: BTreeMap<String, u64>,
     /// Samples lost on all inputs (seq gaps).
     pub lost_samples: u64,
+    /// Why the recording stopped early (a failed write), if it did: the
+    /// file holds what came before, up to its last complete chunk.
+    pub lost: Option<String>,
 }
 
 /// The logger: its harness [`Runner`] and the recording it steps.
@@ -180,6 +188,11 @@ struct Recording {
     summary: Option<RecordingSummary>,
     /// Why finishing the file failed, if it did.
     finish_failed: Option<String>,
+    /// What a lost recording is to the run.
+    on_write_error: RecordingLoss,
+    /// Why the recording was lost (a failed write), once it was: reported in
+    /// every step's heartbeat from then on, as a warning or a fault.
+    lost: Option<String>,
 }
 
 fn schema<T: Recordable>() -> Result<String, LoggerError>
@@ -272,11 +285,18 @@ impl Logger {
             });
         }
         let summary = self.recording.summary.take().unwrap_or_default();
-        tracing::info!(
-            path = %summary.path.display(),
-            lost_samples = summary.lost_samples,
-            "recording finished"
-        );
+        match &summary.lost {
+            None => tracing::info!(
+                path = %summary.path.display(),
+                lost_samples = summary.lost_samples,
+                "recording finished"
+            ),
+            Some(why) => tracing::warn!(
+                path = %summary.path.display(),
+                reason = %why,
+                "recording ended early: the file holds what came before the failed write"
+            ),
+        }
         Ok(summary)
     }
 }
@@ -352,6 +372,8 @@ impl Recording {
             },
             summary: None,
             finish_failed: None,
+            on_write_error: plan.on_write_error,
+            lost: None,
         })
     }
 
@@ -360,13 +382,40 @@ impl Recording {
     }
 
     /// One pass over every input (at most [`BATCH`] samples each), then the
-    /// chunk is written if due.
+    /// chunk is written if due. Once the recording is lost the inputs are
+    /// still drained (in lockstep a full reader would hold every publisher
+    /// back), and their samples dropped.
     fn record_pass(&mut self) -> Result<(), LoggerError> {
         self.sink.now = Instant::now();
-        for input in &mut self.inputs.0 {
-            input.drain(&mut self.sink, BATCH)?;
+        for i in 0..self.inputs.0.len() {
+            match self.inputs.0[i].drain(&mut self.sink, BATCH) {
+                Err(InputError::Record(e)) => self.on_record_error(e)?,
+                other => {
+                    other?;
+                }
+            }
         }
-        self.sink.recorder.flush_if_due(Instant::now())?;
+        let flushed = self.sink.recorder.flush_if_due(Instant::now());
+        flushed.or_else(|e| self.on_record_error(e))
+    }
+
+    /// A failed write loses the recording, not the logger: it is noted once
+    /// (`lost`) and reported from then on; any other error ends the logger.
+    fn on_record_error(&mut self, e: RecordError) -> Result<(), LoggerError> {
+        if !matches!(e, RecordError::Lost { .. }) {
+            return Err(e.into());
+        }
+        let reason = e.to_string();
+        let messages: u64 = self.sink.recorder.counts().map(|(_, n)| n).sum();
+        tracing::error!(
+            path = %self.sink.recorder.path().display(),
+            error = %reason,
+            kept_bytes = self.sink.recorder.complete_bytes(),
+            messages_written = messages,
+            on_write_error = ?self.on_write_error,
+            "recording lost: the logger stays up and records nothing more"
+        );
+        self.lost = Some(reason);
         Ok(())
     }
 
@@ -384,6 +433,7 @@ impl Recording {
                 .map(|(t, n)| (t.to_string(), n))
                 .collect(),
             lost_samples: self.lost_samples(),
+            lost: self.lost.clone(),
         });
         if let Err(e) = self.sink.recorder.finish() {
             self.finish_failed = Some(e.to_string());
@@ -398,17 +448,24 @@ impl Service for Recording {
         Trigger::Any(&mut self.inputs)
     }
 
-    fn step(&mut self, _cx: &mut StepContext) -> Result<(), ServiceError> {
-        Ok(self.record_pass()?)
+    fn step(&mut self, cx: &mut StepContext) -> Result<(), ServiceError> {
+        self.record_pass()?;
+        // A lasting condition: reported every step (the harness holds a
+        // report for 250 ms), so a fault stays active and a reset is refused
+        // until the operator stops the logger or the run ends.
+        if let Some(reason) = &self.lost {
+            match self.on_write_error {
+                RecordingLoss::Warning => cx.report_warning(reason),
+                RecordingLoss::Fault => cx.report_fault(reason),
+            }
+        }
+        Ok(())
     }
 
     /// Chunks are written on time also while no sample arrives.
     fn idle(&mut self) -> Result<(), ServiceError> {
-        self.sink
-            .recorder
-            .flush_if_due(Instant::now())
-            .map_err(LoggerError::from)?;
-        Ok(())
+        let flushed = self.sink.recorder.flush_if_due(Instant::now());
+        Ok(flushed.or_else(|e| self.on_record_error(e))?)
     }
 
     fn lost_samples(&self) -> u64 {
