@@ -192,7 +192,8 @@ pub struct SeqGaps {
 pub struct RecordingPart {
     /// The file.
     pub path: std::path::PathBuf,
-    /// Its logger finished it (else it was cut off where the logger died).
+    /// Its logger finished it (else it was cut off: its logger died, or
+    /// stopped recording on a failed write).
     pub complete: bool,
     /// Messages readable from it.
     pub messages: u64,
@@ -210,6 +211,9 @@ pub struct RunSummary {
     pub has_master: bool,
     /// Every fault latched during the run, in order.
     pub faults: Vec<String>,
+    /// Warnings services reported (`service NAME: TEXT`), e.g. a recording
+    /// the logger lost to a full disk; the run went on.
+    pub warnings: Vec<String>,
     /// Deadline misses per service.
     pub misses: Vec<ServiceMisses>,
     /// The MCAP file, if the run was recorded.
@@ -282,6 +286,10 @@ impl RunSummary {
                 let _ = writeln!(s, "  {label:<15} {f}");
             }
         }
+        for (i, w) in self.warnings.iter().enumerate() {
+            let label = if i == 0 { "warnings" } else { "" };
+            let _ = writeln!(s, "  {label:<15} {w}");
+        }
         let missed: Vec<String> = self
             .misses
             .iter()
@@ -331,7 +339,7 @@ impl RunSummary {
                         format!("{} messages{span}", part.messages)
                     } else {
                         format!(
-                            "cut off where its logger died: {} messages readable{span}",
+                            "cut off after its last complete chunk: {} messages readable{span}",
                             part.messages
                         )
                     };
@@ -367,6 +375,7 @@ impl RunSummary {
             "expected_contact_n": self.expected_contact_n,
             "has_master": self.has_master,
             "faults": self.faults,
+            "warnings": self.warnings,
             "deadline_misses": self.misses.iter()
                 .map(|m| json!({"service": m.name, "misses": m.misses}))
                 .collect::<Vec<_>>(),
@@ -640,7 +649,7 @@ mod tests {
         let text = s.render();
         assert!(
             text.contains(
-                "  recording       runs/a.mcap (cut off where its logger died: 8123 messages readable, 0.00–8.41 s)\n"
+                "  recording       runs/a.mcap (cut off after its last complete chunk: 8123 messages readable, 0.00–8.41 s)\n"
             ),
             "{text}"
         );

@@ -200,6 +200,14 @@ pub fn run(args: UpArgs) -> ExitCode {
                     forces: observer.forces.forces(),
                     has_master: source == CommandSource::Master,
                     faults: report.faults.clone(),
+                    warnings: report
+                        .services
+                        .iter()
+                        .filter_map(|s| {
+                            let w = s.warning.as_ref()?;
+                            Some(format!("service {}: {w}", s.name))
+                        })
+                        .collect(),
                     misses: report
                         .services
                         .iter()

@@ -364,3 +364,34 @@ fn writes_after_finish_are_errors() {
     rec.finish().unwrap();
     remove_temp(&path);
 }
+
+/// A chunk ends at [`CHUNK_SIZE`] of messages before its period: a lockstep
+/// run records several times faster than real time, and a chunk's in-memory
+/// buffer stays bounded.
+#[test]
+fn chunks_end_at_their_size_before_their_period() {
+    use reflex_logger::recorder::CHUNK_SIZE;
+    let path = temp_path("sized.mcap");
+    let mut rec = Recorder::create(&path, Duration::from_secs(3600)).unwrap();
+    let t = rec
+        .add_topic("/blob", "a/msg/Blob", "uint8[] data\n")
+        .unwrap();
+    let body: Vec<u8> = (0..1024u32).map(|i| (i * 7 % 251) as u8).collect();
+    let now = Instant::now();
+    let n = (3 * CHUNK_SIZE / 1024) as u64;
+    for k in 0..n {
+        rec.write(t, k, k, &body, now).unwrap();
+    }
+    rec.finish().unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("summary");
+    assert!(
+        summary.chunk_indexes.len() >= 3,
+        "{} chunks",
+        summary.chunk_indexes.len()
+    );
+    for c in &summary.chunk_indexes {
+        assert!(c.uncompressed_size <= CHUNK_SIZE + 2048, "{c:?}");
+    }
+    remove_temp(&path);
+}

@@ -214,6 +214,7 @@ impl RunData {
                 .collect(),
             recording: Some(file.to_path_buf()),
             recording_parts: Vec::new(),
+            warnings: Vec::new(),
             expected_contact_n: expected,
             seq_gaps: Some(self.gaps.clone()),
         }
