@@ -9,6 +9,7 @@ mod config_errors;
 mod fault_matrix;
 mod jr3_faults;
 mod kin_cli;
+mod logger_disk;
 mod recording;
 mod replay;
 mod report;
