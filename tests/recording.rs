@@ -355,12 +355,14 @@ fn a_killed_logger_leaves_a_readable_file_and_the_run_continues_in_a_new_part() 
         &record,
         &["--scenario".as_ref(), scenario.as_os_str()],
     );
-    // In steady contact (3 s of the 12 s run).
-    let st = sys.wait_status("3 s of simulated time", |st| {
+    // In steady contact (6 s of the 12 s run): past the first chunks, which
+    // end every 500 ms of wall time (1.5–3 s of lockstep time).
+    let st = sys.wait_status("6 s of simulated time", |st| {
         support::services(st)
             .iter()
-            .any(|s| s["name"] == "sim" && s["cycles"].as_u64() >= Some(3000))
+            .any(|s| s["name"] == "sim" && s["cycles"].as_u64() >= Some(6000))
     });
+    let killed_at = support::service(&st, "sim")["cycles"].as_u64().unwrap_or(0);
     let logger = support::service(&st, "logger")["pid"]
         .as_u64()
         .expect("logger pid");
@@ -389,9 +391,15 @@ fn a_killed_logger_leaves_a_readable_file_and_the_run_continues_in_a_new_part() 
             seqs.push(t.header.seq);
         }
     }
+    // A kill loses what its last chunk had not yet written: at most a chunk
+    // period (500 ms) of wall time, here 1.5–3 s of lockstep time.
+    println!(
+        "killed at {killed_at} sim ticks or later; {} sim/truth samples kept, {messages} messages",
+        seqs.len()
+    );
     assert!(
-        seqs.len() >= 2500,
-        "{} sim/truth samples before the kill",
+        seqs.len() >= 3000,
+        "{} sim/truth samples before the kill at {killed_at} ticks",
         seqs.len()
     );
     assert!(
@@ -400,7 +408,7 @@ fn a_killed_logger_leaves_a_readable_file_and_the_run_continues_in_a_new_part() 
     );
     assert!(
         summary.contains(&format!(
-            "recording       {} (cut off where its logger died: {messages} messages readable",
+            "recording       {} (cut off after its last complete chunk: {messages} messages readable",
             record.display()
         )),
         "{summary}"

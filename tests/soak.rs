@@ -16,11 +16,11 @@
 //!   minute's mean contact force within 1 % of the run's;
 //! - flat memory: VmRSS of every service and of the supervisor (`reflex up`
 //!   itself), from /proc, grows < 1 MiB from the warm-up (60 s of simulated
-//!   time) to the last sample before the end (≥ 95 % of the run). The
-//!   logger's growth is judged net of its MCAP writer's chunk indexes
-//!   ([`CHUNK_INDEX_BYTES`] per chunk written meanwhile, counted in the
-//!   recording), which the file's summary needs and which grow with every
-//!   chunk ended (20 per wall second): ~0.9 MiB per wall minute.
+//!   time) to the last sample before the end (≥ 95 % of the run), the
+//!   logger's included as it is: its MCAP writer keeps ~0.9 KiB of index
+//!   per chunk for the file's summary, and chunks end at 4 MiB or 500 ms
+//!   (services/logger/src/recorder.rs), so the chunks of the run are
+//!   counted in the recording and printed beside the growth.
 //!
 //! The wall time, real-time factor and load are printed, never asserted.
 //!
@@ -55,14 +55,10 @@ const END_FRACTION: f64 = 0.95;
 const END_WINDOW_TICKS: u64 = 10_000;
 /// Resident set growth allowed per process from warm-up to end (issue #12).
 const MAX_GROWTH_KIB: i64 = 1024;
-/// What one chunk index costs the logger's resident set: 963 B measured
-/// for 27 channels a chunk with mcap 0.26's Writer and the logger's options
-/// (a scratch program writing 6 400 chunks: the `ChunkIndex` in its Vec, its
-/// "zstd" String and a 4-leaf BTreeMap); 1 KiB leaves a margin.
-const CHUNK_INDEX_BYTES: usize = 1024;
-/// The figure above holds up to this many channels a chunk (a fifth leaf
-/// of the BTreeMap would add ~150 B).
-const CHUNK_INDEX_MAX_CHANNELS: usize = 27;
+/// What one chunk index costs the logger's resident set, for the printed
+/// estimate: 963 B measured for 27 channels a chunk with mcap 0.26's Writer
+/// (the `ChunkIndex` in its Vec, its "zstd" String and a 4-leaf BTreeMap).
+const CHUNK_INDEX_BYTES: usize = 963;
 /// teleop-wall's timeline before its last segment: 0.5 s grasp, 1 s at rest
 /// with the deadman, 2 s pushing down (config/scenarios/teleop-wall.toml).
 const LEAD_IN_S: f64 = 3.5;
@@ -536,11 +532,8 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
     assert!(mean > 1.0, "in contact: {mean:.3} N");
 
     // The logger's MCAP writer keeps one chunk index per chunk for the
-    // file's summary (mcap 0.26 `Writer::chunk_indexes`: the index and a
-    // BTreeMap of each channel's message-index offset), and ends a chunk
-    // every 50 ms of wall time: that growth is the file format's, linear in
-    // the chunks written, and is taken out before the bound. Anything else
-    // the logger keeps counts like any other process's growth.
+    // file's summary (mcap 0.26 `Writer::chunk_indexes`): linear in the
+    // chunks written, so printed beside its growth, which is bounded as it is.
     let (from_ns, to_ns) = (warm.tick * 1_000_000, end.tick * 1_000_000);
     let logged: Vec<usize> = rec
         .chunks
@@ -549,21 +542,14 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
         .map(|&(_, channels)| channels)
         .collect();
     let widest = logged.iter().copied().max().unwrap_or(0);
-    assert!(
-        widest <= CHUNK_INDEX_MAX_CHANNELS,
-        "a chunk of {widest} channels: CHUNK_INDEX_BYTES was measured for at most \
-         {CHUNK_INDEX_MAX_CHANNELS}; measure it again for this many"
-    );
     let index_kib = (logged.len() * CHUNK_INDEX_BYTES).div_ceil(1024) as i64;
-    let logger = growths.get_mut("logger").expect("the logger measured");
+    let logger = growths.get("logger").expect("the logger measured");
     println!(
-        "logger: {} chunks from warm-up to end ({:.1} per wall second, up to {widest} channels \
-         each), their indexes ≤ {index_kib} KiB; growth beyond them {:+} KiB",
+        "logger: {} chunks from warm-up to end ({:.2} per wall second, up to {widest} channels \
+         each), their indexes ~{index_kib} KiB of its growth of {logger:+} KiB",
         logged.len(),
         logged.len() as f64 / (end.wall - warm.wall).as_secs_f64(),
-        *logger - index_kib
     );
-    *logger -= index_kib;
     let over: Vec<String> = growths
         .iter()
         .filter(|&(_, &g)| g >= MAX_GROWTH_KIB)
@@ -571,8 +557,7 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
         .collect();
     assert!(
         over.is_empty(),
-        "resident set grew by {MAX_GROWTH_KIB} KiB or more from warm-up to end \
-         (the logger's net of its chunk indexes): {}",
+        "resident set grew by {MAX_GROWTH_KIB} KiB or more from warm-up to end: {}",
         over.join(", ")
     );
 }

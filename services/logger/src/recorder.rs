@@ -26,11 +26,13 @@ use std::sync::atomic::Ordering;
 use crate::disk::{Disk, DiskState};
 use std::time::{Duration, Instant};
 
-/// The longest a received message waits in memory before its chunk is ended
-/// and written out: what a SIGKILL can lose (docs/architecture.md §8). Not
-/// shorter, because the MCAP writer keeps ~0.9 KiB of index per chunk until
-/// the file's summary is written: 2 chunks per second keep a 10-minute run's
-/// index under 1.1 MiB (20 chunks per second, as at 50 ms, made it 10 MiB).
+/// The chunk period P: a chunk ends once its oldest message has waited P of
+/// wall time and it spans 2 P of recorded time (or 4 MiB, or after 20 P;
+/// [`Recorder::flush_if_due`]): what a SIGKILL can lose (docs/architecture.md
+/// §8). Not shorter, because the MCAP writer keeps ~0.9 KiB of index per
+/// chunk until the file's summary is written: a chunk per recorded second
+/// keeps a 10-minute run's index near 0.5 MiB (at 50 ms of wall time, 20 per
+/// wall second, it was 10 MiB, more on a loaded machine).
 pub const DEFAULT_CHUNK_PERIOD: Duration = Duration::from_millis(500);
 
 /// Uncompressed bytes at which a chunk ends before its period: a lockstep
@@ -132,6 +134,8 @@ pub struct Recorder {
     /// When the oldest message not yet written out was added; `None` when
     /// everything received is on disk.
     pending_since: Option<Instant>,
+    /// `log_time` span of the messages not yet written out, ns.
+    pending_log_ns: (u64, u64),
     finished: bool,
 }
 
@@ -186,6 +190,7 @@ impl Recorder {
             cdr: CdrBuffer::with_capacity(4096),
             chunk_period,
             pending_since: None,
+            pending_log_ns: (0, 0),
             finished: false,
         })
     }
@@ -360,19 +365,30 @@ impl Recorder {
         }
         if self.pending_since.is_none() {
             self.pending_since = Some(now);
+            self.pending_log_ns = (log_time, log_time);
         }
+        let (first, last) = self.pending_log_ns;
+        self.pending_log_ns = (first.min(log_time), last.max(log_time));
         self.flush_if_due(now)
     }
 
-    /// Ends the open chunk and hands it to the OS when its oldest message has
-    /// waited a chunk period. Call this also when idle.
+    /// Ends the open chunk and hands it to the OS once its oldest message has
+    /// waited a chunk period P of wall time and the chunk spans 2 P of
+    /// recorded time, or once that message has waited 20 P (no recorded time
+    /// passes while a lockstep system waits). So the number of chunks, and
+    /// the writer's index of them, follows the recorded time, however slowly
+    /// a loaded machine runs a lockstep system (chunks per wall second made
+    /// the index grow with the load). Call this also when idle.
     pub fn flush_if_due(&mut self, now: Instant) -> Result<(), RecordError> {
-        match self.pending_since {
-            Some(since) if now.saturating_duration_since(since) >= self.chunk_period => {
-                self.flush()
-            }
-            _ => Ok(()),
-        }
+        let Some(since) = self.pending_since else {
+            return Ok(());
+        };
+        let waited = now.saturating_duration_since(since);
+        let (first, last) = self.pending_log_ns;
+        let span = Duration::from_nanos(last.saturating_sub(first));
+        let due = waited >= self.chunk_period
+            && (span >= 2 * self.chunk_period || waited >= 20 * self.chunk_period);
+        if due { self.flush() } else { Ok(()) }
     }
 
     /// Ends the open chunk (if any) and flushes it to the file.
@@ -390,7 +406,8 @@ impl Recorder {
         }
     }
 
-    /// How long until [`flush_if_due`](Self::flush_if_due) has work, if anything is pending.
+    /// The least time until [`flush_if_due`](Self::flush_if_due) may have
+    /// work, if anything is pending.
     pub fn time_to_flush(&self, now: Instant) -> Option<Duration> {
         self.pending_since.map(|since| {
             self.chunk_period

@@ -387,13 +387,19 @@ impl Recording {
     /// back), and their samples dropped.
     fn record_pass(&mut self) -> Result<(), LoggerError> {
         self.sink.now = Instant::now();
-        for i in 0..self.inputs.0.len() {
-            match self.inputs.0[i].drain(&mut self.sink, BATCH) {
-                Err(InputError::Record(e)) => self.on_record_error(e)?,
-                other => {
-                    other?;
+        let mut failed = None;
+        for input in &mut self.inputs.0 {
+            match input.drain(&mut self.sink, BATCH) {
+                Ok(_) => {}
+                // Once lost, writes are no-ops: the first error is the one.
+                Err(InputError::Record(e)) => {
+                    failed.get_or_insert(e);
                 }
+                Err(e) => return Err(e.into()),
             }
+        }
+        if let Some(e) = failed {
+            self.on_record_error(e)?;
         }
         let flushed = self.sink.recorder.flush_if_due(Instant::now());
         flushed.or_else(|e| self.on_record_error(e))

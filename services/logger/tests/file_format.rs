@@ -100,8 +100,10 @@ fn every_message_type_round_trips_through_the_file() {
     let n = 250u64;
     let start = Instant::now();
     for k in 0..n {
-        let now = start + Duration::from_millis(k); // chunks end every 50 "ms"
-        let (stamp, log) = (k * 1_000_000, 1_700_000_000_000_000_000 + k);
+        // 1 ms apart in wall and in recorded time: a chunk ends once its
+        // oldest message has waited 50 ms and it spans 100 ms.
+        let now = start + Duration::from_millis(k);
+        let (stamp, log) = (k * 1_000_000, 1_700_000_000_000_000_000 + k * 1_000_000);
         let h = reflex_msgs::Header {
             seq: k,
             tick: k,
@@ -223,8 +225,8 @@ fn every_message_type_round_trips_through_the_file() {
     let stats = summary.stats.as_ref().expect("statistics");
     assert_eq!(stats.message_count, n * w.len() as u64);
     assert!(
-        summary.chunk_indexes.len() >= 4,
-        "250 ms of messages must span several 50 ms chunks, got {}",
+        summary.chunk_indexes.len() >= 2,
+        "250 ms of messages must span several 100 ms chunks, got {}",
         summary.chunk_indexes.len()
     );
     for c in &summary.chunk_indexes {
@@ -253,7 +255,7 @@ fn every_message_type_round_trips_through_the_file() {
             // Header first: seq (u64) at body offset 0; publish_time = stamp_ns.
             let seq = u64::from_le_bytes(m.data[4..12].try_into().unwrap());
             assert_eq!(m.publish_time, seq * 1_000_000);
-            assert_eq!(m.log_time, 1_700_000_000_000_000_000 + seq);
+            assert_eq!(m.log_time, 1_700_000_000_000_000_000 + seq * 1_000_000);
         }
     }
     for x in &w {
