@@ -432,9 +432,13 @@ fn a_killed_logger_leaves_a_readable_file_and_the_run_continues_in_a_new_part() 
             }
         }
     }
-    assert_eq!(
-        fault.as_deref(),
-        Some("service logger exited: killed by signal 9 (SIGKILL)")
+    // Whichever detection came first latched it: waitpid's exit or the
+    // node scan's dead node (a loaded machine can make the scan win).
+    let fault = fault.expect("the continuation records the fault");
+    assert!(
+        fault == "service logger exited: killed by signal 9 (SIGKILL)"
+            || fault.starts_with("service logger: node dead (pid "),
+        "{fault}"
     );
 
     // Python's reader, independently: the cut-off file up to its last chunk.

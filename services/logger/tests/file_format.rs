@@ -380,7 +380,7 @@ fn chunks_end_at_their_size_before_their_period() {
         .unwrap();
     let body: Vec<u8> = (0..1024u32).map(|i| (i * 7 % 251) as u8).collect();
     let now = Instant::now();
-    let n = (3 * CHUNK_SIZE / 1024) as u64;
+    let n = 3 * CHUNK_SIZE / 1024;
     for k in 0..n {
         rec.write(t, k, k, &body, now).unwrap();
     }
