@@ -18,9 +18,10 @@
 //!   itself), from /proc, grows < 1 MiB from the warm-up (60 s of simulated
 //!   time) to the last sample before the end (≥ 95 % of the run), the
 //!   logger's included as it is: its MCAP writer keeps ~0.9 KiB of index
-//!   per chunk for the file's summary, and chunks end at 4 MiB or 500 ms
-//!   (services/logger/src/recorder.rs), so the chunks of the run are
-//!   counted in the recording and printed beside the growth.
+//!   per chunk for the file's summary, and a chunk ends at 4 MiB or once it
+//!   spans 1 s of recorded time (services/logger/src/recorder.rs), so the
+//!   chunks of the run are counted in the recording and printed beside the
+//!   growth.
 //!
 //! The wall time, real-time factor and load are printed, never asserted.
 //!

@@ -6,8 +6,8 @@
 //! our schemas (joint states, poses, wrenches, twist, `/tf`, `/tf_static`)
 //! and `/system/events`. Bodies are CDR (little-endian, with the
 //! encapsulation header `00 01 00 00`), schemas `ros2msg`, chunks zstd and
-//! ended at 4 MiB of messages or after 500 ms of wall time, whichever is
-//! first. A failed write (a full disk) stops the recording, not the logger
+//! ended at 4 MiB of messages, or once they span 1 s of recorded time and
+//! their oldest message waited 500 ms (at the latest after 10 s). A failed write (a full disk) stops the recording, not the logger
 //! (`[logger] on_write_error`). Every message's `log_time`, `publish_time`
 //! and view header stamp are on one clock ([`inputs::TimeBase`]): physics
 //! time in lockstep, UTC in realtime.
@@ -137,7 +137,7 @@ fn unix_ns() -> u128 {
 
 /// `reflex service logger`: records until SIGINT/SIGTERM, then writes the
 /// summary and index and returns. A SIGKILL leaves the file readable up to
-/// its last complete chunk (at most ~500 ms of data lost, the chunk period). Tracing must already be
+/// its last complete chunk (about the last second of recorded time lost). Tracing must already be
 /// initialised by the caller.
 pub fn run(args: LoggerArgs) -> Result<RecordingSummary, LoggerError> {
     record(plan_from_args(&args, None)?)
