@@ -1,5 +1,7 @@
-//! Child processes: spawn (own process group, SIGTERM when the supervisor dies),
-//! signal, and reap with `waitpid`. A child's stderr passes through the
+//! Child processes: spawn (own process group, told of the supervisor's death
+//! by [`SUPERVISOR_DEATH_SIGNAL`], so that each goes safe by its own rule and
+//! leaves within `ORPHAN_BOUND`, see `reflex_runtime::harness`), signal, and
+//! reap with `waitpid`. A child's stderr passes through the
 //! supervisor, which keeps the last error line so that an exit can say why,
 //! and passes on every line or, with [`StderrSink::Filtered`], only the
 //! warnings and errors (the rest is in the service's log file).
@@ -12,6 +14,8 @@ use std::process::{Child, Command, Stdio};
 use std::sync::Arc;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use reflex_runtime::harness::{SUPERVISOR_DEATH_SIGNAL, SUPERVISOR_PID_ENV};
 
 use crate::supervision::ExitKind;
 
@@ -124,19 +128,30 @@ impl Children {
         for (k, v) in &spec.env {
             cmd.env(k, v);
         }
+        // The child's second way to notice our death: a parent that is not us.
+        let supervisor = std::process::id() as libc::pid_t;
+        cmd.env(SUPERVISOR_PID_ENV, supervisor.to_string());
         // SAFETY: only async-signal-safe calls (setpgid, prctl, getppid) between fork and exec.
         unsafe {
-            cmd.pre_exec(|| {
+            cmd.pre_exec(move || {
                 // Own process group: a terminal Ctrl-C reaches only the supervisor, which
                 // then stops the services in order.
                 if libc::setpgid(0, 0) != 0 {
                     return Err(std::io::Error::last_os_error());
                 }
-                // If the supervisor dies (even by SIGKILL), its children are told to stop.
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM as libc::c_ulong) != 0 {
+                // If the supervisor dies (even by SIGKILL), its children are told, by a
+                // signal of their own (SIGTERM is `reflex down`'s "stop now"): each
+                // then goes safe and leaves within its bound. This thread spawns
+                // every child and lives as long as the supervisor.
+                if libc::prctl(
+                    libc::PR_SET_PDEATHSIG,
+                    SUPERVISOR_DEATH_SIGNAL as libc::c_ulong,
+                ) != 0
+                {
                     return Err(std::io::Error::last_os_error());
                 }
-                if libc::getppid() == 1 {
+                // Reparented (to init or a subreaper), not necessarily to pid 1.
+                if libc::getppid() != supervisor {
                     // The supervisor died before prctl took effect.
                     return Err(std::io::Error::other("supervisor exited during spawn"));
                 }

@@ -33,7 +33,11 @@
 //!   both modes, also while waiting, plus a last one flagged
 //!   `Health::STATUS_STOPPING` on a clean stop.
 //! - `system/state` is drained while waiting and read before every step;
-//!   [`StepContext::system`] gives its latest value.
+//!   [`StepContext::system`] gives its latest value; a fault stand-in while
+//!   the supervisor is hung (realtime) or dead (both modes).
+//! - A dead supervisor (its parent-death signal, or a changed parent pid)
+//!   makes the service an orphan: it steps as in a fault, then leaves in
+//!   order, within [`ORPHAN_BOUND`] of the death (see `orphan`).
 //! - A stop request (SIGINT/SIGTERM, [`crate::stop::request`], the predicate
 //!   of [`Runner::run_until`], or `max_steps` reached) ends the loop within
 //!   one wait slice (≤ 10 ms; a lockstep triggered service first steps the
@@ -49,6 +53,7 @@ mod any;
 mod counted;
 mod heartbeat;
 mod lockstep;
+mod orphan;
 mod realtime;
 mod supervisor_watch;
 mod trigger;
@@ -59,6 +64,11 @@ use reflex_msgs::{ReasonText, SystemMode, SystemState};
 
 pub use any::ANY_WAIT_SLICE;
 pub use counted::AllocCounted;
+pub use orphan::{
+    ORPHAN_BOUND, ORPHAN_EXIT_NS, ORPHAN_GRACE_NS, ORPHAN_QUIET_NS, ORPHAN_STOP_NS,
+    SUPERVISOR_DEATH_SIGNAL, SUPERVISOR_PID_ENV,
+};
+use orphan::{OrphanWatch, Pace};
 pub use supervisor_watch::SUPERVISOR_SILENCE_NS;
 use supervisor_watch::SupervisorWatch;
 pub use trigger::{Trigger, TriggerInput, TriggerSet};
@@ -294,6 +304,10 @@ pub struct Runner {
     system: Subscriber<SystemState>,
     /// Judges the supervisor hung when `system/state` falls silent.
     supervisor_watch: SupervisorWatch,
+    /// Notices the supervisor's death and decides when this orphan leaves.
+    orphan: OrphanWatch,
+    /// What paces the service (set when the run starts).
+    pace: Pace,
     /// The system state the last step (or wait) saw, after the watch.
     seen_system: Option<SystemState>,
     stats: CycleStats,
@@ -333,6 +347,15 @@ impl Runner {
                 ServiceError::Failed(format!("cannot install SIGINT/SIGTERM handlers: {e}"))
             })?;
         }
+        // A supervisor's child gets its death signal whoever handles the
+        // stop signals (the logger installs its own): without a handler it
+        // would end the process at once.
+        let orphan = OrphanWatch::from_env();
+        if options.handle_signals || orphan.watching() {
+            orphan::install_handler().map_err(|e| {
+                ServiceError::Failed(format!("cannot install the supervisor-death handler: {e}"))
+            })?;
+        }
         let node = SystemNode::new(&options.context, &options.service)?;
         let heartbeat = Heartbeat::new(&node)?;
         let system = Subscriber::<SystemState>::new(&node)?;
@@ -343,6 +366,8 @@ impl Runner {
             heartbeat,
             system,
             supervisor_watch: SupervisorWatch::default(),
+            orphan,
+            pace: Pace::default(),
             seen_system: None,
             stats: CycleStats::default(),
             last_fault: ReasonText::new(),
@@ -396,7 +421,12 @@ impl Runner {
             lockstep::fine_timer_slack();
         }
         service.init(&self.node)?;
-        let any = matches!(service.trigger(), Trigger::Any(_));
+        self.pace = match service.trigger() {
+            Trigger::Periodic => Pace::Periodic,
+            Trigger::Input(_) => Pace::Triggered,
+            Trigger::Any(_) => Pace::Any,
+        };
+        let any = self.pace == Pace::Any;
         let result = match (any, self.node.clock()) {
             (true, _) => self.run_any(service, stop),
             (false, ClockMode::Realtime) => self.run_realtime(service, stop),
@@ -446,7 +476,9 @@ impl Runner {
     }
 
     fn done(&self, stop: &dyn Fn() -> bool) -> bool {
-        Self::stop_requested(stop) || self.reached_max_steps()
+        Self::stop_requested(stop)
+            || self.reached_max_steps()
+            || (self.orphan.orphaned() && self.orphan.leave_due(self.pace, monotonic_ns()))
     }
 
     /// Sends a heartbeat if one is due (or, with `stopping = Some(finished)`,
@@ -515,6 +547,7 @@ impl Runner {
         let end = monotonic_ns();
         self.stats.record(end - start);
         self.last_stamp = stamp;
+        self.orphan.stepped(stamp.stamp_ns, end);
         if let Some(reason) = cx.fault {
             if reason != self.last_fault || !self.faulted {
                 tracing::warn!(service = %self.options.service, reason = %reason, "service fault");
@@ -526,16 +559,16 @@ impl Runner {
         Ok(end)
     }
 
-    /// Drains `system/state` and judges it through the supervisor watch.
+    /// Drains `system/state` and judges it through the supervisor watch
+    /// (and the orphan watch: a dead supervisor's state is a fault).
     fn observe_system(&mut self) -> Result<Option<SystemState>, ServiceError> {
+        let now = monotonic_ns();
+        self.watch_orphan(now);
         let latest = self.system.latest()?.copied();
         let realtime = self.node.clock() == ClockMode::Realtime;
-        self.seen_system = self.supervisor_watch.judge(
-            &self.options.service,
-            latest.as_ref(),
-            monotonic_ns(),
-            realtime,
-        );
+        self.seen_system =
+            self.supervisor_watch
+                .judge(&self.options.service, latest.as_ref(), now, realtime);
         Ok(self.seen_system)
     }
 

@@ -1,16 +1,22 @@
-//! A service's own check of its supervisor: in realtime, a `system/state`
-//! silent for longer than [`SUPERVISOR_SILENCE_NS`] means the supervisor is
-//! hung (a dead one stops its services at once through their parent-death
-//! signal), and with it every watchdog. The step then sees the system in
-//! fault, so each control service goes safe by its own rule (the slave
-//! holds, reflection ramps out to gravity compensation), and keeps seeing it
-//! until the supervisor reports a state other than engaged: after a stall
-//! the supervisor latches a fault of its own, so motion needs `reflex
-//! reset` and a fresh deadman press, never a resumed "engaged".
+//! A service's own check of its supervisor. Hung, in realtime: a
+//! `system/state` silent for longer than [`SUPERVISOR_SILENCE_NS`] means
+//! the supervisor is stopped or starved, and with it every watchdog. The
+//! step then sees the system in fault, so each control service goes safe by
+//! its own rule (the slave holds, reflection ramps out to gravity
+//! compensation), and keeps seeing it until the supervisor reports a state
+//! other than engaged: after a stall the supervisor latches a fault of its
+//! own, so motion needs `reflex reset` and a fresh deadman press, never a
+//! resumed "engaged".
 //!
-//! Lockstep has no such rule: a hung supervisor stops the world (its readers
-//! hold every publisher back), so nothing moves while it is silent, and a
-//! judgement by wall time would make lockstep runs depend on the machine.
+//! Dead, in both clock modes (`orphan`: its parent-death signal or a
+//! changed parent pid): the same stand-in fault from the notice on, for
+//! good, whatever state the supervisor last published; the orphan then
+//! leaves within `ORPHAN_BOUND`.
+//!
+//! Lockstep has no silence rule: a hung supervisor stops the world (its
+//! readers hold every publisher back), so nothing moves while it is silent,
+//! and a judgement by wall time would make lockstep runs depend on the
+//! machine. A death is no judgement of time, so it counts in lockstep too.
 
 use reflex_msgs::{ReasonText, SystemMode, SystemState};
 
@@ -22,6 +28,8 @@ pub const SUPERVISOR_SILENCE_NS: u64 = 500_000_000;
 
 /// What the fault a hung supervisor stands for says.
 const SILENT_REASON: &str = "supervisor silent for more than 500 ms: stepping as in a fault";
+/// What the fault a dead supervisor stands for says.
+const GONE_REASON: &str = "supervisor gone: stepping as in a fault until this service exits";
 
 /// The state of the watch over one service's `system/state` input.
 #[derive(Debug, Default)]
@@ -32,9 +40,17 @@ pub(crate) struct SupervisorWatch {
     heard_ns: u64,
     /// While the supervisor is judged hung: the fault state steps see.
     stand_in: Option<SystemState>,
+    /// The supervisor is dead: the stand-in is for good.
+    gone: bool,
 }
 
 impl SupervisorWatch {
+    /// The supervisor has died: from now on every step sees a fault.
+    pub(crate) fn supervisor_gone(&mut self) {
+        self.gone = true;
+        self.stand_in = None;
+    }
+
     /// The system state a step at `now_ns` (CLOCK_MONOTONIC) sees, given the
     /// newest `latest` received: `latest` itself, or a fault while the
     /// supervisor is judged hung (`realtime` only). `None` before the first
@@ -46,6 +62,15 @@ impl SupervisorWatch {
         now_ns: u64,
         realtime: bool,
     ) -> Option<SystemState> {
+        if self.gone {
+            // Also before any state came: a dead supervisor engages nothing.
+            let stand_in = *self.stand_in.get_or_insert_with(|| SystemState {
+                state: SystemMode::Fault as u32,
+                fault_reason: ReasonText::from_str_truncating(GONE_REASON),
+                ..latest.copied().unwrap_or_default()
+            });
+            return Some(stand_in);
+        }
         let latest = *latest?;
         let fresh = self.last_seq != Some(latest.header.seq);
         if fresh {
@@ -142,5 +167,27 @@ mod tests {
         let s = state(1, SystemMode::Engaged);
         assert_eq!(w.judge("t", Some(&s), 0, false).unwrap(), s);
         assert_eq!(w.judge("t", Some(&s), 60_000 * MS, false).unwrap(), s);
+    }
+
+    #[test]
+    fn a_dead_supervisor_reads_as_a_fault_for_good_in_both_clock_modes() {
+        for realtime in [false, true] {
+            let mut w = SupervisorWatch::default();
+            let engaged = state(1, SystemMode::Engaged);
+            assert_eq!(w.judge("t", Some(&engaged), 0, realtime).unwrap(), engaged);
+            w.supervisor_gone();
+            let seen = w.judge("t", Some(&engaged), MS, realtime).unwrap();
+            assert_eq!(seen.mode(), SystemMode::Fault);
+            assert!(seen.fault_reason.as_str().contains("supervisor gone"));
+            // A later state (a leftover sample) changes nothing.
+            let disabled = state(2, SystemMode::Disabled);
+            let seen = w.judge("t", Some(&disabled), 2 * MS, realtime).unwrap();
+            assert_eq!(seen.mode(), SystemMode::Fault);
+            // Dead before it ever published: a fault all the same.
+            let mut w = SupervisorWatch::default();
+            w.supervisor_gone();
+            let seen = w.judge("t", None, 0, realtime).unwrap();
+            assert_eq!(seen.mode(), SystemMode::Fault);
+        }
     }
 }
