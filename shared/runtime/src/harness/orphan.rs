@@ -59,15 +59,16 @@ pub const SUPERVISOR_PID_ENV: &str = "REFLEX_SUPERVISOR_PID";
 pub const ORPHAN_GRACE_NS: u64 = 500_000_000;
 
 /// Wall time without a trigger sample after which a triggered orphan
-/// takes its source as gone: ten times the 20 ms a loaded machine may wake
-/// a sleeper late, so a slow world is not taken for a stopped one.
-pub const ORPHAN_QUIET_NS: u64 = 200_000_000;
+/// takes its source as gone: twenty times the 20 ms a loaded machine may
+/// wake a sleeper late, so a slow world is not taken for a stopped one (at
+/// 200 ms a lockstep run at load 14 lost its chain mid-ramp).
+pub const ORPHAN_QUIET_NS: u64 = 400_000_000;
 
 /// From the death: a stop request to whatever still runs. In lockstep the
 /// grace is simulated time and needs the world at ≥ 0.33× real time to fit
 /// (a debug build runs it at 3–6× at load 2–8, and was seen at 0.27× at
 /// load 17); in realtime it is grace + quiet + the recorder's last scan,
-/// ~0.75 s.
+/// ~0.95 s.
 pub const ORPHAN_STOP_NS: u64 = 1_500_000_000;
 
 /// From the death: a process still alive ends itself (`_exit`). Between
