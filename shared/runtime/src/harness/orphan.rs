@@ -248,7 +248,7 @@ impl OrphanWatch {
     /// counts the other live ones.
     pub fn scan(&mut self, node: &SystemNode, now_ns: u64) {
         self.next_scan_ns = now_ns + SCAN_PERIOD_NS;
-        let own = node.iceoryx().id().clone();
+        let own = *node.iceoryx().id();
         let mut dead = Vec::new();
         let mut others = 0;
         let listed = IoxNode::list(node.iceoryx().config(), |state| {
