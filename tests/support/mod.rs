@@ -246,7 +246,8 @@ impl Drop for SupervisorGuard {
             }
             std::thread::sleep(Duration::from_millis(50));
         }
-        // Its services get SIGTERM from PR_SET_PDEATHSIG when it dies.
+        // Its services get SIGHUP from PR_SET_PDEATHSIG when it dies and
+        // leave within reflex_runtime::harness::ORPHAN_BOUND.
         let _ = child.kill();
         let _ = child.wait();
     }
