@@ -460,9 +460,12 @@ fn kill_9_of_the_sim_in_contact_faults_naming_it_refuses_reset_and_down_ends_the
         "sim: detected {detection:?} after the kill (bound {DETECTION_BOUND:?})"
     );
 
-    // Never restarted, and nothing steps without the clock (a step in
-    // flight at the kill may still finish: settle first).
-    std::thread::sleep(Duration::from_millis(1000));
+    // Never restarted, and nothing steps without the clock. Settle first: a
+    // step in flight at the kill may still finish, and force-reflection and
+    // master-rt each take one more step after waiting 2 s (wall) for an input
+    // of a tick their other input already has (LOCKSTEP_WRENCH_WAIT,
+    // LOCKSTEP_TORQUE_WAIT: a dead peer's term ramps out).
+    std::thread::sleep(Duration::from_millis(3000));
     let settled = sys.status().expect("status");
     std::thread::sleep(Duration::from_millis(1500));
     let later = sys.status().expect("status");
