@@ -234,21 +234,26 @@ impl SupervisorGuard {
 
 impl Drop for SupervisorGuard {
     fn drop(&mut self) {
-        let Some(mut child) = self.child.take() else {
-            return;
-        };
-        // SAFETY: kill(2) on our own unreaped child.
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(20);
-        while Instant::now() < deadline {
-            if let Ok(Some(_)) = child.try_wait() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(50));
+        if let Some(child) = self.child.take() {
+            stop_child(child);
         }
-        // Its services get SIGHUP from PR_SET_PDEATHSIG when it dies and
-        // leave within reflex_runtime::harness::ORPHAN_BOUND.
-        let _ = child.kill();
-        let _ = child.wait();
     }
+}
+
+/// Ends a `reflex up` (or supervisor) child: SIGTERM, as `reflex down` would,
+/// then SIGKILL if it is still there after 20 s. Its services get SIGHUP from
+/// PR_SET_PDEATHSIG when it dies and leave within
+/// reflex_runtime::harness::ORPHAN_BOUND.
+pub fn stop_child(mut child: Child) {
+    // SAFETY: kill(2) on our own unreaped child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
 }
