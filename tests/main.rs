@@ -11,6 +11,7 @@ mod fault_matrix;
 mod jr3_faults;
 mod kin_cli;
 mod logger_disk;
+mod realtime_faults;
 mod recording;
 mod replay;
 mod report;

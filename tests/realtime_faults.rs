@@ -1,0 +1,168 @@
+//! A realtime device service that stops its beat: `SIGSTOP` of jr3-reader
+//! (the JR3 sensor's reader) during steady contact of teleop-deadman in
+//! realtime, since a hang is about wall time. The test measures and asserts:
+//! - detection: the supervisor's heartbeat or trigger watchdog blames
+//!   jr3-reader within [`TRIP_BOUND`] of the stop (wall time), and the
+//!   system is in fault;
+//! - `SIGCONT` does not clear the fault;
+//! - the slave holds (its wrench goes stale): MRF motion from the stop until
+//!   the reset < 1 mm; no master joint torque step beyond the rate limit;
+//! - `/system/events` records the fault, and after `reflex reset` (deadman
+//!   released) and the fresh press the system engages again.
+
+use std::time::{Duration, Instant};
+
+use reflex_logger::decoded::{MasterTorque, SimTruth};
+use reflex_logger::events::SystemEvent;
+use reflex_runtime::clock::monotonic_ns;
+
+use crate::fault_matrix::{
+    PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, read_parts,
+    reset_after_the_release, scenario, signal, sim_tick,
+};
+use crate::support::recorded::{Topics, norm3, samples};
+use crate::support::teleop::sub;
+use crate::support::{self, TempSystem};
+
+/// From SIGSTOP until the watchdog blames the service: its trigger bound
+/// (0.5 s in config/system.toml; the heartbeat bound is 1 s) plus a loaded
+/// machine's late wake-ups and the status poll.
+const TRIP_BOUND: Duration = Duration::from_millis(1500);
+/// Realtime runs on a shared machine may fault on their own before the stop
+/// (then the attempt does not count).
+const ATTEMPTS: usize = 3;
+
+/// What one hang measured.
+struct Trip {
+    detection: Duration,
+    reason: String,
+    hold_mm: f64,
+}
+
+fn jr3_reader_fault(st: &serde_json::Value) -> Option<String> {
+    support::service(st, "jr3-reader")["last_fault"]
+        .as_str()
+        .filter(|f| f.contains("late"))
+        .map(str::to_owned)
+}
+
+/// One realtime run with jr3-reader stopped in contact; `Err` when the run
+/// faulted on its own before the stop.
+fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
+    let sys: TempSystem = support::shipped_system(&format!("rt-hang{attempt}"), |s| s);
+    // Alone on the machine: a realtime run beside another system would only
+    // measure the load.
+    let _turn = support::lockstep_system_turn();
+    let scenario = scenario(&sys);
+    let record = sys.dir.join("run.mcap");
+    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &["--realtime"]);
+    let st = sys.wait_status("5 s of contact, or a fault", |st| {
+        st["system"]["state"] == "fault"
+            || (sim_tick(st) >= 5000 && st["system"]["state"] == "engaged")
+    });
+    if st["system"]["state"] == "fault" {
+        let reason = st["system"]["fault"].to_string();
+        signal("reflex up", u64::from(up.id()), libc::SIGTERM);
+        support::recorded::wait_up(&mut up);
+        return Err(reason);
+    }
+    let pid = support::service(&st, "jr3-reader")["pid"]
+        .as_u64()
+        .unwrap_or_else(|| panic!("jr3-reader pid: {st:#}"));
+    let stopped_ns = monotonic_ns();
+    let stopped_at = Instant::now();
+    signal("jr3-reader", pid, libc::SIGSTOP);
+    let st = sys.wait_status("jr3-reader's watchdog", |st| jr3_reader_fault(st).is_some());
+    let detection = stopped_at.elapsed();
+    let reason = jr3_reader_fault(&st).unwrap_or_default();
+    assert_eq!(st["system"]["state"], "fault", "{st:#}");
+
+    // Alive again, the service does not clear the latched fault.
+    signal("jr3-reader", pid, libc::SIGCONT);
+    std::thread::sleep(Duration::from_millis(300));
+    let st = sys.status().expect("status");
+    assert_eq!(
+        st["system"]["state"], "fault",
+        "SIGCONT left the fault: {st:#}"
+    );
+
+    sys.wait_status("the deadman release", |st| {
+        sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
+    });
+    reset_after_the_release(&sys, "the jr3-reader hang");
+    let reset_ns = monotonic_ns();
+    assert_eq!(
+        support::recorded::wait_up(&mut up),
+        Some(1),
+        "a fault was latched"
+    );
+
+    let mut topics = Topics::new();
+    for part in read_parts(&record) {
+        for (topic, mut messages) in part {
+            topics.entry(topic).or_default().append(&mut messages);
+        }
+    }
+    let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
+    assert_master_torque_rate_limited("jr3-reader hang", &torques);
+    let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
+    let at_stop = truth
+        .iter()
+        .find(|s| s.header.stamp_ns >= stopped_ns)
+        .expect("truth at the stop")
+        .mrf_pose
+        .position;
+    let hold_mm = truth
+        .iter()
+        .filter(|s| (stopped_ns..reset_ns).contains(&s.header.stamp_ns))
+        .map(|s| norm3(sub(s.mrf_pose.position, at_stop)) * 1e3)
+        .fold(0.0, f64::max);
+    assert!(hold_mm < 1.0, "the slave moved {hold_mm:.3} mm while held");
+    let events: Vec<SystemEvent> = samples(&topics, "/system/events");
+    let fault = events
+        .iter()
+        .position(|e| e.kind == "fault")
+        .expect("a fault event");
+    assert!(
+        events[fault..]
+            .iter()
+            .any(|e| e.kind == "state" && e.state == "engaged"),
+        "engaged again after the reset and the press at {PRESS_AGAIN_S} s: {events:#?}"
+    );
+    Ok(Trip {
+        detection,
+        reason,
+        hold_mm,
+    })
+}
+
+#[test]
+fn a_hung_device_service_in_realtime_trips_its_watchdog_the_slave_holds_and_sigcont_does_not_clear_it()
+ {
+    let mut skipped = Vec::new();
+    let trip = (0..ATTEMPTS)
+        .find_map(|attempt| match hang_the_jr3_reader(attempt) {
+            Ok(t) => Some(t),
+            Err(reason) => {
+                skipped.push(reason);
+                None
+            }
+        })
+        .unwrap_or_else(|| panic!("every realtime attempt faulted before the stop: {skipped:#?}"));
+    for reason in &skipped {
+        println!("attempt not counted: the realtime run faulted first: {reason}");
+    }
+    assert!(
+        trip.detection <= TRIP_BOUND,
+        "jr3-reader blamed {:?} after SIGSTOP (bound {TRIP_BOUND:?}): {}",
+        trip.detection,
+        trip.reason
+    );
+    println!(
+        "SIGSTOP jr3-reader (realtime): blamed in {:.1} ms (status poll; bound {} ms): {}; slave moved {:.3} mm until the reset",
+        trip.detection.as_secs_f64() * 1e3,
+        TRIP_BOUND.as_millis(),
+        trip.reason,
+        trip.hold_mm
+    );
+}
