@@ -211,6 +211,20 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
         hold_mm < 1.0,
         "{service}: the slave moved {hold_mm:.3} mm while faulted"
     );
+    assert_within_the_arms_limits(service, &topics);
+    assert_master_torque_rate_limited(service, &samples(&topics, "/master/freflex/torque"));
+    Outcome {
+        detection,
+        hold_mm,
+        reason,
+        others,
+    }
+}
+
+/// No Merlin joint beyond its limits in `/sim/truth`, no FreFlex motor
+/// torque beyond the motor limits in `/hw/freflex/motor`.
+pub(crate) fn assert_within_the_arms_limits(service: &str, topics: &Topics) {
+    let truth: Vec<SimTruth> = samples(topics, "/sim/truth");
     let merlin = arm("merlin");
     for s in &truth {
         for (j, (q, l)) in s.merlin_q.iter().zip(merlin.chain.limits()).enumerate() {
@@ -225,14 +239,7 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
             );
         }
     }
-    assert_motor_torque_within_limits(service, &samples(&topics, "/hw/freflex/motor"));
-    assert_master_torque_rate_limited(service, &samples(&topics, "/master/freflex/torque"));
-    Outcome {
-        detection,
-        hold_mm,
-        reason,
-        others,
-    }
+    assert_motor_torque_within_limits(service, &samples(topics, "/hw/freflex/motor"));
 }
 
 /// `reflex reset` once the deadman is released (the world is past the
