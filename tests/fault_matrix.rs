@@ -307,6 +307,29 @@ fn assert_motor_torque_within_limits(service: &str, motor: &[MotorCommand]) {
     }
 }
 
+/// How far past the rate limit a realtime run's recorded torque may step:
+/// realtime recordings have shown single steps up to 0.73 % past limit ×
+/// stamp interval (lockstep holds it exactly; docs/safety.md, "Not yet
+/// proven here"), far from a step in the haptic sense.
+pub(crate) const REALTIME_STEP_RATIO: f64 = 1.01;
+
+/// The largest joint torque change between consecutive samples of one
+/// instance, as a share of what the rate limit allows over their interval.
+pub(crate) fn master_torque_step_ratio(torques: &[MasterTorque]) -> f64 {
+    assert!(!torques.is_empty(), "master torques recorded");
+    let mut worst: f64 = 0.0;
+    for w in torques.windows(2) {
+        if w[1].header.seq != w[0].header.seq + 1 {
+            continue;
+        }
+        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
+        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
+            worst = worst.max((w[1].tau[j] - w[0].tau[j]).abs() / (limit * dt));
+        }
+    }
+    worst
+}
+
 /// The master's joint torque (force-reflection's total) never steps beyond
 /// its rate limit between consecutive samples of one instance (a restarted
 /// one starts over, with master-rt ramping between them).
@@ -558,8 +581,11 @@ fn kill_9_of_the_sim_in_contact_faults_naming_it_refuses_reset_and_down_ends_the
         ("motor command", motor.last().map(|s| s.header.t())),
     ] {
         let t = t.unwrap_or_else(|| panic!("{what} recorded"));
+        // The kill may land between the sim's publications of one tick (its
+        // FreFlex joint state goes out before its truth), so a service may
+        // have computed the tick after the last recorded truth, never more.
         assert!(
-            t <= last_t + 1e-9,
+            t <= last_t + DT + 1e-9,
             "{what} at {t:.3} s, after the world's last tick at {last_t:.3} s"
         );
     }

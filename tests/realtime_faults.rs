@@ -19,11 +19,11 @@ use reflex_logger::events::SystemEvent;
 use reflex_runtime::clock::monotonic_ns;
 
 use crate::fault_matrix::{
-    PRESS_AGAIN_S, RELEASE_S, assert_within_the_arms_limits, read_parts, reset_after_the_release,
-    scenario, signal, sim_tick,
+    PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_within_the_arms_limits,
+    master_torque_step_ratio, read_parts, reset_after_the_release, scenario, signal, sim_tick,
 };
 use crate::support::recorded::{Topics, norm3, samples};
-use crate::support::teleop::{DT, TORQUE_RATE_LIMIT_NM_S, sub};
+use crate::support::teleop::sub;
 use crate::support::{self, TempSystem};
 
 /// From SIGSTOP until the watchdog blames the service: its trigger bound
@@ -40,23 +40,6 @@ struct Trip {
     reason: String,
     hold_mm: f64,
     step_ratio: f64,
-}
-
-/// The largest joint torque change between consecutive samples of one
-/// instance, as a share of what the rate limit allows over their interval.
-fn master_torque_step_ratio(torques: &[MasterTorque]) -> f64 {
-    assert!(!torques.is_empty(), "master torques recorded");
-    let mut worst: f64 = 0.0;
-    for w in torques.windows(2) {
-        if w[1].header.seq != w[0].header.seq + 1 {
-            continue;
-        }
-        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
-        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
-            worst = worst.max((w[1].tau[j] - w[0].tau[j]).abs() / (limit * dt));
-        }
-    }
-    worst
 }
 
 fn jr3_reader_fault(st: &serde_json::Value) -> Option<String> {
@@ -124,12 +107,9 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
         }
     }
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
-    // Realtime: the recorded total torque has been seen up to 0.6 % past
-    // limit × stamp interval on single steps (never a step in the haptic
-    // sense; see docs/safety.md), so this run bounds the ratio at 1 %.
     let step_ratio = master_torque_step_ratio(&torques);
     assert!(
-        step_ratio <= 1.01,
+        step_ratio <= REALTIME_STEP_RATIO,
         "jr3-reader hang: a master joint torque changed {step_ratio:.4}× its rate limit in one step"
     );
     assert_within_the_arms_limits("jr3-reader hang", &topics);

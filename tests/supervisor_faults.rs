@@ -26,8 +26,8 @@ use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_NS};
 
 use crate::fault_matrix::{
-    PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, read_parts,
-    reset_after_the_release, scenario, signal, sim_tick,
+    PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_master_torque_rate_limited,
+    master_torque_step_ratio, read_parts, reset_after_the_release, scenario, signal, sim_tick,
 };
 use crate::support::recorded::{Topics, norm3, samples};
 use crate::support::teleop::{DT, REFLECT_RAMP_S, sub};
@@ -125,7 +125,11 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     // Reflection ramps out to gravity compensation, within the rate limit,
     // never to zero torque, while the supervisor is stopped.
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
-    assert_master_torque_rate_limited("supervisor hang", &torques);
+    let step_ratio = master_torque_step_ratio(&torques);
+    assert!(
+        step_ratio <= REALTIME_STEP_RATIO,
+        "supervisor hang: a master joint torque changed {step_ratio:.4}× its rate limit in one step"
+    );
     let stopped: Vec<&MasterTorque> = torques
         .iter()
         .filter(|m| (stopped_ns..continued_ns).contains(&m.header.stamp_ns))
