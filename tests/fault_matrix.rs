@@ -170,12 +170,7 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
             "{service}: sim/truth without a gap in part {i}"
         );
     }
-    let mut topics = Topics::new();
-    for part in parts {
-        for (topic, mut messages) in part {
-            topics.entry(topic).or_default().append(&mut messages);
-        }
-    }
+    let topics = merge_parts(parts);
     let events: Vec<SystemEvent> = samples(&topics, "/system/events");
     let fault = events
         .iter()
@@ -264,6 +259,33 @@ pub(crate) fn reset_after_the_release(sys: &TempSystem, what: &str) {
         );
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+/// The parts' messages by topic, in part order.
+pub(crate) fn merge_parts(parts: Vec<Topics>) -> Topics {
+    let mut topics = Topics::new();
+    for part in parts {
+        for (topic, mut messages) in part {
+            topics.entry(topic).or_default().append(&mut messages);
+        }
+    }
+    topics
+}
+
+/// The largest MRF displacement, mm, of the `sim/truth` samples stamped in
+/// `from_ns..until_ns` from the first one stamped at or after `from_ns`.
+pub(crate) fn mrf_motion_mm(truth: &[SimTruth], from_ns: u64, until_ns: u64) -> f64 {
+    let at_start = truth
+        .iter()
+        .find(|s| s.header.stamp_ns >= from_ns)
+        .expect("truth at the start of the window")
+        .mrf_pose
+        .position;
+    truth
+        .iter()
+        .filter(|s| (from_ns..until_ns).contains(&s.header.stamp_ns))
+        .map(|s| norm3(sub(s.mrf_pose.position, at_start)) * 1e3)
+        .fold(0.0, f64::max)
 }
 
 /// Every part of the recording (a restarted logger continues in a new one;

@@ -20,10 +20,10 @@ use reflex_runtime::clock::monotonic_ns;
 
 use crate::fault_matrix::{
     PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_within_the_arms_limits,
-    master_torque_step_ratio, read_parts, reset_after_the_release, scenario, signal, sim_tick,
+    master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts, reset_after_the_release,
+    scenario, signal, sim_tick,
 };
-use crate::support::recorded::{Topics, norm3, samples};
-use crate::support::teleop::sub;
+use crate::support::recorded::samples;
 use crate::support::{self, TempSystem};
 
 /// From SIGSTOP until the watchdog blames the service: its trigger bound
@@ -100,12 +100,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
         "a fault was latched"
     );
 
-    let mut topics = Topics::new();
-    for part in read_parts(&record) {
-        for (topic, mut messages) in part {
-            topics.entry(topic).or_default().append(&mut messages);
-        }
-    }
+    let topics = merge_parts(read_parts(&record));
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
     let step_ratio = master_torque_step_ratio(&torques);
     assert!(
@@ -114,17 +109,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
     );
     assert_within_the_arms_limits("jr3-reader hang", &topics);
     let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
-    let at_stop = truth
-        .iter()
-        .find(|s| s.header.stamp_ns >= stopped_ns)
-        .expect("truth at the stop")
-        .mrf_pose
-        .position;
-    let hold_mm = truth
-        .iter()
-        .filter(|s| (stopped_ns..reset_ns).contains(&s.header.stamp_ns))
-        .map(|s| norm3(sub(s.mrf_pose.position, at_stop)) * 1e3)
-        .fold(0.0, f64::max);
+    let hold_mm = mrf_motion_mm(&truth, stopped_ns, reset_ns);
     assert!(hold_mm < 1.0, "the slave moved {hold_mm:.3} mm while held");
     let events: Vec<SystemEvent> = samples(&topics, "/system/events");
     let fault = events

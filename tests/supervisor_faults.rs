@@ -27,7 +27,8 @@ use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_
 
 use crate::fault_matrix::{
     PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_master_torque_rate_limited,
-    master_torque_step_ratio, read_parts, reset_after_the_release, scenario, signal, sim_tick,
+    master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts, reset_after_the_release,
+    scenario, signal, sim_tick,
 };
 use crate::support::recorded::{Topics, norm3, samples};
 use crate::support::teleop::{DT, REFLECT_RAMP_S, sub};
@@ -50,13 +51,7 @@ fn spawn_up(sys: &TempSystem, extra: &[&str]) -> (Child, std::path::PathBuf) {
 }
 
 fn merged(record: &std::path::Path) -> Topics {
-    let mut topics = Topics::new();
-    for part in read_parts(record) {
-        for (topic, mut messages) in part {
-            topics.entry(topic).or_default().append(&mut messages);
-        }
-    }
-    topics
+    merge_parts(read_parts(record))
 }
 
 /// What one hang measured (ns of CLOCK_MONOTONIC, as the stamps).
@@ -151,17 +146,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     }
     // The slave holds from the detection until the reset.
     let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
-    let at_detection = truth
-        .iter()
-        .find(|s| s.header.stamp_ns >= detected_ns)
-        .expect("truth at the detection")
-        .mrf_pose
-        .position;
-    let hold_mm = truth
-        .iter()
-        .filter(|s| (detected_ns..reset_ns).contains(&s.header.stamp_ns))
-        .map(|s| norm3(sub(s.mrf_pose.position, at_detection)) * 1e3)
-        .fold(0.0, f64::max);
+    let hold_mm = mrf_motion_mm(&truth, detected_ns, reset_ns);
     assert!(hold_mm < 1.0, "the slave moved {hold_mm:.3} mm while held");
     // The stall is in /system/events, and the system engaged again after it.
     let events: Vec<SystemEvent> = samples(&topics, "/system/events");
