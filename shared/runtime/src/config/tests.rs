@@ -367,6 +367,42 @@ fn repository_config_files_are_valid() {
     assert!(c.iceoryx2_path.is_some());
 }
 
+/// In lockstep merlin-link's first state lets the clock pass tick 0; every
+/// other service must be subscribed by then, or it gets only the newest
+/// sample of a channel (history 1) and waits for a tick 0 it never sees
+/// (force-reflection started beside the link once missed wrench 0 so).
+#[test]
+fn the_shipped_link_starts_after_every_other_service() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/system.toml");
+    let c = SystemConfig::load(&root).unwrap_or_else(|e| panic!("{e}"));
+    let index = |name: &str| {
+        c.services
+            .iter()
+            .position(|s| s.name == name)
+            .unwrap_or_else(|| panic!("no service {name} in {}", root.display()))
+    };
+    let mut before = vec![false; c.services.len()];
+    let mut todo = vec![index("merlin-link")];
+    while let Some(i) = todo.pop() {
+        for dep in &c.services[i].depends_on {
+            let d = index(dep);
+            if !before[d] {
+                before[d] = true;
+                todo.push(d);
+            }
+        }
+    }
+    let link = index("merlin-link");
+    let not_before: Vec<&str> = (0..c.services.len())
+        .filter(|&i| i != link && !before[i])
+        .map(|i| c.services[i].name.as_str())
+        .collect();
+    assert!(
+        not_before.is_empty(),
+        "merlin-link may start before {not_before:?}"
+    );
+}
+
 #[test]
 fn omitted_settings_get_their_defaults() {
     let c = load(BASE).unwrap();
