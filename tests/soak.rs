@@ -17,11 +17,12 @@
 //! - flat memory: VmRSS of every service and of the supervisor (`reflex up`
 //!   itself), from /proc, grows < 1 MiB from the warm-up (60 s of simulated
 //!   time) to the last sample before the end (≥ 95 % of the run), the
-//!   logger's included as it is: its MCAP writer keeps ~0.9 KiB of index
-//!   per chunk for the file's summary, and a chunk ends at 4 MiB or once it
-//!   spans 1 s of recorded time (services/logger/src/recorder.rs), so the
-//!   chunks of the run are counted in the recording and printed beside the
-//!   growth.
+//!   logger's included: its MCAP writer keeps ~0.9 KiB of index per chunk
+//!   until its file's summary is written, and a chunk ends at 4 MiB or once
+//!   it spans 1 s of recorded time, so the logger writes the run in parts of
+//!   `[logger] part_s` (300 s) of recorded time (services/logger/src/recorder),
+//!   and the soak reads them as one, its seq continuity across them included.
+//!   The chunks per part are printed beside the growth.
 //!
 //! The wall time, real-time factor and load are printed, never asserted.
 //!
@@ -164,8 +165,8 @@ struct Channel {
     next_seq: Option<u64>,
     missing: u64,
     gaps: Vec<String>,
-    /// The last body (kept for the heartbeats only).
-    last: Option<Vec<u8>>,
+    /// The last body (a heartbeat's is read at the end).
+    last: Vec<u8>,
 }
 
 /// Contact force per minute of simulated time, from `/sim/truth`.
@@ -182,25 +183,54 @@ struct Recording {
     channels: Vec<Channel>,
     minutes: Vec<Minute>,
     truth_samples: u64,
-    /// Each chunk's first log time (simulated time here, ns) and how many
-    /// channels it holds (its index's `message_index_offsets`).
-    chunks: Vec<(u64, usize)>,
+    /// Per part, each chunk's first log time (simulated time here, ns) and
+    /// how many channels it holds (its index's `message_index_offsets`).
+    parts: Vec<Vec<(u64, usize)>>,
+    /// The parts' files, bytes in all.
+    bytes: u64,
 }
 
-/// Reads `path` record by record (constant memory however long the run):
-/// per-channel counts and `seq` continuity of every reflex sample (the
+/// Reads the recording `path` and its continuations (its parts) in order,
+/// record by record (constant memory however long the run): per-channel
+/// counts and `seq` continuity of every reflex sample across the parts (the
 /// header's seq is the first field after the 4-byte CDR encapsulation, as in
 /// tests/recording.rs), the last heartbeat per service and the contact
 /// force per minute.
 fn read_recording(path: &Path) -> Recording {
+    let mut rec = Recording {
+        channels: Vec::new(),
+        minutes: Vec::new(),
+        truth_samples: 0,
+        parts: Vec::new(),
+        bytes: 0,
+    };
+    let parts = reflex_runtime::recording_files::parts(path);
+    assert!(!parts.is_empty(), "{}: no recording", path.display());
+    let mut by_topic: HashMap<String, usize> = HashMap::new();
+    for part in &parts {
+        rec.bytes += std::fs::metadata(part).expect("a recording part").len();
+        read_part(part, &mut rec, &mut by_topic);
+    }
+    rec
+}
+
+/// One part into `rec`; channels are matched to `rec`'s by topic (ids are per file).
+fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, usize>) {
     let mut file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut reader = LinearReader::new();
     let mut schemas: HashMap<u16, String> = HashMap::new();
     let mut by_id: HashMap<u16, usize> = HashMap::new();
-    let mut channels: Vec<Channel> = Vec::new();
-    let mut minutes: Vec<Minute> = Vec::new();
-    let mut truth_samples = 0;
-    let mut chunks = Vec::new();
+    let Recording {
+        channels,
+        minutes,
+        truth_samples,
+        parts,
+        ..
+    } = rec;
+    parts.push(Vec::new());
+    let chunks = parts.last_mut().expect("just pushed");
+    // A part opens with the latched topics' last messages again.
+    let mut started = std::collections::HashSet::new();
     while let Some(event) = reader.next_event() {
         match event.expect("the recording reads to its end") {
             LinearReadEvent::ReadRequest(need) => {
@@ -216,12 +246,15 @@ fn read_recording(path: &Path) -> Recording {
                     Record::Channel(c) if by_id.contains_key(&c.id) => {}
                     Record::Channel(c) => {
                         let schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
-                        by_id.insert(c.id, channels.len());
-                        channels.push(Channel {
-                            topic: c.topic,
-                            schema,
-                            ..Channel::default()
+                        let i = *by_topic.entry(c.topic.clone()).or_insert_with(|| {
+                            channels.push(Channel {
+                                topic: c.topic,
+                                schema,
+                                ..Channel::default()
+                            });
+                            channels.len() - 1
                         });
+                        by_id.insert(c.id, i);
                     }
                     Record::Message { header, data } => {
                         let ch = by_id
@@ -230,6 +263,11 @@ fn read_recording(path: &Path) -> Recording {
                             .unwrap_or_else(|| {
                                 panic!("message on unknown channel {}", header.channel_id)
                             });
+                        if started.insert(header.channel_id) && ch.last == data[..] {
+                            continue;
+                        }
+                        ch.last.clear();
+                        ch.last.extend_from_slice(&data);
                         ch.messages += 1;
                         // SystemEvent has no Header; the ROS 2 views carry their own.
                         if ch.schema.starts_with("reflex_msgs/msg/")
@@ -254,10 +292,8 @@ fn read_recording(path: &Path) -> Recording {
                             }
                             ch.next_seq = Some(seq + 1);
                         }
-                        if ch.schema == "reflex_msgs/msg/Health" {
-                            ch.last = Some(data.into_owned());
-                        } else if ch.topic == "/sim/truth" {
-                            truth_samples += 1;
+                        if ch.topic == "/sim/truth" {
+                            *truth_samples += 1;
                             let s: SimTruth =
                                 reflex_logger::cdr::decode(&data).expect("a SimTruth sample");
                             let t = s.header.t();
@@ -281,12 +317,6 @@ fn read_recording(path: &Path) -> Recording {
                 }
             }
         }
-    }
-    Recording {
-        channels,
-        minutes,
-        truth_samples,
-        chunks,
     }
 }
 
@@ -448,12 +478,12 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
         summary.contains("deadline misses none") && summary.contains("faults          none"),
         "summary: {summary}"
     );
-    let bytes = std::fs::metadata(&record).expect("the recording").len();
     let reading = Instant::now();
     let rec = read_recording(&record);
     println!(
-        "recording: {:.0} MB, read as a stream in {:.1} s",
-        bytes as f64 * 1e-6,
+        "recording: {:.0} MB in {} parts, read as a stream in {:.1} s",
+        rec.bytes as f64 * 1e-6,
+        rec.parts.len(),
         reading.elapsed().as_secs_f64()
     );
     let mut heartbeats = Vec::new();
@@ -464,8 +494,7 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
             .iter()
             .find(|c| c.topic == topic)
             .unwrap_or_else(|| panic!("no {topic} in the recording"));
-        let h: Health = reflex_logger::cdr::decode(ch.last.as_deref().expect("a heartbeat"))
-            .expect("a Health sample");
+        let h: Health = reflex_logger::cdr::decode(&ch.last).expect("a Health sample");
         heartbeats.push(format!(
             "{} {} cycles, {} misses, cycle mean {:.0} µs max {:.1} ms",
             h.service,
@@ -532,24 +561,31 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
     );
     assert!(mean > 1.0, "in contact: {mean:.3} N");
 
-    // The logger's MCAP writer keeps one chunk index per chunk for the
-    // file's summary (mcap 0.26 `Writer::chunk_indexes`): linear in the
-    // chunks written, so printed beside its growth, which is bounded as it is.
+    // The logger's MCAP writer keeps one chunk index per chunk until its
+    // part's summary is written: bounded by the part span, not by the run.
     let (from_ns, to_ns) = (warm.tick * 1_000_000, end.tick * 1_000_000);
-    let logged: Vec<usize> = rec
-        .chunks
+    let logged: usize = rec
+        .parts
         .iter()
+        .flatten()
         .filter(|(t, _)| (from_ns..to_ns).contains(t))
-        .map(|&(_, channels)| channels)
-        .collect();
-    let widest = logged.iter().copied().max().unwrap_or(0);
-    let index_kib = (logged.len() * CHUNK_INDEX_BYTES).div_ceil(1024) as i64;
+        .count();
+    let per_part: Vec<usize> = rec.parts.iter().map(Vec::len).collect();
+    let largest = per_part.iter().copied().max().unwrap_or(0);
+    let widest = rec
+        .parts
+        .iter()
+        .flatten()
+        .map(|&(_, c)| c)
+        .max()
+        .unwrap_or(0);
+    let index_kib = (largest * CHUNK_INDEX_BYTES).div_ceil(1024);
     let logger = growths.get("logger").expect("the logger measured");
     println!(
-        "logger: {} chunks from warm-up to end ({:.2} per wall second, up to {widest} channels \
-         each), their indexes ~{index_kib} KiB of its growth of {logger:+} KiB",
-        logged.len(),
-        logged.len() as f64 / (end.wall - warm.wall).as_secs_f64(),
+        "logger: {logged} chunks from warm-up to end ({:.2} per wall second, up to {widest} \
+         channels each), chunks per part {per_part:?}: at most ~{index_kib} KiB of index held \
+         at once; its growth {logger:+} KiB",
+        logged as f64 / (end.wall - warm.wall).as_secs_f64(),
     );
     let over: Vec<String> = growths
         .iter()

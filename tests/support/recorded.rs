@@ -108,16 +108,28 @@ pub fn run_up(sys: &TempSystem, scenario: &Path, record: &Path) -> Run {
 /// Every message of a recording, by topic: (publish time s, CDR body).
 pub type Topics = BTreeMap<String, Vec<(f64, Vec<u8>)>>;
 
-/// Reads every message of the recording at `record`.
+/// Reads every message of the recording at `record`: the file and its
+/// continuations (a long run is written in parts), in order, as one; a
+/// part's opening repeat of a latched topic's last message is left out.
 pub fn read_topics(record: &Path) -> Topics {
-    let bytes = std::fs::read(record).unwrap_or_else(|e| panic!("{}: {e}", record.display()));
+    let mut parts = reflex_runtime::recording_files::parts(record);
+    if parts.is_empty() {
+        parts.push(record.to_path_buf());
+    }
     let mut topics = Topics::new();
-    for m in mcap::MessageStream::new(&bytes).expect("message stream") {
-        let m = m.expect("readable message");
-        topics
-            .entry(m.channel.topic.clone())
-            .or_default()
-            .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
+    for part in &parts {
+        let bytes = std::fs::read(part).unwrap_or_else(|e| panic!("{}: {e}", part.display()));
+        let mut started = std::collections::BTreeSet::new();
+        for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+            let m = m.expect("readable message");
+            let message = (m.publish_time as f64 * 1e-9, m.data.into_owned());
+            let messages = topics.entry(m.channel.topic.clone()).or_default();
+            let repeated =
+                started.insert(m.channel.topic.clone()) && messages.last() == Some(&message);
+            if !repeated {
+                messages.push(message);
+            }
+        }
     }
     topics
 }

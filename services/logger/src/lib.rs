@@ -99,6 +99,7 @@ pub fn plan_from_args(
     };
     let mut plan = RecordingPlan::new(context, &args.name, path);
     plan.on_write_error = cfg.logger.on_write_error;
+    plan.part_span = Some(cfg.logger.part_span);
     plan.services = cfg.services.iter().map(|s| s.name.clone()).collect();
     // The supervisor heartbeats too, but is not one of the configured services.
     if !plan.services.iter().any(|s| s == "supervisor") {

@@ -131,6 +131,8 @@ pub struct RecordingPlan {
     /// What a recording lost to a failed write is to the run
     /// (`[logger] on_write_error`).
     pub on_write_error: RecordingLoss,
+    /// Recorded time per part (`[logger] part_s`); `None`: one file.
+    pub part_span: Option<Duration>,
 }
 
 impl RecordingPlan {
@@ -147,6 +149,7 @@ impl RecordingPlan {
             chunk_period: DEFAULT_CHUNK_PERIOD,
             metadata: BTreeMap::new(),
             on_write_error: RecordingLoss::default(),
+            part_span: None,
         }
     }
 }
@@ -154,7 +157,7 @@ impl RecordingPlan {
 /// Per-topic message counts of a finished recording.
 #[derive(Debug, Clone, Default)]
 pub struct RecordingSummary {
-    /// The file.
+    /// The file it ended in (its last part).
     pub path: PathBuf,
     /// Messages per topic.
     pub messages: BTreeMap<String, u64>,
@@ -183,6 +186,8 @@ impl TriggerSet for Inputs {
 /// The logger as a harness service: inputs, the file and its views.
 struct Recording {
     inputs: Inputs,
+    /// The recording's name: its parts are this and its continuations.
+    base: PathBuf,
     sink: Sink,
     /// Set once the file is finished.
     summary: Option<RecordingSummary>,
@@ -315,6 +320,7 @@ impl Recording {
             );
         }
         let mut recorder = Recorder::create(&path, plan.chunk_period)?;
+        recorder.set_part_span(plan.part_span);
         if !plan.metadata.is_empty() {
             recorder.write_metadata("reflex", &plan.metadata)?;
         }
@@ -359,6 +365,7 @@ impl Recording {
         );
         Ok(Recording {
             inputs: Inputs(inputs),
+            base: plan.path,
             sink: Sink {
                 recorder,
                 topics,
@@ -402,7 +409,28 @@ impl Recording {
             self.on_record_error(e)?;
         }
         let flushed = self.sink.recorder.flush_if_due(Instant::now());
-        flushed.or_else(|e| self.on_record_error(e))
+        flushed.or_else(|e| self.on_record_error(e))?;
+        self.roll_if_due()
+    }
+
+    /// Continues in the next part once this one spans its recorded time.
+    fn roll_if_due(&mut self) -> Result<(), LoggerError> {
+        if !self.sink.recorder.part_due() {
+            return Ok(());
+        }
+        let finished = self.sink.recorder.path().to_path_buf();
+        let next = reflex_runtime::recording_files::next_free(&self.base);
+        match self.sink.recorder.roll(&next) {
+            Ok(()) => {
+                tracing::info!(
+                    finished = %finished.display(),
+                    path = %next.display(),
+                    "recording continues in the next part"
+                );
+                Ok(())
+            }
+            Err(e) => self.on_record_error(e),
+        }
     }
 
     /// A failed write loses the recording, not the logger: it is noted once
@@ -471,7 +499,8 @@ impl Service for Recording {
     /// Chunks are written on time also while no sample arrives.
     fn idle(&mut self) -> Result<(), ServiceError> {
         let flushed = self.sink.recorder.flush_if_due(Instant::now());
-        Ok(flushed.or_else(|e| self.on_record_error(e))?)
+        flushed.or_else(|e| self.on_record_error(e))?;
+        Ok(self.roll_if_due()?)
     }
 
     fn lost_samples(&self) -> u64 {

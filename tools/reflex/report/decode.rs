@@ -17,9 +17,10 @@ use serde::Deserialize;
 /// The recorded sample types, read back.
 pub use reflex_logger::decoded::*;
 
-/// One message: its MCAP log time (ns) and CDR body.
+/// One message: its MCAP log and publish times (ns) and CDR body.
 pub struct Msg {
     pub log_ns: u64,
+    pub publish_ns: u64,
     pub data: Vec<u8>,
 }
 
@@ -38,36 +39,66 @@ pub struct Recording {
 }
 
 impl Recording {
-    /// Reads every message and the `reflex` metadata of the file at `path`.
+    /// Reads every message and the `reflex` metadata of the recording at
+    /// `path`: the file and its continuations (`run.1.mcap`, … of a long run
+    /// written in parts, or of a restarted logger), in order, as one.
     pub fn read(path: &Path) -> Result<Recording> {
+        let parts = reflex_runtime::recording_files::parts(path);
+        let mut recording = Recording {
+            topics: BTreeMap::new(),
+            metadata: BTreeMap::new(),
+        };
+        if parts.is_empty() {
+            // Names the path in the error a missing file gives.
+            recording.read_part(path)?;
+        }
+        for part in &parts {
+            recording.read_part(part)?;
+        }
+        Ok(recording)
+    }
+
+    /// Appends one part's messages and metadata.
+    fn read_part(&mut self, path: &Path) -> Result<()> {
         let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
-        let mut topics = BTreeMap::<String, Topic>::new();
         let stream = mcap::MessageStream::new(&bytes)
             .with_context(|| format!("{}: not an MCAP file", path.display()))?;
+        // Per topic, whether this part's messages have started: a part opens
+        // with the latched topics' last message again, which is no new sample.
+        let mut started = std::collections::BTreeSet::<String>::new();
         for m in stream {
             let m = m.with_context(|| format!("{}: unreadable message", path.display()))?;
-            let topic = topics.entry(m.channel.topic.clone()).or_insert_with(|| {
-                let (schema, text) = m.channel.schema.as_ref().map_or_else(
-                    || (String::new(), String::new()),
-                    |s| {
-                        (
-                            s.name.clone(),
-                            String::from_utf8_lossy(&s.data).into_owned(),
-                        )
-                    },
-                );
-                Topic {
-                    schema,
-                    schema_text: text,
-                    messages: Vec::new(),
-                }
-            });
-            topic.messages.push(Msg {
-                log_ns: m.log_time,
-                data: m.data.into_owned(),
-            });
+            let topic = self
+                .topics
+                .entry(m.channel.topic.clone())
+                .or_insert_with(|| {
+                    let (schema, text) = m.channel.schema.as_ref().map_or_else(
+                        || (String::new(), String::new()),
+                        |s| {
+                            (
+                                s.name.clone(),
+                                String::from_utf8_lossy(&s.data).into_owned(),
+                            )
+                        },
+                    );
+                    Topic {
+                        schema,
+                        schema_text: text,
+                        messages: Vec::new(),
+                    }
+                });
+            let repeated = started.insert(m.channel.topic.clone())
+                && topic.messages.last().is_some_and(|last| {
+                    last.publish_ns == m.publish_time && last.data[..] == m.data[..]
+                });
+            if !repeated {
+                topic.messages.push(Msg {
+                    log_ns: m.log_time,
+                    publish_ns: m.publish_time,
+                    data: m.data.into_owned(),
+                });
+            }
         }
-        let mut metadata = BTreeMap::new();
         // A file without a summary section (cut short) still has its messages.
         if let Ok(Some(summary)) = mcap::read::Summary::read(&bytes) {
             for index in summary
@@ -76,11 +107,11 @@ impl Recording {
                 .filter(|i| i.name == "reflex")
             {
                 if let Ok(m) = mcap::read::metadata(&bytes, index) {
-                    metadata.extend(m.metadata);
+                    self.metadata.extend(m.metadata);
                 }
             }
         }
-        Ok(Recording { topics, metadata })
+        Ok(())
     }
 
     /// Every sample of `topic` as `T` (`R` is the reflex-msgs type whose
@@ -142,4 +173,63 @@ where
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use reflex_logger::recorder::Recorder;
+    use std::time::{Duration, Instant};
+
+    #[test]
+    fn a_recording_in_parts_reads_as_one_run_with_its_latched_topic_once() {
+        let dir = std::env::temp_dir().join(format!("reflex-report-parts-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let path = dir.join("run.mcap");
+        let mut r = Recorder::create(&path, Duration::ZERO).expect("recorder");
+        r.set_part_span(Some(Duration::from_secs(1)));
+        r.write_metadata(
+            "reflex",
+            &BTreeMap::from([("clock".into(), "lockstep".into())]),
+        )
+        .expect("metadata");
+        let fixed = r
+            .add_latched_topic("/tf_static", "a/msg/Fixed", "float64 x\n")
+            .expect("topic");
+        let a = r.add_topic("/a", "a/msg/B", "float64 x\n").expect("topic");
+        let now = Instant::now();
+        r.write(fixed, 0, 0, &7.0f64, now).expect("write");
+        let mut next = 1;
+        for i in 0..35u64 {
+            let t = i * 100_000_000; // 3.5 s in 1 s parts
+            r.write(a, t, t, &(i as f64), now).expect("write");
+            r.flush().expect("flush");
+            if r.part_due() {
+                r.roll(&reflex_runtime::recording_files::continuation_path(
+                    &path, next,
+                ))
+                .expect("roll");
+                next += 1;
+            }
+        }
+        r.finish().expect("finish");
+        assert_eq!(reflex_runtime::recording_files::parts(&path).len(), 4);
+
+        let rec = Recording::read(&path).expect("readable parts");
+        let values: Vec<f64> = rec.topics["/a"]
+            .messages
+            .iter()
+            .map(|m| reflex_logger::cdr::decode::<f64>(&m.data).expect("f64"))
+            .collect();
+        assert_eq!(values, (0..35).map(|i| i as f64).collect::<Vec<_>>());
+        let log: Vec<u64> = rec.topics["/a"].messages.iter().map(|m| m.log_ns).collect();
+        assert!(log.windows(2).all(|w| w[0] < w[1]), "in order: {log:?}");
+        assert_eq!(
+            rec.topics["/tf_static"].messages.len(),
+            1,
+            "the repeats left out"
+        );
+        assert_eq!(rec.metadata["clock"], "lockstep");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

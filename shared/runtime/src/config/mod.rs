@@ -73,10 +73,26 @@ pub enum RecordingLoss {
 }
 
 /// Logger settings (`[logger]`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct LoggerSettings {
     /// What a lost recording is to the run.
     pub on_write_error: RecordingLoss,
+    /// Recorded time one file of the recording spans before the logger
+    /// continues in the next part (`part_s`): the MCAP writer's in-memory
+    /// chunk index grows with a file's length, and parts keep it bounded.
+    pub part_span: Duration,
+}
+
+/// [`LoggerSettings::part_span`] when `part_s` is not given: five minutes.
+pub const DEFAULT_PART_SPAN: Duration = Duration::from_secs(300);
+
+impl Default for LoggerSettings {
+    fn default() -> Self {
+        LoggerSettings {
+            on_write_error: RecordingLoss::default(),
+            part_span: DEFAULT_PART_SPAN,
+        }
+    }
 }
 
 /// Restart policy of one service. A restart never clears a latched fault.

@@ -91,6 +91,7 @@ pub(super) struct RawSafety {
 #[serde(deny_unknown_fields)]
 pub(super) struct RawLogger {
     pub on_write_error: Option<RecordingLoss>,
+    pub part_s: Option<Seconds>,
 }
 
 #[derive(Debug, Deserialize)]

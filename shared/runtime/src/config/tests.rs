@@ -111,6 +111,11 @@ fn a_lost_recording_is_a_warning_unless_the_logger_table_says_fault() {
     );
     let fault = load(&format!("{BASE}\n[logger]\non_write_error = \"fault\"\n")).unwrap();
     assert_eq!(fault.logger.on_write_error, RecordingLoss::Fault);
+    assert_eq!(fault.logger.part_span, DEFAULT_PART_SPAN);
+    let parts = load(&format!("{BASE}\n[logger]\npart_s = 2.5\n")).unwrap();
+    assert_eq!(parts.logger.part_span, Duration::from_millis(2500));
+    let e = err(&format!("{BASE}\n[logger]\npart_s = 0\n"));
+    assert!(e.starts_with("config/system.toml: logger.part_s: "), "{e}");
     let e = err(&format!("{BASE}\n[logger]\non_write_error = \"ignore\"\n"));
     assert!(e.starts_with("config/system.toml: logger.on_write_error: unknown variant `ignore`, expected `warning` or `fault`"), "{e}");
     let e = err(&format!("{BASE}\n[logger]\non_full_disk = \"fault\"\n"));

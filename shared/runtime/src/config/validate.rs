@@ -138,6 +138,7 @@ pub(super) fn system(doc: &Document, raw: RawSystemFile) -> Result<SystemConfig,
         safety,
         logger: LoggerSettings {
             on_write_error: raw.logger.on_write_error.unwrap_or_default(),
+            part_span: seconds_or(raw.logger.part_s, super::DEFAULT_PART_SPAN),
         },
         services,
         start_order,

@@ -12,6 +12,22 @@
 //! later write is refused below the MCAP writer (so nothing lands after the
 //! cut), and [`Recorder::write`] becomes a no-op. The caller reports the
 //! [`RecordError::Lost`] it got once.
+//!
+//! A long run is written in parts ([`Recorder::roll`], every `[logger]
+//! part_s` of recorded time): the MCAP writer keeps an index entry per chunk
+//! in memory until its file's summary is written, so one endless file would
+//! grow the logger by ~1 KiB per recorded second. Each part is a whole MCAP
+//! file with every schema, channel and metadata record and the latched
+//! topics' last messages, so it opens on its own; opened together (Foxglove,
+//! `reflex report`) they are the run.
+
+mod error;
+mod qos;
+#[cfg(test)]
+mod tests;
+
+pub use error::RecordError;
+pub use qos::{Durability, channel_metadata, default_path};
 
 use crate::cdr::CdrBuffer;
 use mcap::records::MessageHeader;
@@ -40,81 +56,66 @@ pub const DEFAULT_CHUNK_PERIOD: Duration = Duration::from_millis(500);
 /// only grow the in-memory chunk buffer (its compressed size, ~1.3 MiB).
 pub const CHUNK_SIZE: u64 = 4 * 1024 * 1024;
 
-/// Why creating or writing the recording failed; each error names the file.
-#[derive(Debug, thiserror::Error)]
-pub enum RecordError {
-    /// The file or its parent directory could not be created.
-    #[error("cannot create recording {path}: {source}")]
-    Create {
-        /// The recording file.
-        path: PathBuf,
-        /// The OS error.
-        source: std::io::Error,
-    },
-    /// The MCAP writer failed (I/O or format error).
-    #[error("recording {path}: {}", mcap_text(.source))]
-    Mcap {
-        /// The recording file.
-        path: PathBuf,
-        /// The MCAP writer's error.
-        source: mcap::McapError,
-    },
-    /// A message could not be CDR-encoded.
-    #[error("recording {path}: topic {topic}: CDR encoding failed: {source}")]
-    Encode {
-        /// The recording file.
-        path: PathBuf,
-        /// Topic the message was written to.
-        topic: String,
-        /// The CDR encoder's error.
-        source: cdr_encoding::Error,
-    },
-    /// A [`TopicId`] that this recorder did not hand out.
-    #[error("recording {path}: unknown topic id {id}")]
-    UnknownTopic {
-        /// The recording file.
-        path: PathBuf,
-        /// Topic index the id carries (past the end of this recorder's topics).
-        id: usize,
-    },
-    /// A write after the file was finished.
-    #[error("recording {path}: already finished")]
-    Finished {
-        /// The recording file.
-        path: PathBuf,
-    },
-    /// A write failed (a full disk, an I/O error): recording stopped, the
-    /// file cut back to its last complete chunk.
-    // Short: it travels in a heartbeat's 160-byte reason text.
-    #[error("recording {path}: {}; recording stopped, {kept_bytes} bytes kept", mcap_text(.source))]
-    Lost {
-        /// The recording file.
-        path: PathBuf,
-        /// Its length after the cut.
-        kept_bytes: u64,
-        /// The MCAP writer's error (the OS error, for an I/O failure).
-        source: mcap::McapError,
-    },
-}
-
-/// An MCAP error as text, the OS error itself for an I/O failure (the
-/// writer's own text for it names no cause).
-fn mcap_text(e: &mcap::McapError) -> String {
-    match e {
-        mcap::McapError::Io(io) => io.to_string(),
-        other => other.to_string(),
-    }
-}
-
 /// Handle of a registered topic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct TopicId(usize);
 
 struct Topic {
     name: String,
+    schema_name: String,
+    schema_text: String,
+    durability: Durability,
     channel_id: u16,
     sequence: u32,
     messages: u64,
+    /// Transient local: the last message (its publish time and CDR body),
+    /// written again at the start of every later part.
+    latched: Option<(u64, Vec<u8>)>,
+}
+
+/// A part's file opened for writing: the MCAP writer, a second handle to
+/// cut the file back, and what the writes below the writer count.
+struct Part {
+    writer: mcap::Writer<BufWriter<Disk>>,
+    cut: File,
+    disk: Arc<DiskState>,
+}
+
+impl Part {
+    /// Creates `path` (and its parent directory) and writes the MCAP header.
+    fn create(path: &Path) -> Result<Part, RecordError> {
+        let create_err = |source| RecordError::Create {
+            path: path.to_path_buf(),
+            source,
+        };
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            reflex_runtime::access::create_run_dir(dir).map_err(create_err)?;
+        }
+        let file = reflex_runtime::access::create_new_run_file(path).map_err(create_err)?;
+        let cut = file.try_clone().map_err(create_err)?;
+        let disk = Arc::new(DiskState::default());
+        let file = Disk {
+            file,
+            state: disk.clone(),
+        };
+        let options = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("ros2")
+            .library(concat!("reflex-logger ", env!("CARGO_PKG_VERSION")))
+            .chunk_size(Some(CHUNK_SIZE))
+            .disable_seeking(true)
+            // No compression thread: the machine has two cores shared with
+            // the control loops, and zstd compresses as messages come (a
+            // block at a time), so a chunk's end costs little more than its write.
+            .compression_threads(0);
+        let writer = options
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(|source| RecordError::Mcap {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        Ok(Part { writer, cut, disk })
+    }
 }
 
 /// One MCAP recording being written: its topics, the CDR buffer and the chunk timer.
@@ -137,6 +138,12 @@ pub struct Recorder {
     /// `log_time` span of the messages not yet written out, ns.
     pending_log_ns: (u64, u64),
     finished: bool,
+    /// Metadata records written, for every later part.
+    metadata: Vec<mcap::records::Metadata>,
+    /// Recorded time after which [`part_due`](Self::part_due) says to roll.
+    part_span: Option<Duration>,
+    /// `log_time` of the first and the newest message of this part, ns.
+    part_log_ns: Option<(u64, u64)>,
 }
 
 impl Recorder {
@@ -144,43 +151,7 @@ impl Recorder {
     /// An existing file is never overwritten (it may be what a killed logger
     /// left): that is a [`RecordError::Create`] with `AlreadyExists`.
     pub fn create(path: &Path, chunk_period: Duration) -> Result<Recorder, RecordError> {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            reflex_runtime::access::create_run_dir(dir).map_err(|source| RecordError::Create {
-                path: path.to_path_buf(),
-                source,
-            })?;
-        }
-        let file = reflex_runtime::access::create_new_run_file(path).map_err(|source| {
-            RecordError::Create {
-                path: path.to_path_buf(),
-                source,
-            }
-        })?;
-        let cut = file.try_clone().map_err(|source| RecordError::Create {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let disk = Arc::new(DiskState::default());
-        let file = Disk {
-            file,
-            state: disk.clone(),
-        };
-        let options = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
-            .profile("ros2")
-            .library(concat!("reflex-logger ", env!("CARGO_PKG_VERSION")))
-            .chunk_size(Some(CHUNK_SIZE))
-            .disable_seeking(true)
-            // No compression thread: the machine has two cores shared with
-            // the control loops, and zstd compresses as messages come (a
-            // block at a time), so a chunk's end costs little more than its write.
-            .compression_threads(0);
-        let writer = options
-            .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|source| RecordError::Mcap {
-                path: path.to_path_buf(),
-                source,
-            })?;
+        let Part { writer, cut, disk } = Part::create(path)?;
         Ok(Recorder {
             path: path.to_path_buf(),
             writer,
@@ -194,10 +165,19 @@ impl Recorder {
             pending_since: None,
             pending_log_ns: (0, 0),
             finished: false,
+            metadata: Vec::new(),
+            part_span: None,
+            part_log_ns: None,
         })
     }
 
-    /// Path of the recording file.
+    /// Parts of `span` of recorded time each ([`part_due`](Self::part_due));
+    /// `None` (the default): one file.
+    pub fn set_part_span(&mut self, span: Option<Duration>) {
+        self.part_span = span;
+    }
+
+    /// Path of the file being written (the current part).
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -217,9 +197,9 @@ impl Recorder {
             name: name.to_string(),
             metadata: metadata.clone(),
         };
-        self.writer
-            .write_metadata(&record)
-            .map_err(|e| self.mcap_err(e))
+        let written = self.writer.write_metadata(&record);
+        self.metadata.push(record);
+        written.map_err(|e| self.mcap_err(e))
     }
 
     /// A failed write of the MCAP writer: the recording is lost. Refuses
@@ -298,26 +278,40 @@ impl Recorder {
                 path: self.path.clone(),
             });
         }
+        let channel_id = self.add_channel(topic, schema_name, schema_text, durability)?;
+        self.topics.push(Topic {
+            name: topic.to_string(),
+            schema_name: schema_name.to_string(),
+            schema_text: schema_text.to_string(),
+            durability,
+            channel_id,
+            sequence: 0,
+            messages: 0,
+            latched: None,
+        });
+        Ok(TopicId(self.topics.len() - 1))
+    }
+
+    /// Its schema (shared by name and text) and channel in the current part.
+    fn add_channel(
+        &mut self,
+        topic: &str,
+        schema_name: &str,
+        schema_text: &str,
+        durability: Durability,
+    ) -> Result<u16, RecordError> {
         let schema_id = self
             .writer
             .add_schema(schema_name, "ros2msg", schema_text.as_bytes())
             .map_err(|e| self.mcap_err(e))?;
-        let channel_id = self
-            .writer
+        self.writer
             .add_channel(
                 schema_id,
                 topic,
                 "cdr",
                 &channel_metadata(durability, schema_name, schema_text),
             )
-            .map_err(|e| self.mcap_err(e))?;
-        self.topics.push(Topic {
-            name: topic.to_string(),
-            channel_id,
-            sequence: 0,
-            messages: 0,
-        });
-        Ok(TopicId(self.topics.len() - 1))
+            .map_err(|e| self.mcap_err(e))
     }
 
     /// Writes one message with its `publish_time` and `log_time` (ns; the
@@ -356,6 +350,13 @@ impl Recorder {
         };
         topic.sequence = topic.sequence.wrapping_add(1);
         topic.messages += 1;
+        if topic.durability == Durability::TransientLocal {
+            // Rare (`/tf_static`); the buffer is reused.
+            let (time, body) = topic.latched.get_or_insert_with(|| (0, Vec::new()));
+            *time = publish_time;
+            body.clear();
+            body.extend_from_slice(data);
+        }
         let header = MessageHeader {
             channel_id: topic.channel_id,
             sequence: topic.sequence,
@@ -365,6 +366,10 @@ impl Recorder {
         if let Err(e) = self.writer.write_to_known_channel(&header, data) {
             return Err(self.mcap_err(e));
         }
+        self.part_log_ns = Some(match self.part_log_ns {
+            None => (log_time, log_time),
+            Some((first, last)) => (first, last.max(log_time)),
+        });
         if self.pending_since.is_none() {
             self.pending_since = Some(now);
             self.pending_log_ns = (log_time, log_time);
@@ -417,6 +422,88 @@ impl Recorder {
         })
     }
 
+    /// This part spans its recorded time (the part span set): time to
+    /// [`roll`](Self::roll). False once the recording is lost or finished.
+    pub fn part_due(&self) -> bool {
+        !self.lost
+            && !self.finished
+            && self.part_span.is_some_and(|span| {
+                self.part_log_ns.is_some_and(|(first, last)| {
+                    Duration::from_nanos(last.saturating_sub(first)) >= span
+                })
+            })
+    }
+
+    /// Finishes the current part (its last chunk, summary and footer) and
+    /// continues in a new file at `next`: every schema, channel and metadata
+    /// record again, and each latched topic's last message, stamped with the
+    /// newest log time so far, so the part opens on its own. Topic handles,
+    /// sequences and counts go on. A failure finishing the part or creating
+    /// the next is [`RecordError::Lost`]: nothing more is recorded.
+    pub fn roll(&mut self, next: &Path) -> Result<(), RecordError> {
+        if self.lost || self.finished {
+            return Ok(());
+        }
+        let log_ns = self.part_log_ns.map_or(0, |(_, last)| last);
+        self.finish()?;
+        let part = match Part::create(next) {
+            Ok(p) => p,
+            Err(e) => {
+                self.lost = true;
+                let source = match e {
+                    RecordError::Create { source, .. } => mcap::McapError::Io(source),
+                    RecordError::Mcap { source, .. } => source,
+                    other => mcap::McapError::Io(std::io::Error::other(other.to_string())),
+                };
+                return Err(RecordError::Lost {
+                    path: next.to_path_buf(),
+                    kept_bytes: 0,
+                    source,
+                });
+            }
+        };
+        // The finished writer goes with the old part, and its chunk indexes with it.
+        self.writer = part.writer;
+        self.cut = part.cut;
+        self.disk = part.disk;
+        self.path = next.to_path_buf();
+        self.complete_bytes = 0;
+        self.finished = false;
+        self.pending_since = None;
+        self.part_log_ns = None;
+        for record in std::mem::take(&mut self.metadata) {
+            let written = self.writer.write_metadata(&record);
+            self.metadata.push(record);
+            written.map_err(|e| self.mcap_err(e))?;
+        }
+        for i in 0..self.topics.len() {
+            let t = &self.topics[i];
+            let (name, schema_name, schema_text) =
+                (t.name.clone(), t.schema_name.clone(), t.schema_text.clone());
+            let channel_id = self.add_channel(&name, &schema_name, &schema_text, t.durability)?;
+            let topic = &mut self.topics[i];
+            topic.channel_id = channel_id;
+            let Some((publish_time, body)) = &topic.latched else {
+                continue;
+            };
+            topic.sequence = topic.sequence.wrapping_add(1);
+            topic.messages += 1;
+            let header = MessageHeader {
+                channel_id,
+                sequence: topic.sequence,
+                log_time: log_ns,
+                publish_time: *publish_time,
+            };
+            if let Err(e) = self.writer.write_to_known_channel(&header, body) {
+                return Err(self.mcap_err(e));
+            }
+            self.part_log_ns = Some((log_ns, log_ns));
+        }
+        // Its channels at once, as the first part's: a logger killed now
+        // leaves a part that lists every topic.
+        self.flush()
+    }
+
     /// Messages written per topic name so far.
     pub fn counts(&self) -> impl Iterator<Item = (&str, u64)> {
         self.topics.iter().map(|t| (t.name.as_str(), t.messages))
@@ -448,149 +535,5 @@ impl Drop for Recorder {
                 tracing::error!(path = %self.path.display(), error = %e, "could not finish recording");
             }
         }
-    }
-}
-
-/// DDS durability of a topic's offered QoS.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Durability {
-    /// Samples go to the subscribers present when they are sent.
-    Volatile,
-    /// The last samples are kept for late subscribers (`/tf_static`).
-    TransientLocal,
-}
-
-/// The ros2 profile's channel metadata: `offered_qos_profiles`, one
-/// publisher's QoS as the YAML list rosbag2 (Humble) writes, with its enum
-/// numbers (history 3 = unknown, depth 0: rosbag2 records no history of an
-/// offered profile; reliability 1 = reliable; durability 1 = transient local,
-/// 2 = volatile; liveliness 1 = automatic; durations "infinite").
-/// Beside it `topic_type_hash`, the RIHS01 hash of the schema's type
-/// ([`crate::typehash`]), where the schema text yields one.
-pub fn channel_metadata(
-    durability: Durability,
-    schema_name: &str,
-    schema_text: &str,
-) -> BTreeMap<String, String> {
-    let durability = match durability {
-        Durability::TransientLocal => 1,
-        Durability::Volatile => 2,
-    };
-    let infinite = "\n    sec: 2147483647\n    nsec: 4294967295";
-    let qos = format!(
-        "- history: 3\n  depth: 0\n  reliability: 1\n  durability: {durability}\n  \
-         deadline:{infinite}\n  lifespan:{infinite}\n  liveliness: 1\n  \
-         liveliness_lease_duration:{infinite}\n  avoid_ros_namespace_conventions: false"
-    );
-    let mut metadata = BTreeMap::from([("offered_qos_profiles".to_string(), qos)]);
-    if let Some(hash) = crate::typehash::rihs01(schema_name, schema_text) {
-        metadata.insert("topic_type_hash".to_string(), hash);
-    }
-    metadata
-}
-
-/// `runs/<UTC timestamp>.mcap`, e.g. `runs/2026-12-14T09-30-00Z.mcap`
-/// (no `:` so the name is valid everywhere).
-pub fn default_path(runs_dir: &Path, unix_ns: u128) -> PathBuf {
-    let secs = (unix_ns / 1_000_000_000) as i64;
-    let (y, mo, d) = reflex_runtime::logging::civil_from_days(secs.div_euclid(86_400));
-    let s = secs.rem_euclid(86_400);
-    runs_dir.join(format!(
-        "{y:04}-{mo:02}-{d:02}T{:02}-{:02}-{:02}Z.mcap",
-        s / 3600,
-        (s / 60) % 60,
-        s % 60
-    ))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn qos_metadata_is_rosbag2_yaml() {
-        let m = channel_metadata(Durability::TransientLocal, "a/msg/B", "float64 x\n");
-        let qos = &m["offered_qos_profiles"];
-        assert!(qos.starts_with("- history: 3\n  depth: 0\n  reliability: 1\n  durability: 1\n  deadline:\n    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n"), "{qos}");
-        assert!(qos.ends_with("  liveliness_lease_duration:\n    sec: 2147483647\n    nsec: 4294967295\n  avoid_ros_namespace_conventions: false"), "{qos}");
-        assert!(
-            channel_metadata(Durability::Volatile, "a/msg/B", "float64 x\n")["offered_qos_profiles"]
-                .contains("  durability: 2\n")
-        );
-        assert!(m["topic_type_hash"].starts_with("RIHS01_"), "{m:?}");
-        assert!(
-            !channel_metadata(Durability::Volatile, "a/msg/B", "x/Y y\n")
-                .contains_key("topic_type_hash")
-        );
-    }
-
-    #[test]
-    fn a_failed_write_cuts_the_file_back_to_its_last_complete_chunk_and_stops_recording() {
-        let dir = std::env::temp_dir().join(format!("reflex-logger-full-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let path = dir.join("full.mcap");
-        let mut r = Recorder::create(&path, Duration::from_secs(3600)).unwrap();
-        let t = r.add_topic("/a", "a/msg/B", "float64 x\n").unwrap();
-        let now = Instant::now();
-        for i in 0..100u64 {
-            r.write(t, i, i, &(i as f64), now).unwrap();
-        }
-        r.flush().unwrap();
-        let kept = r.complete_bytes();
-        assert_eq!(std::fs::metadata(&path).unwrap().len(), kept);
-        // The next chunk finds room for only part of itself.
-        r.disk.capacity.store(kept + 64, Ordering::Relaxed);
-        for i in 100..5_000u64 {
-            r.write(t, i, i, &(i as f64 * 0.37).sin(), now).unwrap();
-        }
-        let e = r.flush().unwrap_err();
-        let text = e.to_string();
-        assert!(
-            matches!(e, RecordError::Lost { kept_bytes, .. } if kept_bytes == kept),
-            "{text}"
-        );
-        assert!(
-            text.starts_with(&format!(
-                "recording {}: No space left on device",
-                path.display()
-            )),
-            "{text}"
-        );
-        assert!(!r.recording());
-        assert_eq!(std::fs::metadata(&path).unwrap().len(), kept, "cut back");
-        // Nothing more is written, and nothing fails any more.
-        r.write(t, 9, 9, &1.0f64, now).unwrap();
-        r.flush().unwrap();
-        r.finish().unwrap();
-        drop(r);
-        assert_eq!(
-            std::fs::metadata(&path).unwrap().len(),
-            kept,
-            "nothing after the cut"
-        );
-        let c = crate::parts::inspect(&path).unwrap();
-        assert!(!c.complete);
-        assert_eq!(c.messages, 100);
-        assert_eq!(c.log_time_ns, Some((0, 99)));
-        let _ = std::fs::remove_dir_all(&dir);
-    }
-
-    #[test]
-    fn default_path_is_utc_timestamp() {
-        // 2026-12-14T09:30:05Z
-        let ns = 1_797_240_605u128 * 1_000_000_000;
-        assert_eq!(
-            default_path(Path::new("runs"), ns),
-            PathBuf::from("runs/2026-12-14T09-30-05Z.mcap")
-        );
-        assert_eq!(
-            default_path(Path::new("r"), 0),
-            PathBuf::from("r/1970-01-01T00-00-00Z.mcap")
-        );
-        // Leap day.
-        assert_eq!(
-            default_path(Path::new("r"), 951_782_400u128 * 1_000_000_000),
-            PathBuf::from("r/2000-02-29T00-00-00Z.mcap")
-        );
     }
 }
