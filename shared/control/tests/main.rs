@@ -8,6 +8,7 @@ mod common;
 mod master_common;
 mod master_config;
 mod master_no_alloc;
+mod master_rate_limit;
 mod master_reflection;
 mod master_rt;
 mod merlin_singularities;
