@@ -175,3 +175,71 @@ fn report_of_a_realtime_run_gives_every_chains_latency() {
     let png = std::fs::read(out.join("chain_latency.png")).expect("chain_latency.png");
     assert!(png.len() > 1000, "chain_latency.png is {} bytes", png.len());
 }
+
+/// A run longer than `[logger] part_s` (4 s here, teleop-wall's 12 s) is
+/// recorded in whole parts: each finished, with every channel and both arms'
+/// `/tf_static`; read as one (the e2e reader, `reflex report`) they hold
+/// every tick without a seq gap, `/tf_static` once per arm.
+#[test]
+fn a_run_recorded_in_parts_reads_and_reports_as_one() {
+    let sys = support::shipped_system("parts", |s| {
+        assert!(
+            s.contains("\npart_s = 300.0\n"),
+            "system.toml [logger] part_s"
+        );
+        s.replace("\npart_s = 300.0\n", "\npart_s = 4.0\n")
+    });
+    let record = sys.dir.join("parts.mcap");
+    let run = run_up(
+        &sys,
+        &reflex_test_kit::repo::path("config/scenarios/teleop-wall.toml"),
+        &record,
+    );
+    assert_eq!(run.code, Some(0), "reflex up failed: {}", run.log);
+    let parts = reflex_runtime::recording_files::parts(&record);
+    assert_eq!(parts.len(), 3, "12 s in 4 s parts: {parts:?}");
+    let mut channels = Vec::new();
+    for part in &parts {
+        let bytes = std::fs::read(part).expect("part");
+        let summary = mcap::Summary::read(&bytes)
+            .expect("readable summary")
+            .unwrap_or_else(|| panic!("{}: finished", part.display()));
+        channels.push(summary.channels.len());
+        let tf_static = mcap::MessageStream::new(&bytes)
+            .expect("message stream")
+            .filter(|m| m.as_ref().is_ok_and(|m| m.channel.topic == "/tf_static"))
+            .count();
+        assert_eq!(tf_static, 2, "{}: both arms' fixed frames", part.display());
+        assert!(
+            run.summary.contains(&part.display().to_string()),
+            "the summary lists {}: {}",
+            part.display(),
+            run.summary
+        );
+    }
+    assert!(
+        channels.iter().all(|&n| n == channels[0]),
+        "every part has every channel: {channels:?}"
+    );
+
+    let topics = support::recorded::read_topics(&record);
+    let truth: Vec<support::recorded::SimTruth> = support::recorded::samples(&topics, "/sim/truth");
+    let seqs: Vec<u64> = truth.iter().map(|t| t.header.seq).collect();
+    assert_eq!(
+        seqs,
+        (0..12_000).collect::<Vec<u64>>(),
+        "every tick, in order"
+    );
+    assert_eq!(topics["/tf_static"].len(), 2, "once per arm");
+
+    let j = report_json(&record, &sys.dir.join("report"));
+    let gaps: Vec<&Value> = j["seq_gaps"]
+        .as_array()
+        .expect("seq gaps counted")
+        .iter()
+        .filter(|g| g["missing"].as_u64() != Some(0))
+        .collect();
+    assert!(gaps.is_empty(), "gaps across the parts: {gaps:?}");
+    let duration = j["forces"]["duration_s"].as_f64().expect("duration");
+    assert!((duration - 12.0).abs() < 0.01, "duration {duration} s");
+}

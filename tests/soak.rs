@@ -66,6 +66,9 @@ const CHUNK_INDEX_BYTES: usize = 963;
 const LEAD_IN_S: f64 = 3.5;
 /// From here on the slave is in steady contact (it meets the wall ~3 s in).
 const STEADY_FROM_S: f64 = 10.0;
+/// Bodies kept per channel to recognise a part's repeats of latched messages
+/// (the logger's `recorder::MAX_LATCHED`).
+const FIRST_BODIES: usize = reflex_logger::recorder::MAX_LATCHED;
 /// `reflex status` polls: often enough for several samples in the last 5 %.
 const POLL: Duration = Duration::from_millis(500);
 
@@ -167,6 +170,8 @@ struct Channel {
     gaps: Vec<String>,
     /// The last body (a heartbeat's is read at the end).
     last: Vec<u8>,
+    /// The first [`FIRST_BODIES`] bodies: what a later part may repeat.
+    first_bodies: Vec<Vec<u8>>,
 }
 
 /// Contact force per minute of simulated time, from `/sim/truth`.
@@ -229,7 +234,9 @@ fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, us
     } = rec;
     parts.push(Vec::new());
     let chunks = parts.last_mut().expect("just pushed");
-    // A part opens with the latched topics' last messages again.
+    // A part opens with the latched topics' messages again (`/tf_static`,
+    // one per arm): a channel's messages until its first new one in this
+    // part are checked against its first bodies.
     let mut started = std::collections::HashSet::new();
     while let Some(event) = reader.next_event() {
         match event.expect("the recording reads to its end") {
@@ -263,8 +270,14 @@ fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, us
                             .unwrap_or_else(|| {
                                 panic!("message on unknown channel {}", header.channel_id)
                             });
-                        if started.insert(header.channel_id) && ch.last == data[..] {
+                        if !started.contains(&header.channel_id)
+                            && ch.first_bodies.iter().any(|b| b[..] == data[..])
+                        {
                             continue;
+                        }
+                        started.insert(header.channel_id);
+                        if ch.first_bodies.len() < FIRST_BODIES {
+                            ch.first_bodies.push(data.to_vec());
                         }
                         ch.last.clear();
                         ch.last.extend_from_slice(&data);

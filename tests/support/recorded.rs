@@ -110,7 +110,7 @@ pub type Topics = BTreeMap<String, Vec<(f64, Vec<u8>)>>;
 
 /// Reads every message of the recording at `record`: the file and its
 /// continuations (a long run is written in parts), in order, as one; a
-/// part's opening repeat of a latched topic's last message is left out.
+/// part's opening repeats of a latched topic's messages are left out.
 pub fn read_topics(record: &Path) -> Topics {
     let mut parts = reflex_runtime::recording_files::parts(record);
     if parts.is_empty() {
@@ -124,9 +124,9 @@ pub fn read_topics(record: &Path) -> Topics {
             let m = m.expect("readable message");
             let message = (m.publish_time as f64 * 1e-9, m.data.into_owned());
             let messages = topics.entry(m.channel.topic.clone()).or_default();
-            let repeated =
-                started.insert(m.channel.topic.clone()) && messages.last() == Some(&message);
+            let repeated = !started.contains(&m.channel.topic) && messages.contains(&message);
             if !repeated {
+                started.insert(m.channel.topic.clone());
                 messages.push(message);
             }
         }

@@ -63,8 +63,8 @@ impl Recording {
         let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
         let stream = mcap::MessageStream::new(&bytes)
             .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-        // Per topic, whether this part's messages have started: a part opens
-        // with the latched topics' last message again, which is no new sample.
+        // Per topic, whether this part's new messages have started: a part
+        // opens with the latched topics' messages again, which are no new samples.
         let mut started = std::collections::BTreeSet::<String>::new();
         for m in stream {
             let m = m.with_context(|| format!("{}: unreadable message", path.display()))?;
@@ -87,11 +87,13 @@ impl Recording {
                         messages: Vec::new(),
                     }
                 });
-            let repeated = started.insert(m.channel.topic.clone())
-                && topic.messages.last().is_some_and(|last| {
-                    last.publish_ns == m.publish_time && last.data[..] == m.data[..]
-                });
+            let repeated =
+                !started.contains(&m.channel.topic)
+                    && topic.messages.iter().rev().any(|seen| {
+                        seen.publish_ns == m.publish_time && seen.data[..] == m.data[..]
+                    });
             if !repeated {
+                started.insert(m.channel.topic.clone());
                 topic.messages.push(Msg {
                     log_ns: m.log_time,
                     publish_ns: m.publish_time,
@@ -198,7 +200,9 @@ mod tests {
             .expect("topic");
         let a = r.add_topic("/a", "a/msg/B", "float64 x\n").expect("topic");
         let now = Instant::now();
+        // One per arm, as `/tf_static`.
         r.write(fixed, 0, 0, &7.0f64, now).expect("write");
+        r.write(fixed, 1, 1, &8.0f64, now).expect("write");
         let mut next = 1;
         for i in 0..35u64 {
             let t = i * 100_000_000; // 3.5 s in 1 s parts
@@ -226,7 +230,7 @@ mod tests {
         assert!(log.windows(2).all(|w| w[0] < w[1]), "in order: {log:?}");
         assert_eq!(
             rec.topics["/tf_static"].messages.len(),
-            1,
+            2,
             "the repeats left out"
         );
         assert_eq!(rec.metadata["clock"], "lockstep");

@@ -18,7 +18,7 @@
 //! in memory until its file's summary is written, so one endless file would
 //! grow the logger by ~1 KiB per recorded second. Each part is a whole MCAP
 //! file with every schema, channel and metadata record and the latched
-//! topics' last messages, so it opens on its own; opened together (Foxglove,
+//! topics' messages, so it opens on its own; opened together (Foxglove,
 //! `reflex report`) they are the run.
 
 mod error;
@@ -68,10 +68,16 @@ struct Topic {
     channel_id: u16,
     sequence: u32,
     messages: u64,
-    /// Transient local: the last message (its publish time and CDR body),
-    /// written again at the start of every later part.
-    latched: Option<(u64, Vec<u8>)>,
+    /// Transient local: its messages (publish time and CDR body; the
+    /// latest [`MAX_LATCHED`]), written again at the start of every later
+    /// part, as a late subscriber would get them all (`/tf_static` has one
+    /// per arm).
+    latched: Vec<(u64, Vec<u8>)>,
 }
+
+/// The messages of a transient-local topic a new part repeats: more than
+/// `/tf_static`'s one per arm, few enough to write at every roll.
+pub const MAX_LATCHED: usize = 16;
 
 /// A part's file opened for writing: the MCAP writer, a second handle to
 /// cut the file back, and what the writes below the writer count.
@@ -287,7 +293,7 @@ impl Recorder {
             channel_id,
             sequence: 0,
             messages: 0,
-            latched: None,
+            latched: Vec::new(),
         });
         Ok(TopicId(self.topics.len() - 1))
     }
@@ -351,11 +357,11 @@ impl Recorder {
         topic.sequence = topic.sequence.wrapping_add(1);
         topic.messages += 1;
         if topic.durability == Durability::TransientLocal {
-            // Rare (`/tf_static`); the buffer is reused.
-            let (time, body) = topic.latched.get_or_insert_with(|| (0, Vec::new()));
-            *time = publish_time;
-            body.clear();
-            body.extend_from_slice(data);
+            // Rare (`/tf_static`, once per arm): allocating here is fine.
+            if topic.latched.len() == MAX_LATCHED {
+                topic.latched.remove(0);
+            }
+            topic.latched.push((publish_time, data.to_vec()));
         }
         let header = MessageHeader {
             channel_id: topic.channel_id,
@@ -436,7 +442,7 @@ impl Recorder {
 
     /// Finishes the current part (its last chunk, summary and footer) and
     /// continues in a new file at `next`: every schema, channel and metadata
-    /// record again, and each latched topic's last message, stamped with the
+    /// record again, and each latched topic's messages, stamped with the
     /// newest log time so far, so the part opens on its own. Topic handles,
     /// sequences and counts go on. A failure finishing the part or creating
     /// the next is [`RecordError::Lost`]: nothing more is recorded.
@@ -483,21 +489,20 @@ impl Recorder {
             let channel_id = self.add_channel(&name, &schema_name, &schema_text, t.durability)?;
             let topic = &mut self.topics[i];
             topic.channel_id = channel_id;
-            let Some((publish_time, body)) = &topic.latched else {
-                continue;
-            };
-            topic.sequence = topic.sequence.wrapping_add(1);
-            topic.messages += 1;
-            let header = MessageHeader {
-                channel_id,
-                sequence: topic.sequence,
-                log_time: log_ns,
-                publish_time: *publish_time,
-            };
-            if let Err(e) = self.writer.write_to_known_channel(&header, body) {
-                return Err(self.mcap_err(e));
+            for (publish_time, body) in &topic.latched {
+                topic.sequence = topic.sequence.wrapping_add(1);
+                topic.messages += 1;
+                let header = MessageHeader {
+                    channel_id,
+                    sequence: topic.sequence,
+                    log_time: log_ns,
+                    publish_time: *publish_time,
+                };
+                if let Err(e) = self.writer.write_to_known_channel(&header, body) {
+                    return Err(self.mcap_err(e));
+                }
+                self.part_log_ns = Some((log_ns, log_ns));
             }
-            self.part_log_ns = Some((log_ns, log_ns));
         }
         // Its channels at once, as the first part's: a logger killed now
         // leaves a part that lists every topic.

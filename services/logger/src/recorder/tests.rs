@@ -90,7 +90,7 @@ fn default_path_is_utc_timestamp() {
 }
 
 /// A part that opens on its own: every channel, the metadata, the latched
-/// topic's last message; its chunk indexes only its own.
+/// topic's messages (one per arm, as `/tf_static`); its chunk indexes only its own.
 #[test]
 fn a_rolled_recording_continues_in_a_whole_new_part_with_its_own_index() {
     let dir = std::env::temp_dir().join(format!("reflex-logger-roll-{}", std::process::id()));
@@ -110,6 +110,7 @@ fn a_rolled_recording_continues_in_a_whole_new_part_with_its_own_index() {
     let a = r.add_topic("/a", "a/msg/B", "float64 x\n").unwrap();
     let now = Instant::now();
     r.write(fixed, 0, 0, &7.0f64, now).unwrap();
+    r.write(fixed, 1, 1, &8.0f64, now).unwrap();
     let mut rolled_at = None;
     for i in 0..40u64 {
         let t = i * 100_000_000; // 0.1 s apart: 4 s in all
@@ -126,7 +127,10 @@ fn a_rolled_recording_continues_in_a_whole_new_part_with_its_own_index() {
     assert_eq!(r.path(), second);
     let counts: BTreeMap<&str, u64> = r.counts().collect();
     assert_eq!(counts["/a"], 40);
-    assert_eq!(counts["/tf_static"], 2, "written again in the new part");
+    assert_eq!(
+        counts["/tf_static"], 4,
+        "both written again in the new part"
+    );
 
     for (path, a_messages) in [(&first, 21), (&second, 19)] {
         let bytes = std::fs::read(path).unwrap();
@@ -140,13 +144,12 @@ fn a_rolled_recording_continues_in_a_whole_new_part_with_its_own_index() {
             .collect();
         assert_eq!(topics.len(), 2, "{}: {topics:?}", path.display());
         assert_eq!(summary.metadata_indexes.len(), 1, "{}", path.display());
-        // One chunk per flush: this part's own chunks only.
-        assert_eq!(
-            summary.chunk_indexes.len() as u64,
-            summary.stats.as_ref().unwrap().message_count,
-            "{}",
-            path.display()
-        );
+        // This part's own chunks only, not the run's: one per message (a
+        // zero chunk period), but the roll's latched pair, flushed as one.
+        let messages = summary.stats.as_ref().unwrap().message_count;
+        let chunks = summary.chunk_indexes.len() as u64;
+        let expected = if path == &first { messages } else { messages - 1 };
+        assert_eq!(chunks, expected, "{}", path.display());
         let mut on_a = Vec::new();
         let mut latched = Vec::new();
         for m in mcap::MessageStream::new(&bytes).unwrap() {
@@ -158,11 +161,14 @@ fn a_rolled_recording_continues_in_a_whole_new_part_with_its_own_index() {
             }
         }
         assert_eq!(on_a.len(), a_messages, "{}", path.display());
-        assert_eq!(latched.len(), 1, "{}: {latched:?}", path.display());
-        assert_eq!(latched[0].1, 7.0);
+        let values: Vec<f64> = latched.iter().map(|l| l.1).collect();
+        assert_eq!(values, [7.0, 8.0], "{}: {latched:?}", path.display());
         if path == &second {
             assert_eq!(on_a[0], (22, 21.0), "sequences go on");
-            assert_eq!(latched[0].0, 20 * 100_000_000, "stamped at the roll");
+            assert!(
+                latched.iter().all(|l| l.0 == 20 * 100_000_000),
+                "stamped at the roll: {latched:?}"
+            );
         }
     }
     let _ = std::fs::remove_dir_all(&dir);
