@@ -50,11 +50,14 @@
 //!   heap allocation (tested with a counting allocator).
 
 mod any;
+mod context;
 mod counted;
 mod heartbeat;
 mod lockstep;
+mod options;
 mod orphan;
 mod realtime;
+mod stats;
 mod supervisor_watch;
 mod trigger;
 
@@ -63,20 +66,23 @@ use std::time::Duration;
 use reflex_msgs::{ReasonText, SystemMode, SystemState};
 
 pub use any::ANY_WAIT_SLICE;
+pub use context::{FAULT_ACTIVE_HOLD_NS, StepContext};
 pub use counted::AllocCounted;
+pub use options::HarnessOptions;
 pub use orphan::{
     ORPHAN_BOUND, ORPHAN_EXIT_NS, ORPHAN_GRACE_NS, ORPHAN_QUIET_NS, ORPHAN_STOP_NS,
     SUPERVISOR_DEATH_SIGNAL, SUPERVISOR_PID_ENV,
 };
 use orphan::{OrphanWatch, Pace};
+pub use stats::CycleStats;
 pub use supervisor_watch::SUPERVISOR_SILENCE_NS;
 use supervisor_watch::SupervisorWatch;
 pub use trigger::{Trigger, TriggerInput, TriggerSet};
 
 use crate::channel::{ChannelError, Stamp, Subscriber};
 use crate::clock::monotonic_ns;
-use crate::config::{ClockMode, SystemConfig};
-use crate::node::{NodeError, SystemContext, SystemNode};
+use crate::config::ClockMode;
+use crate::node::{NodeError, SystemNode};
 use crate::{pinning, stop};
 
 use heartbeat::{Heartbeat, Report};
@@ -138,169 +144,6 @@ pub trait Service {
     /// Called once after the loop ends (also after a signal or a failed step).
     fn shutdown(&mut self) -> Result<(), ServiceError> {
         Ok(())
-    }
-}
-
-/// Per-step information handed to [`Service::step`]: the step's time, tick
-/// and stamp, the clock mode, the system state, and a fault slot.
-#[derive(Debug)]
-pub struct StepContext {
-    stamp: Stamp,
-    clock: ClockMode,
-    system: Option<SystemState>,
-    own_stall_ns: u64,
-    fault: Option<ReasonText>,
-    warning: Option<ReasonText>,
-}
-
-impl StepContext {
-    /// Header values for every sample published in this step.
-    pub fn stamp(&self) -> Stamp {
-        self.stamp
-    }
-    /// The step's tick (base-rate ticks since start, or the trigger's tick).
-    pub fn tick(&self) -> u64 {
-        self.stamp.tick
-    }
-    /// The step's "now", ns: CLOCK_MONOTONIC in realtime (taken when the
-    /// step was woken), `tick × tick period` in lockstep. Services take their
-    /// time from here, so lockstep runs never read the wall clock.
-    pub fn now_ns(&self) -> u64 {
-        self.stamp.stamp_ns
-    }
-    /// The clock mode of the run.
-    pub fn clock(&self) -> ClockMode {
-        self.clock
-    }
-    /// Realtime: how long this service was not running before this step,
-    /// beyond its normal wait (its previous turn ended longer ago than it
-    /// ever waits): time in which it could not have seen an input arrive,
-    /// so a host judging a device silent leaves it out (the machine
-    /// stalled, not the device). 0 in lockstep.
-    pub fn own_stall_ns(&self) -> u64 {
-        self.own_stall_ns
-    }
-    /// Latest `system/state`, if the supervisor has published one; in
-    /// realtime, a fault while the supervisor is judged hung (see
-    /// [`SUPERVISOR_SILENCE_NS`]).
-    pub fn system(&self) -> Option<&SystemState> {
-        self.system.as_ref()
-    }
-    /// True when the system is latched in fault (control services hold).
-    pub fn system_fault(&self) -> bool {
-        self.system.is_some_and(|s| s.mode() == SystemMode::Fault)
-    }
-    /// Records a fault of this service (reported as `last_fault` in the
-    /// heartbeat, flagged `Health::STATUS_FAULT`, and `STATUS_FAULT_ACTIVE`
-    /// until [`FAULT_ACTIVE_HOLD_NS`] after the last report: report a
-    /// lasting fault every step). No allocation.
-    pub fn report_fault(&mut self, reason: &str) {
-        self.fault = Some(ReasonText::from_str_truncating(reason));
-    }
-    /// Records a warning of this service: a loss it goes on without (the
-    /// logger's recording on a full disk), which the supervisor shows and
-    /// logs but does not latch as a fault. Flagged `Health::STATUS_WARNING`
-    /// until [`FAULT_ACTIVE_HOLD_NS`] after the last report, its text in
-    /// `last_fault` unless the service also faulted. No allocation.
-    pub fn report_warning(&mut self, reason: &str) {
-        self.warning = Some(ReasonText::from_str_truncating(reason));
-    }
-}
-
-/// How long after its last report a service's fault counts as still
-/// present (`Health::STATUS_FAULT_ACTIVE`): 25 heartbeats, so the supervisor
-/// sees every report; a service with a lasting fault reports it every step.
-/// Once it stops reporting, the cause is gone and `reflex reset` may clear
-/// the system (the fault itself stays latched there until then).
-pub const FAULT_ACTIVE_HOLD_NS: u64 = 250_000_000;
-
-/// How the harness runs one service.
-#[derive(Debug, Clone)]
-pub struct HarnessOptions {
-    /// Service name: node `reflex-<service>`, heartbeat `system/health/<service>`.
-    pub service: String,
-    /// The system the service joins.
-    pub context: SystemContext,
-    /// Step rate of a periodic source; expected trigger rate of a triggered
-    /// service (its deadline is one period).
-    pub rate_hz: f64,
-    /// CPU core to pin the service's thread to.
-    pub core: Option<usize>,
-    /// SCHED_FIFO priority (and mlockall) to attempt; `None`: leave scheduling alone.
-    pub sched_fifo_priority: Option<i32>,
-    /// Stop after this many steps (lockstep runs of fixed length).
-    pub max_steps: Option<u64>,
-    /// Install SIGINT/SIGTERM handlers (off in tests running several harnesses).
-    pub handle_signals: bool,
-}
-
-impl HarnessOptions {
-    /// Options for `service` at `rate_hz`: no pinning, no SCHED_FIFO, no step
-    /// limit, signal handlers installed.
-    pub fn new(service: impl Into<String>, context: SystemContext, rate_hz: f64) -> Self {
-        Self {
-            service: service.into(),
-            context,
-            rate_hz,
-            core: None,
-            sched_fifo_priority: None,
-            max_steps: None,
-            handle_signals: true,
-        }
-    }
-
-    /// Options for service `name` of a loaded config: its rate, core, and
-    /// SCHED_FIFO ([`SCHED_FIFO_PRIORITY`]) in realtime mode only, unless the
-    /// config's `[system] sched_fifo` is false; lockstep waits poll, and a
-    /// FIFO poller could starve the other processes on a small machine.
-    pub fn from_config(
-        config: &SystemConfig,
-        clock: ClockMode,
-        name: &str,
-    ) -> Result<Self, ServiceError> {
-        let service = config.service(name).ok_or_else(|| {
-            ServiceError::Failed(format!(
-                "{}: no service named `{name}` in [[services]]",
-                config.path.display()
-            ))
-        })?;
-        let context = SystemContext::from_config(config, clock);
-        let mut options = Self::new(name, context, service.rate_hz);
-        options.core = service.core;
-        options.sched_fifo_priority = match clock {
-            ClockMode::Realtime if config.sched_fifo => Some(SCHED_FIFO_PRIORITY),
-            ClockMode::Realtime | ClockMode::Lockstep => None,
-        };
-        Ok(options)
-    }
-}
-
-/// Cycle statistics, as reported in the heartbeat.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct CycleStats {
-    /// Steps run.
-    pub cycles: u64,
-    /// Deadlines missed (realtime only).
-    pub deadline_misses: u64,
-    /// Longest step, ns.
-    pub max_cycle_ns: u64,
-    /// Sum of all step durations, ns.
-    pub total_cycle_ns: u128,
-}
-
-impl CycleStats {
-    /// Mean step duration, ns (0 before the first step).
-    pub fn mean_cycle_ns(&self) -> u64 {
-        if self.cycles == 0 {
-            0
-        } else {
-            (self.total_cycle_ns / self.cycles as u128) as u64
-        }
-    }
-    fn record(&mut self, ns: u64) {
-        self.cycles += 1;
-        self.max_cycle_ns = self.max_cycle_ns.max(ns);
-        self.total_cycle_ns += ns as u128;
     }
 }
 
