@@ -9,11 +9,10 @@
 //! k_eff = k_e k_s / (k_e + k_s), not 1 / (K_F k_e). The steady force does
 //! not depend on either. The tests print k_s.
 
-use crate::rig;
+use crate::rig::site::*;
 
 use nalgebra::Matrix3;
 use reflex_msgs::SlaveState;
-use rig::*;
 
 /// The sim's default servo bandwidth, rad/s (wall-contact.toml stiffens its
 /// servo to 250 rad/s; see [`ntrfc_steady_force_and_time_constant_at_three_wall_stiffnesses`]).

@@ -3,12 +3,11 @@
 //! with the motion continuing; the host's bytes stopping makes the servo
 //! hold (command timeout) and the link fault within HOST_STATE_TIMEOUT_MS.
 
-use crate::rig;
+use crate::rig::site::*;
 
 use reflex_merlin_link::{LinkFault, LinkPhase};
 use reflex_merlin_proto::{FaultCode, HOST_STATE_TIMEOUT_MS};
 use reflex_msgs::SlaveState;
-use rig::*;
 
 /// Moving at 20 mm/s along −x (towards the base: the elbow bends further,
 /// away from the stretched-arm singularity) from t = 1 s to 4.5 s (θ3
@@ -144,7 +143,7 @@ fn host_bytes_stopping_makes_the_servo_hold_and_the_link_fault_in_time() {
     let mut rig = Rig::new(&moving_scenario());
     let mut samples = rig.run_until(2.0);
     let cut = rig.tick();
-    rig.cut_host_bytes = true;
+    rig.wire.cut_to_servo = true;
     samples.extend(rig.run_until(3.0));
     assert_all_finite(&samples);
     let fault = samples

@@ -4,12 +4,11 @@
 //! Merlin (servo CPU, PID loops, joint dynamics), the controller runs inside
 //! `LinkCore`; every figure is read from `sim/truth` or the link's state.
 
-use crate::rig;
+use crate::rig::site::*;
 
 use nalgebra::Vector3;
 use reflex_msgs::SlaveState;
 use reflex_script::SegmentCommand;
-use rig::*;
 
 /// Seconds into a segment before tracking is checked: the servo's integral
 /// action settles with τ_I = 20/ω = 0.33 s (60 rad/s, services/sim

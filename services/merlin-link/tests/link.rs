@@ -2,13 +2,12 @@
 //! lockstep: handshake, streaming, scale mismatch, state timeout, servo
 //! faults, damaged bytes, and reset.
 
-use crate::support;
+use crate::rig::link::*;
 
 use reflex_merlin_link::{LinkFault, LinkPhase};
 use reflex_merlin_proto::{EncoderScale, FaultCode, HOST_STATE_TIMEOUT_MS};
 use reflex_msgs::SlaveState;
 use reflex_sim::ServoMode;
-use support::*;
 
 const STILL: [f64; 6] = [0.0; 6];
 
@@ -128,7 +127,7 @@ fn state_timeout_latches_a_link_fault_within_its_bound() {
     rig.run(200, &idle);
     // The servo's bytes stop reaching the host.
     let cut_at = rig.k;
-    rig.cut_to_host = true;
+    rig.wire.cut_to_host = true;
     let at = rig
         .run_until(200, &idle, |r| r.core.host().fault().is_some())
         .expect("faults");
@@ -190,10 +189,10 @@ fn servo_fault_holds_until_reset_then_reanchors_and_resumes() {
     rig.run_until(200, &idle, streaming).expect("streams");
     rig.run(100, &idle);
     // The servo's command timeout: host bytes stop reaching it.
-    rig.cut_to_servo = true;
+    rig.wire.cut_to_servo = true;
     rig.run_until(100, &idle, |r| r.core.host().fault().is_some())
         .expect("faults");
-    rig.cut_to_servo = false;
+    rig.wire.cut_to_servo = false;
     let (_, fault) = rig.faults[0];
     assert!(
         matches!(

@@ -13,6 +13,5 @@ mod port;
 mod rig;
 mod service_lockstep;
 mod setup;
-mod support;
 
 reflex_test_kit::test_binary_guard!(include_str!("main.rs"));

@@ -3,14 +3,13 @@
 //! Counted per thread by the kit's allocator, so other tests running beside
 //! it in this binary do not disturb the count.
 
-use crate::support;
+use crate::rig::link::*;
 
 use std::hint::black_box;
 
 use reflex_control::SlaveInputs;
 use reflex_merlin_link::{LinkOutputs, LinkPhase};
 use reflex_test_kit::alloc::allocations;
-use support::*;
 
 /// Runs `ms` ticks like `Rig::tick`, but with fixed buffers, and counts
 /// the allocations of `LinkCore::step` alone.

@@ -5,15 +5,14 @@
 //! the `SlaveWorld`, writes the servo's bytes, then publishes `sim/truth`
 //! (with `servo_tx_bytes`), the command and the wrench of tick k.
 
-use crate::support;
+use crate::rig::link::*;
 
 use std::io::{Read, Write};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use nalgebra::Vector6;
-use reflex_control::SlaveController;
-use reflex_merlin_link::{LinkCore, MerlinLinkService, MerlinPort, SerialMerlinPort};
+use reflex_merlin_link::{MerlinLinkService, MerlinPort, SerialMerlinPort};
 use reflex_merlin_proto::EncoderScale;
 use reflex_msgs::{Health, SimTruth, SlaveState, TeleopCommand, Twist, Wrench};
 use reflex_runtime::harness::{HarnessOptions, Runner};
@@ -22,7 +21,6 @@ use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, Sys
 use reflex_sim::WorldOutputs;
 use reflex_test_kit::iox::unique_prefix;
 use serialport::{SerialPort, TTYPort};
-use support::*;
 
 const TICKS: u64 = 1200;
 /// The command starts moving at this tick (deadman pressed from tick 0).
@@ -74,14 +72,11 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
             options.handle_signals = false;
             let mut runner = Runner::new(options).expect("runner");
             let world = world("");
-            let controller = SlaveController::new(
+            let core = link_core(
                 control_config(),
-                &merlin(),
-                0.004,
                 Vector6::from(world.arm().q),
-            )
-            .expect("controller");
-            let core = LinkCore::new(controller, EncoderScale::DEFAULT, LINK_PERIOD_NS);
+                EncoderScale::DEFAULT,
+            );
             let port = open_serial(&thread_path, BAUD).expect("opens the pty");
             let mut s = MerlinLinkService::new(
                 runner.node(),

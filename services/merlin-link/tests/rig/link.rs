@@ -1,40 +1,21 @@
-//! A lockstep rig for the link tests: the sim's `SlaveWorld` (servo CPU,
-//! paced serial line, arm) and a `LinkCore`, bytes passed directly in the
-//! order of the lockstep contract (sim step k, then on link ticks the host
-//! cycle k with every servo byte up to step k; the host's bytes enter the
-//! sim at step k + 1).
-#![allow(dead_code)]
+//! The link alone: the sim's `SlaveWorld` ↔ [`Wire`] ↔ a `LinkCore` under
+//! operator inputs the test gives, with the shipped control config and a
+//! world of the test's own (a servo config to vary, a JR3 calibration of
+//! its own).
 
 use nalgebra::{Vector3, Vector6};
-use reflex_control::{OperatorCommand, SlaveConfig, SlaveController, SlaveInputs};
+use reflex_control::{OperatorCommand, SlaveInputs};
 use reflex_jr3::Jr3Calibration;
-use reflex_kinematics::ArmSpec;
-use reflex_merlin_link::{LinkCore, LinkOutputs};
+use reflex_merlin_link::{LinkCore, LinkFault, LinkOutputs};
 use reflex_merlin_proto::EncoderScale;
 use reflex_sim::{SlaveWorld, WorldConfig, WorldOutputs};
 
+use super::Wire;
+// What the link and service tests use of the shared part, with this
+// module's glob.
+pub use super::{LINK_EVERY, TICK_NS, control_config, link_core, merlin};
+
 pub const BAUD: u32 = 115_200;
-pub const TICK_NS: u64 = 1_000_000;
-/// 250 Hz link: every 4th 1 kHz tick.
-pub const LINK_EVERY: u64 = 4;
-pub const LINK_PERIOD_NS: u64 = LINK_EVERY * TICK_NS;
-pub const DEG: f64 = std::f64::consts::PI / 180.0;
-
-pub fn merlin() -> ArmSpec {
-    ArmSpec::from_toml_str(
-        include_str!("../../../../config/arms/merlin.toml"),
-        "config/arms/merlin.toml",
-    )
-    .expect("the shipped arm file parses")
-}
-
-pub fn control_config() -> SlaveConfig {
-    SlaveConfig::from_toml_str(
-        include_str!("../../../../config/control.toml"),
-        "config/control.toml",
-    )
-    .expect("the shipped control config parses")
-}
 
 pub fn scenario(servo_extra: &str) -> String {
     format!(
@@ -80,41 +61,24 @@ pub struct Rig {
     pub core: LinkCore,
     pub sim_out: WorldOutputs,
     pub link_out: LinkOutputs,
-    /// Servo bytes not yet handed to the host.
-    pub to_host: Vec<u8>,
-    /// Host bytes not yet handed to the sim.
-    pub to_servo: Vec<u8>,
+    pub wire: Wire,
     /// Tick of the next sim step.
     pub k: u64,
     /// Faults `LinkOutputs::fault` reported, with their tick.
-    pub faults: Vec<(u64, reflex_merlin_link::LinkFault)>,
-    /// Servo bytes the line loses before the host sees them (per tick).
-    pub cut_to_host: bool,
-    /// Host bytes the line loses before the sim sees them.
-    pub cut_to_servo: bool,
+    pub faults: Vec<(u64, LinkFault)>,
 }
 
 impl Rig {
     pub fn new(world: SlaveWorld, scale: EncoderScale) -> Self {
         let q0 = Vector6::from(world.arm().q);
-        let controller = SlaveController::new(
-            control_config(),
-            &merlin(),
-            LINK_PERIOD_NS as f64 * 1e-9,
-            q0,
-        )
-        .expect("controller builds");
         Self {
             world,
-            core: LinkCore::new(controller, scale, LINK_PERIOD_NS),
+            core: link_core(control_config(), q0, scale),
             sim_out: WorldOutputs::default(),
             link_out: LinkOutputs::default(),
-            to_host: Vec::new(),
-            to_servo: Vec::new(),
+            wire: Wire::default(),
             k: 0,
             faults: Vec::new(),
-            cut_to_host: false,
-            cut_to_servo: false,
         }
     }
 
@@ -126,23 +90,13 @@ impl Rig {
     /// Returns true when the host ran.
     pub fn tick(&mut self, inputs: &SlaveInputs) -> bool {
         let k = self.k;
-        let host_bytes = std::mem::take(&mut self.to_servo);
-        let host_bytes = if self.cut_to_servo {
-            Vec::new()
-        } else {
-            host_bytes
-        };
-        self.world.step(&host_bytes, &mut self.sim_out);
-        if !self.cut_to_host {
-            self.to_host.extend_from_slice(self.sim_out.tx_bytes());
-        }
+        self.wire.sim_step(&mut self.world, &mut self.sim_out);
         self.k += 1;
         if !k.is_multiple_of(LINK_EVERY) {
             return false;
         }
-        let rx = std::mem::take(&mut self.to_host);
-        self.core.step(k * TICK_NS, &rx, inputs, &mut self.link_out);
-        self.to_servo.extend_from_slice(self.link_out.tx_bytes());
+        self.wire
+            .link_step(k, &mut self.core, inputs, &mut self.link_out);
         if let Some(f) = self.link_out.fault {
             self.faults.push((k, f));
         }
