@@ -6,19 +6,14 @@
 //! is felt upward at the grip; and a step, counted by the kit's per-thread
 //! allocator, never allocates in the steady state.
 
-use std::time::{Duration, Instant};
-
 use nalgebra::Vector6;
 use reflex_control::{Joints, ReflectionInputs, SlaveWrenchInput, SupervisorState};
 use reflex_force_reflection::ForceReflectionService;
 use reflex_master_rt::service::pose;
 use reflex_master_rt::{MasterArgs, load};
-use reflex_msgs::{Health, MasterState, MasterTorque, SystemMode, SystemState, Wrench, Wrench6};
-use reflex_runtime::harness::{AllocCounted, HarnessOptions, Runner};
-use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
-use reflex_test_kit::alloc::allocations;
-use reflex_test_kit::iox::unique_prefix;
+use reflex_msgs::{MasterState, MasterTorque, SystemMode, SystemState, Wrench, Wrench6};
+use reflex_runtime::{Publisher, Stamp, Subscriber, SystemNode};
+use reflex_test_kit::lockstep::{self, Heartbeats, next};
 
 const TICKS: u64 = 600;
 /// Steps not counted: channel connections are made on the first sends.
@@ -35,42 +30,20 @@ fn setup() -> reflex_master_rt::MasterSetup {
 
 #[test]
 fn each_master_state_gives_its_torque_and_steps_never_allocate() {
-    let ctx = SystemContext::new(unique_prefix("fr"), ClockMode::Lockstep);
-    let allocs;
-    {
-        let thread = {
-            let ctx = ctx.clone();
-            std::thread::spawn(move || {
-                let before = allocations();
-                drop(std::hint::black_box(vec![1u8; 16]));
-                assert_eq!(allocations() - before, 1, "counting allocator not active");
-                let mut options = HarnessOptions::new("force-reflection", ctx, 1000.0);
-                options.max_steps = Some(TICKS);
-                options.handle_signals = false;
-                let mut runner = Runner::new(options).unwrap();
+    let allocs = lockstep::in_system("fr", |ctx| {
+        let thread =
+            lockstep::spawn_counted(ctx, "force-reflection", 1000.0, TICKS, WARMUP, |runner| {
                 let core = setup().force_reflection(1000.0).unwrap();
-                let service = ForceReflectionService::new(runner.node(), core, Some(1)).unwrap();
-                let mut counted = AllocCounted::new(service, allocations, WARMUP);
-                let stats = runner.run(&mut counted).unwrap();
-                (stats, counted.allocations())
-            })
-        };
-        let mrt = SystemNode::new(&ctx, "master-rt-stub").unwrap();
-        let jr3 = SystemNode::new(&ctx, "jr3-stub").unwrap();
-        let sup = SystemNode::new(&ctx, "supervisor-stub").unwrap();
+                ForceReflectionService::new(runner.node(), core, Some(1)).unwrap()
+            });
+        let mrt = SystemNode::new(ctx, "master-rt-stub").unwrap();
+        let jr3 = SystemNode::new(ctx, "jr3-stub").unwrap();
+        let sup = SystemNode::new(ctx, "supervisor-stub").unwrap();
         let mut state = Publisher::<MasterState>::new(&mrt).unwrap();
         let mut torque = Subscriber::<MasterTorque>::new(&mrt).unwrap();
         let mut wrench = Publisher::<Wrench>::new(&jr3).unwrap();
         let mut system = Publisher::<SystemState>::new(&sup).unwrap();
-        let mut health = Subscriber::<Health>::on(&mrt, "system/health/force-reflection").unwrap();
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while health.latest().unwrap().is_none() {
-            assert!(
-                Instant::now() < deadline,
-                "no heartbeat from force-reflection"
-            );
-            health.wait(Duration::from_millis(10)).unwrap();
-        }
+        let mut health = Heartbeats::first(&mrt, "force-reflection");
         state.update_connections();
         wrench.update_connections();
         system.update_connections();
@@ -107,17 +80,7 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
                     m.reflect = true;
                 })
                 .unwrap();
-            let t = loop {
-                health.latest().unwrap();
-                if let Some(t) = torque.try_recv().unwrap() {
-                    break t;
-                }
-                assert!(
-                    Instant::now() < deadline + Duration::from_secs(60),
-                    "no torque {k}"
-                );
-                torque.wait(Duration::from_millis(5)).unwrap();
-            };
+            let t = next(&mut torque, &mut health, k);
             assert_eq!(t.header.tick, k);
             // The torque's source is the force sample it reflects.
             assert_eq!(t.header.source_stamp_ns, k * 1_000_000 + 11);
@@ -144,7 +107,6 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
             last = Some(e);
         }
         let (stats, counted) = thread.join().unwrap();
-        allocs = counted;
         assert_eq!(stats.cycles, TICKS);
         // Ramped in (0.3 s): the grip pushes the hand up with force_scale × 20 N.
         let last = last.unwrap();
@@ -154,7 +116,7 @@ fn each_master_state_gives_its_torque_and_steps_never_allocate() {
             (f[2] - 20.0 * expect.config().force_scale).abs() < 1e-12,
             "{f}"
         );
-    }
-    remove_system_files(&ctx).unwrap();
+        counted
+    });
     assert_eq!(allocs, 0, "force-reflection steps allocated after warm-up");
 }

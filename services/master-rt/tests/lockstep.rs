@@ -6,19 +6,13 @@
 //! tick's torque command once the start-up ramp is done; and a step, counted
 //! by the kit's per-thread allocator, never allocates in the steady state.
 
-use std::time::{Duration, Instant};
-
 use reflex_control::Joints;
 use reflex_master_rt::{MasterArgs, MasterRtService, SimFreflexIo, load};
 use reflex_msgs::{
-    FreflexIo, Health, MasterState, MasterTorque, MotorCommand, Sample, SystemMode, SystemState,
-    TeleopCommand,
+    FreflexIo, MasterState, MasterTorque, MotorCommand, SystemMode, SystemState, TeleopCommand,
 };
-use reflex_runtime::harness::{AllocCounted, HarnessOptions, Runner};
-use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
-use reflex_test_kit::alloc::allocations;
-use reflex_test_kit::iox::unique_prefix;
+use reflex_runtime::{Publisher, Stamp, Subscriber, SystemNode};
+use reflex_test_kit::lockstep::{self, Heartbeats, next};
 
 const TICKS: u64 = 600;
 /// Steps not counted: channel connections are made on the first sends.
@@ -33,60 +27,24 @@ fn setup() -> reflex_master_rt::MasterSetup {
     load(&files, None).expect("shipped files load")
 }
 
-fn next<T: Sample>(sub: &mut Subscriber<T>, health: &mut Subscriber<Health>, k: u64) -> T {
-    let deadline = Instant::now() + Duration::from_secs(30);
-    loop {
-        health.latest().unwrap();
-        if let Some(s) = sub.try_recv().unwrap() {
-            return s;
-        }
-        assert!(
-            Instant::now() < deadline,
-            "no {} for tick {k}",
-            sub.channel()
-        );
-        sub.wait(Duration::from_millis(5)).unwrap();
-    }
-}
-
 #[test]
 fn each_io_tick_gives_state_command_and_motor_and_steps_never_allocate() {
-    let ctx = SystemContext::new(unique_prefix("mrt"), ClockMode::Lockstep);
-    let allocs;
-    {
-        let thread = {
-            let ctx = ctx.clone();
-            std::thread::spawn(move || {
-                let before = allocations();
-                drop(std::hint::black_box(vec![1u8; 16]));
-                assert_eq!(allocations() - before, 1, "counting allocator not active");
-                let mut options = HarnessOptions::new("master-rt", ctx, 1000.0);
-                options.max_steps = Some(TICKS);
-                options.handle_signals = false;
-                let mut runner = Runner::new(options).unwrap();
-                let core = setup().master_rt(1000.0).unwrap();
-                let device = SimFreflexIo::new(runner.node()).unwrap();
-                let service = MasterRtService::new(runner.node(), device, core).unwrap();
-                let mut counted = AllocCounted::new(service, allocations, WARMUP);
-                let stats = runner.run(&mut counted).unwrap();
-                (stats, counted.allocations())
-            })
-        };
-        let sim = SystemNode::new(&ctx, "sim-stub").unwrap();
-        let fr = SystemNode::new(&ctx, "fr-stub").unwrap();
-        let sup = SystemNode::new(&ctx, "supervisor-stub").unwrap();
+    let allocs = lockstep::in_system("mrt", |ctx| {
+        let thread = lockstep::spawn_counted(ctx, "master-rt", 1000.0, TICKS, WARMUP, |runner| {
+            let core = setup().master_rt(1000.0).unwrap();
+            let device = SimFreflexIo::new(runner.node()).unwrap();
+            MasterRtService::new(runner.node(), device, core).unwrap()
+        });
+        let sim = SystemNode::new(ctx, "sim-stub").unwrap();
+        let fr = SystemNode::new(ctx, "fr-stub").unwrap();
+        let sup = SystemNode::new(ctx, "supervisor-stub").unwrap();
         let mut io = Publisher::<FreflexIo>::new(&sim).unwrap();
         let mut motor = Subscriber::<MotorCommand>::new(&sim).unwrap();
         let mut state = Subscriber::<MasterState>::new(&sim).unwrap();
         let mut command = Subscriber::<TeleopCommand>::new(&sim).unwrap();
         let mut torque = Publisher::<MasterTorque>::new(&fr).unwrap();
         let mut system = Publisher::<SystemState>::new(&sup).unwrap();
-        let mut health = Subscriber::<Health>::on(&sim, "system/health/master-rt").unwrap();
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while health.latest().unwrap().is_none() {
-            assert!(Instant::now() < deadline, "no heartbeat from master-rt");
-            health.wait(Duration::from_millis(10)).unwrap();
-        }
+        let mut health = Heartbeats::first(&sim, "master-rt");
         io.update_connections();
         torque.update_connections();
         system.update_connections();
@@ -141,9 +99,8 @@ fn each_io_tick_gives_state_command_and_motor_and_steps_never_allocate() {
             torque.publish(stamp, |t| t.tau = tau.into()).unwrap();
         }
         let (stats, counted) = thread.join().unwrap();
-        allocs = counted;
         assert_eq!(stats.cycles, TICKS);
-    }
-    remove_system_files(&ctx).unwrap();
+        counted
+    });
     assert_eq!(allocs, 0, "master-rt steps allocated after warm-up");
 }

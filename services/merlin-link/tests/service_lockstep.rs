@@ -15,11 +15,9 @@ use nalgebra::Vector6;
 use reflex_merlin_link::{MerlinLinkService, MerlinPort, SerialMerlinPort};
 use reflex_merlin_proto::EncoderScale;
 use reflex_msgs::{Health, SimTruth, SlaveState, TeleopCommand, Twist, Wrench};
-use reflex_runtime::harness::{HarnessOptions, Runner};
-use reflex_runtime::node::remove_system_files;
-use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
+use reflex_runtime::{Publisher, Stamp, Subscriber, SystemNode};
 use reflex_sim::WorldOutputs;
-use reflex_test_kit::iox::unique_prefix;
+use reflex_test_kit::lockstep::{self, Heartbeats, next};
 use serialport::{SerialPort, TTYPort};
 
 const TICKS: u64 = 1200;
@@ -53,7 +51,6 @@ struct Run {
 /// One lockstep run; with `hang_up_at`, the sim stub closes its end of the
 /// pty at that tick and steps on without the host.
 fn run_once(hang_up_at: Option<u64>) -> Run {
-    let ctx = SystemContext::new(unique_prefix("ls"), ClockMode::Lockstep);
     let (master, slave) = TTYPort::pair().expect("pty pair");
     let mut master = Some(master);
     let path = PathBuf::from(slave.name().expect("pty name"));
@@ -63,46 +60,33 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
             .expect("master timeout");
     }
 
-    let result = {
-        let thread_ctx = ctx.clone();
-        let thread_path = path.clone();
-        let service = std::thread::spawn(move || {
-            let mut options = HarnessOptions::new("merlin-link", thread_ctx, 250.0);
-            options.max_steps = Some(TICKS);
-            options.handle_signals = false;
-            let mut runner = Runner::new(options).expect("runner");
+    lockstep::in_system("ls", move |ctx| {
+        let service = lockstep::spawn(ctx, "merlin-link", 250.0, TICKS, move |runner| {
             let world = world("");
             let core = link_core(
                 control_config(),
                 Vector6::from(world.arm().q),
                 EncoderScale::DEFAULT,
             );
-            let port = open_serial(&thread_path, BAUD).expect("opens the pty");
-            let mut s = MerlinLinkService::new(
+            let port = open_serial(&path, BAUD).expect("opens the pty");
+            MerlinLinkService::new(
                 runner.node(),
                 core,
                 Some(port),
-                thread_path,
+                path,
                 BAUD,
                 no_reopen,
                 250.0,
             )
-            .expect("service");
-            runner.run(&mut s).expect("runs")
+            .expect("service")
         });
 
-        let node = SystemNode::new(&ctx, "sim-stub").expect("node");
+        let node = SystemNode::new(ctx, "sim-stub").expect("node");
         let mut truth = Publisher::<SimTruth>::new(&node).expect("truth");
         let mut command = Publisher::<TeleopCommand>::new(&node).expect("command");
         let mut wrench = Publisher::<Wrench>::new(&node).expect("wrench");
         let mut state = Subscriber::<SlaveState>::new(&node).expect("state");
-        let mut health =
-            Subscriber::<Health>::on(&node, "system/health/merlin-link").expect("health");
-        let deadline = Instant::now() + Duration::from_secs(30);
-        while health.latest().expect("health").is_none() {
-            assert!(Instant::now() < deadline, "no heartbeat from merlin-link");
-            health.wait(Duration::from_millis(10)).expect("wait");
-        }
+        let mut health = Heartbeats::first(&node, "merlin-link");
         truth.update_connections();
         command.update_connections();
         wrench.update_connections();
@@ -121,14 +105,8 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
             }
             if k >= 1 {
                 let m = (k - 1) / LINK_EVERY * LINK_EVERY;
-                let deadline = Instant::now() + Duration::from_secs(30);
                 while states.last().is_none_or(|s| s.header.tick < m) {
-                    health.latest().expect("health");
-                    while let Some(s) = state.try_recv().expect("state") {
-                        states.push(s);
-                    }
-                    assert!(Instant::now() < deadline, "no state of tick {m}");
-                    state.wait(Duration::from_millis(2)).expect("wait");
+                    states.push(next(&mut state, &mut health, m));
                 }
             }
             if let Some(master) = master.as_mut() {
@@ -185,7 +163,6 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
             wrench.publish(stamp, |_| {}).expect("wrench");
         }
         let stats = service.join().expect("service thread");
-        health.latest().expect("health");
         assert_eq!(stats.cycles, TICKS);
         while let Some(s) = state.try_recv().expect("state") {
             states.push(s);
@@ -205,11 +182,9 @@ fn run_once(hang_up_at: Option<u64>) -> Run {
             z_at_move,
             z_end: out.truth.mrf_position_crf[2],
             host_bytes_read: read_total,
-            health: *health.last().expect("a heartbeat"),
+            health: health.last(),
         }
-    };
-    remove_system_files(&ctx).expect("cleanup");
-    result
+    })
 }
 
 #[test]

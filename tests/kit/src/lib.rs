@@ -8,7 +8,10 @@
 //! - [`repo`]: paths of the repository's files (`config/…`);
 //! - [`mutate`]: damaged copies of config files and the property every
 //!   parser keeps on them (property tests and fuzz targets);
-//! - [`suite`]: the check that keeps a crate's single test binary complete.
+//! - [`suite`]: the check that keeps a crate's single test binary complete;
+//! - `lockstep` (feature `lockstep`): a service under the real harness in a
+//!   lockstep system of its own, and the waits of a test that plays the
+//!   services around it.
 //!
 //! Each crate has one integration-test binary, `tests/main.rs`, declaring
 //! every other file of its `tests/` as a module (`autotests = false` and one
@@ -17,6 +20,8 @@
 
 pub mod alloc;
 pub mod iox;
+#[cfg(feature = "lockstep")]
+pub mod lockstep;
 pub mod mutate;
 pub mod repo;
 pub mod suite;
