@@ -2,8 +2,13 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{NodeCreationFailure, NodeListFailure, NodeView};
+use iceoryx2::port::ReceiveError;
+use iceoryx2::port::client::RequestSendError;
 use iceoryx2::prelude::*;
+use iceoryx2::service::builder::request_response::RequestResponseOpenOrCreateError;
+use iceoryx2::service::port_factory::client::ClientCreateError;
+use iceoryx2::service::service_name::ServiceNameError;
 use reflex_msgs::FixedText;
 use reflex_runtime::config::SystemConfig;
 
@@ -116,16 +121,29 @@ pub type ControlService = iceoryx2::service::port_factory::request_response::Por
     (),
 >;
 
+/// Why the control service could not be opened (by the supervisor or a client).
+#[derive(Debug, thiserror::Error)]
+pub enum ControlServiceError {
+    /// iceoryx2 refused [`CONTROL_SERVICE`] as a service name.
+    #[error("`{CONTROL_SERVICE}` is not a valid iceoryx2 service name: {0}")]
+    Name(#[source] ServiceNameError),
+    /// iceoryx2 could not open or create the service.
+    #[error("cannot open {CONTROL_SERVICE}: {0}")]
+    Open(#[source] RequestResponseOpenOrCreateError),
+}
+
 /// Open or create the control service with the settings both sides agree on.
-pub fn control_service(node: &reflex_runtime::node::IoxNode) -> Result<ControlService, String> {
-    let name = ServiceName::new(CONTROL_SERVICE).map_err(|e| format!("{e:?}"))?;
+pub fn control_service(
+    node: &reflex_runtime::node::IoxNode,
+) -> Result<ControlService, ControlServiceError> {
+    let name = ServiceName::new(CONTROL_SERVICE).map_err(ControlServiceError::Name)?;
     node.service_builder(&name)
         .request_response::<ControlRequest, ControlResponse>()
         .max_servers(1)
         .max_clients(16)
         .max_active_requests_per_client(1)
         .open_or_create()
-        .map_err(|e| format!("cannot open {CONTROL_SERVICE}: {e:?}"))
+        .map_err(ControlServiceError::Open)
 }
 
 /// Why a CLI request failed.
@@ -146,10 +164,31 @@ pub enum ClientError {
         /// How long the client waited.
         timeout: Duration,
     },
-    /// An iceoryx2 call failed (its error, formatted).
+    /// iceoryx2 could not list the prefix's nodes.
+    #[error("iceoryx2: cannot list nodes: {0}")]
+    ListNodes(#[source] NodeListFailure),
+    /// iceoryx2 refused the client's node name.
+    #[error("iceoryx2: `{CLIENT_NODE}` is not a valid node name: {0}")]
+    NodeName(#[source] SemanticStringError),
+    /// iceoryx2 could not create the client's node.
+    #[error("iceoryx2: cannot create node: {0}")]
+    CreateNode(#[source] NodeCreationFailure),
+    /// The control service could not be opened.
     #[error("iceoryx2: {0}")]
-    Ipc(String),
+    Service(#[from] ControlServiceError),
+    /// iceoryx2 could not create the client port.
+    #[error("iceoryx2: cannot create client: {0}")]
+    CreateClient(#[source] ClientCreateError),
+    /// The request could not be sent.
+    #[error("iceoryx2: cannot send request: {0}")]
+    Send(#[source] RequestSendError),
+    /// The response could not be received.
+    #[error("iceoryx2: cannot receive: {0}")]
+    Receive(#[source] ReceiveError),
 }
+
+/// Node name of a CLI client.
+const CLIENT_NODE: &str = "reflex-cli";
 
 /// Whether an alive `reflex-supervisor` node exists on this prefix; its pid
 /// if so. A prefix whose segments are another user's is
@@ -168,7 +207,7 @@ pub fn supervisor_alive(cfg: &SystemConfig) -> Result<Option<u32>, ClientError> 
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| ClientError::Ipc(format!("cannot list nodes: {e:?}")))?;
+    .map_err(ClientError::ListNodes)?;
     Ok(found)
 }
 
@@ -184,24 +223,22 @@ pub fn request(
         return Err(ClientError::NoSupervisor(prefix));
     }
     reflex_runtime::access::prepare(cfg.iceoryx2(), &cfg.prefix)?;
-    let node_name = NodeName::new("reflex-cli").map_err(|e| ClientError::Ipc(format!("{e:?}")))?;
+    let node_name = NodeName::new(CLIENT_NODE).map_err(ClientError::NodeName)?;
     let node = NodeBuilder::new()
         .name(&node_name)
         .config(cfg.iceoryx2())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<reflex_runtime::node::Ipc>()
-        .map_err(|e| ClientError::Ipc(format!("cannot create node: {e:?}")))?;
-    let service = control_service(&node).map_err(ClientError::Ipc)?;
+        .map_err(ClientError::CreateNode)?;
+    let service = control_service(&node)?;
     let client = service
         .client_builder()
         .create()
-        .map_err(|e| ClientError::Ipc(format!("cannot create client: {e:?}")))?;
+        .map_err(ClientError::CreateClient)?;
     let deadline = Instant::now() + timeout;
     let msg = ControlRequest::new(command);
     loop {
-        let pending = client
-            .send_copy(msg)
-            .map_err(|e| ClientError::Ipc(format!("cannot send request: {e:?}")))?;
+        let pending = client.send_copy(msg).map_err(ClientError::Send)?;
         // A request sent before the server connected to this new client reaches no one:
         // send again then. Once connected, the server holds the request: wait for it.
         let retry_at = Instant::now() + Duration::from_millis(200);
@@ -212,7 +249,7 @@ pub fn request(
                     return Ok((r.ok, r.text.as_str().to_string()));
                 }
                 Ok(None) => {}
-                Err(e) => return Err(ClientError::Ipc(format!("cannot receive: {e:?}"))),
+                Err(e) => return Err(ClientError::Receive(e)),
             }
             let now = Instant::now();
             let connected = pending.number_of_server_connections() > 0;

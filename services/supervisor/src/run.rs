@@ -12,7 +12,8 @@ use reflex_runtime::config::{ClockMode, Invocation, ServiceKind, SystemConfig};
 use reflex_runtime::node::{SystemContext, SystemNode};
 
 use crate::control::{
-    ClientError, ControlResponse, SUPERVISOR_NODE, control_service, supervisor_alive,
+    ClientError, ControlResponse, ControlServiceError, SUPERVISOR_NODE, control_service,
+    supervisor_alive,
 };
 use crate::ipc::Channels;
 use crate::process::{Children, LaunchSpec, StderrSink};
@@ -109,6 +110,15 @@ pub enum RunError {
     /// is unsafe): nothing was started, and nothing of it is touched.
     #[error(transparent)]
     Access(#[from] reflex_runtime::access::AccessError),
+    /// iceoryx2 could not list the prefix's nodes (to look for another supervisor).
+    #[error(transparent)]
+    Scan(ClientError),
+    /// The supervisor's node could not be created.
+    #[error(transparent)]
+    Node(reflex_runtime::node::NodeError),
+    /// The control service could not be opened.
+    #[error(transparent)]
+    Control(#[from] ControlServiceError),
     /// iceoryx2 or the operating system refused something at set-up.
     #[error("{0}")]
     Setup(String),
@@ -199,7 +209,7 @@ fn run_system(
     let cfg = effective_watchdogs(opts.config.clone(), opts.clock);
     let alive = supervisor_alive(&cfg).map_err(|e| match e {
         ClientError::Access(e) => RunError::Access(e),
-        e => RunError::Setup(e.to_string()),
+        e => RunError::Scan(e),
     })?;
     if let Some(pid) = alive {
         return Err(RunError::AnotherSupervisor {
@@ -213,10 +223,10 @@ fn run_system(
     let node = SystemNode::new(ctx, SUPERVISOR_NODE.trim_start_matches("reflex-")).map_err(
         |e| match e {
             reflex_runtime::node::NodeError::Access(e) => RunError::Access(e),
-            e => RunError::Setup(e.to_string()),
+            e => RunError::Node(e),
         },
     )?;
-    let control = control_service(node.iceoryx()).map_err(RunError::Setup)?;
+    let control = control_service(node.iceoryx())?;
     let server = control.server_builder().create().map_err(|e| {
         // max_servers is 1: a second server means a second supervisor (started at the same time).
         tracing::debug!(error = ?e, "server creation failed");

@@ -5,7 +5,10 @@
 //! tests running in parallel, never see each other's channels.
 
 use iceoryx2::config::Config;
-use iceoryx2::prelude::{FileName, NodeBuilder, NodeName, SemanticString, SignalHandlingMode};
+use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
+use iceoryx2::prelude::{
+    FileName, NodeBuilder, NodeName, SemanticString, SemanticStringError, SignalHandlingMode,
+};
 use reflex_msgs::Instances;
 
 use crate::config::{ClockMode, SystemConfig};
@@ -94,10 +97,11 @@ impl SystemContext {
             }
         };
         let prefix = self.iceoryx2_prefix();
-        config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| NodeError::Prefix {
-            prefix: self.prefix.clone(),
-            reason: format!("not a valid file name: {e:?}"),
-        })?;
+        config.global.prefix =
+            FileName::new(prefix.as_bytes()).map_err(|source| NodeError::PrefixFileName {
+                prefix: self.prefix.clone(),
+                source,
+            })?;
         Ok(config)
     }
 }
@@ -113,26 +117,46 @@ pub enum NodeError {
         /// What is wrong with it.
         reason: String,
     },
-    /// The service or node name is not valid.
-    #[error("node name `{name}` is invalid: {reason}")]
+    /// The system prefix does not make an iceoryx2 file name.
+    #[error("system prefix `{prefix}`: not a valid file name: {source}")]
+    PrefixFileName {
+        /// The system prefix given.
+        prefix: String,
+        /// Why iceoryx2 refused it.
+        #[source]
+        source: SemanticStringError,
+    },
+    /// The service name breaks the registry's naming rule.
+    #[error("node name `{name}` is invalid: {source}")]
     Name {
-        /// The service or node name given.
+        /// The service name given.
         name: String,
-        /// What is wrong with it.
-        reason: String,
+        /// The rule it breaks.
+        #[source]
+        source: reflex_msgs::RegistryError,
+    },
+    /// iceoryx2 does not take `reflex-<service>` as a node name.
+    #[error("node name `{name}` is invalid: {source}")]
+    NodeName {
+        /// The node name, `reflex-<service>`.
+        name: String,
+        /// Why iceoryx2 refused it.
+        #[source]
+        source: SemanticStringError,
     },
     /// The system is another user's, or the user's iceoryx2 root is unsafe.
     #[error(transparent)]
     Access(#[from] crate::access::AccessError),
     /// iceoryx2 refused to create the node.
-    #[error("cannot create iceoryx2 node `{name}` (prefix `{prefix}`): {reason}")]
+    #[error("cannot create iceoryx2 node `{name}` (prefix `{prefix}`): {source}")]
     Create {
         /// The node name, `reflex-<service>`.
         name: String,
         /// The system prefix.
         prefix: String,
-        /// iceoryx2's error, formatted.
-        reason: String,
+        /// iceoryx2's refusal.
+        #[source]
+        source: NodeCreationFailure,
     },
 }
 
@@ -174,26 +198,28 @@ impl SystemNode {
     /// Creates node `reflex-<service>` in the system. iceoryx2's own signal
     /// handling is disabled: the harness installs SIGINT/SIGTERM handlers.
     pub fn new(context: &SystemContext, service: &str) -> Result<Self, NodeError> {
-        reflex_msgs::registry::validate_name("service", service).map_err(|e| NodeError::Name {
-            name: service.to_owned(),
-            reason: e.to_string(),
+        reflex_msgs::registry::validate_name("service", service).map_err(|source| {
+            NodeError::Name {
+                name: service.to_owned(),
+                source,
+            }
         })?;
         let config = context.iceoryx2_config()?;
         crate::access::prepare(&config, &context.prefix)?;
         let name = format!("reflex-{service}");
-        let node_name = NodeName::new(&name).map_err(|e| NodeError::Name {
+        let node_name = NodeName::new(&name).map_err(|source| NodeError::NodeName {
             name: name.clone(),
-            reason: format!("{e:?}"),
+            source,
         })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| NodeError::Create {
+            .map_err(|source| NodeError::Create {
                 name: name.clone(),
                 prefix: context.prefix.clone(),
-                reason: format!("{e:?}"),
+                source,
             })?;
         Ok(Self {
             node,
@@ -239,12 +265,13 @@ pub enum CleanupError {
         alive: usize,
     },
     /// iceoryx2 could not list the system's nodes.
-    #[error("cannot list iceoryx2 nodes of `{prefix}`: {reason}")]
+    #[error("cannot list iceoryx2 nodes of `{prefix}`: {source}")]
     List {
         /// The system prefix.
         prefix: String,
-        /// iceoryx2's error, formatted.
-        reason: String,
+        /// iceoryx2's refusal.
+        #[source]
+        source: NodeListFailure,
     },
     /// A file of the system could not be removed.
     #[error("cannot remove {}: {source}", path.display())]
@@ -278,9 +305,9 @@ pub fn remove_system_files(context: &SystemContext) -> Result<usize, CleanupErro
         }
         CallbackProgression::Continue
     })
-    .map_err(|e| CleanupError::List {
+    .map_err(|source| CleanupError::List {
         prefix: context.prefix.clone(),
-        reason: format!("{e:?}"),
+        source,
     })?;
     if alive > 0 {
         return Err(CleanupError::InUse {
