@@ -20,11 +20,6 @@ pub type Ipc = crate::pooled::PooledIpc;
 /// An iceoryx2 node of a reflex process.
 pub type IoxNode = iceoryx2::node::Node<Ipc>;
 
-/// Former name of [`ClockMode`], kept only while `services/supervisor` still
-/// names it; everything else uses [`ClockMode`]. Remove with its last use.
-#[doc(hidden)]
-pub use crate::config::ClockMode as Clock;
-
 /// What a process needs to join a system.
 #[derive(Debug, Clone)]
 pub struct SystemContext {
