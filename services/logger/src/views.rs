@@ -61,7 +61,7 @@ impl SlaveViews {
     /// Empty views for slave instance `slave` (joints `<slave>_joint1…6`).
     pub fn new(slave: &str) -> SlaveViews {
         SlaveViews {
-            joint_states: joint_state(slave, reflex_msgs::MERLIN_JOINTS),
+            joint_states: joint_state(slave, reflex_status::MERLIN_JOINTS),
             mrf_pose: PoseStamped {
                 header: Header::with_frame(CRF_FRAME),
                 ..Default::default()
@@ -145,14 +145,14 @@ pub struct MasterViews {
     grip_pose: PoseStamped,
     /// Latest commanded joint torque (from `master/<m>/torque`), used as the
     /// effort of the joint states; empty until one arrived.
-    tau: Option<[f64; reflex_msgs::FREFLEX_JOINTS]>,
+    tau: Option<[f64; reflex_status::FREFLEX_JOINTS]>,
 }
 
 impl MasterViews {
     /// Empty views for master instance `master` (joints `<master>_joint1…7`).
     pub fn new(master: &str) -> MasterViews {
         MasterViews {
-            joint_states: joint_state(master, reflex_msgs::FREFLEX_JOINTS),
+            joint_states: joint_state(master, reflex_status::FREFLEX_JOINTS),
             grip_pose: PoseStamped {
                 header: Header::with_frame(WORLD_FRAME),
                 ..Default::default()

@@ -16,9 +16,10 @@
 
 use reflex_merlin_proto::{
     DEFAULT_SERVO_PERIOD_US, DecodeError, Decoder, DecoderStats, Direction, EncoderScale, Event,
-    Fault, FrameWriter, HOST_STATE_TIMEOUT_MS, Heartbeat, IDLE_PERIOD_MS, JOINTS, JointState,
-    JointTargets, MAX_FRAME_WIRE_BYTES, Message, SeqCheck, ServoStatus, TargetFlags,
+    Fault, FrameWriter, HOST_STATE_TIMEOUT_MS, Heartbeat, IDLE_PERIOD_MS, JointState, JointTargets,
+    MAX_FRAME_WIRE_BYTES, Message, SeqCheck, ServoStatus, TargetFlags,
 };
+use reflex_status::MERLIN_JOINTS;
 
 pub use crate::fault::LinkFault;
 
@@ -51,12 +52,12 @@ pub enum LinkPhase {
 #[derive(Clone, Copy, Debug, PartialEq, Default)]
 pub struct Measurement {
     /// Measured joint angles, rad.
-    pub q: [f64; JOINTS],
+    pub q: [f64; MERLIN_JOINTS],
     /// Joint rates differenced over the servo's tick count, rad/s (0 until
     /// two states arrived).
-    pub qd: [f64; JOINTS],
+    pub qd: [f64; MERLIN_JOINTS],
     /// The raw encoder counts.
-    pub counts: [i32; JOINTS],
+    pub counts: [i32; MERLIN_JOINTS],
     /// Servo tick the encoders were latched at.
     pub servo_tick: u32,
     /// The servo's status bits (enabled, holding, tracking, fault latched, at limit).
@@ -68,7 +69,7 @@ pub struct Measurement {
 pub struct HostEvents {
     /// Set the commanded angles to these measured ones (rad): the link
     /// anchored, or a hold ended.
-    pub anchor: Option<[f64; JOINTS]>,
+    pub anchor: Option<[f64; MERLIN_JOINTS]>,
     /// A latched fault was cleared (the operator reset the system).
     pub cleared: bool,
 }
@@ -123,7 +124,7 @@ pub struct HostLink {
     /// After RESET_FAULTS, FAULT_LATCHED in replies to older frames is
     /// ignored until a clean state arrives or this time passes.
     reset_grace_until: Option<u64>,
-    last_targets: Option<[i32; JOINTS]>,
+    last_targets: Option<[i32; MERLIN_JOINTS]>,
     states_received: u64,
     decode_log: RateLimit,
 }
@@ -301,7 +302,7 @@ impl HostLink {
     /// One cycle's transmit half: encodes this cycle's frame into `out`
     /// (at least [`TX_CAPACITY`] bytes) and returns its length. Streaming,
     /// `q_cmd` (rad) becomes the targets.
-    pub fn transmit(&mut self, now_ns: u64, q_cmd: &[f64; JOINTS], out: &mut [u8]) -> usize {
+    pub fn transmit(&mut self, now_ns: u64, q_cmd: &[f64; MERLIN_JOINTS], out: &mut [u8]) -> usize {
         let message = match self.phase {
             LinkPhase::Connecting | LinkPhase::Anchoring => {
                 if self
@@ -323,7 +324,7 @@ impl HostLink {
                         self.holding = true;
                         self.last_targets
                             .or(self.measured.map(|m| m.counts))
-                            .unwrap_or([0; JOINTS])
+                            .unwrap_or([0; MERLIN_JOINTS])
                     }
                 };
                 let mut flags = TargetFlags::empty()
@@ -411,14 +412,14 @@ impl HostLink {
 
     fn on_state(&mut self, s: &JointState, now_ns: u64, events: &mut HostEvents) {
         let q = self.scale.to_rad(&s.positions);
-        let mut qd = [0.0; JOINTS];
+        let mut qd = [0.0; MERLIN_JOINTS];
         if let (true, Some(prev)) = (self.differencing, &self.measured) {
             let ticks = s.servo_tick.wrapping_sub(prev.servo_tick);
             if ticks == 0 || ticks > u32::MAX / 2 {
                 qd = prev.qd;
             } else {
                 let dt = f64::from(ticks) * self.servo_period_ns as f64 * 1e-9;
-                for j in 0..JOINTS {
+                for j in 0..MERLIN_JOINTS {
                     qd[j] = (q[j] - prev.q[j]) / dt;
                 }
             }

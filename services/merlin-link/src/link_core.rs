@@ -6,8 +6,9 @@
 
 use nalgebra::Vector6;
 use reflex_control::{SlaveController, SlaveFault, SlaveInputs, SlaveOutputs, status};
-use reflex_merlin_proto::{EncoderScale, JOINTS};
+use reflex_merlin_proto::EncoderScale;
 use reflex_msgs::{Pose, SlaveState, SlaveStatus, Twist};
+use reflex_status::MERLIN_JOINTS;
 
 use crate::fault::LinkFault;
 use crate::host::{HostLink, LinkPhase, TX_CAPACITY};
@@ -52,14 +53,14 @@ pub struct LinkView {
     pub streaming: bool,
     /// The latest measured joint angles and rates (rad, rad/s), once a
     /// `JointState` arrived.
-    pub measured: Option<([f64; JOINTS], [f64; JOINTS])>,
+    pub measured: Option<([f64; MERLIN_JOINTS], [f64; MERLIN_JOINTS])>,
     /// The link has a latched fault (it holds the controller like a system fault).
     pub link_fault: bool,
     /// A latched link fault was cleared this cycle (the operator's reset).
     pub cleared: bool,
     /// Re-anchor the commanded angles to these measured ones (rad): the link
     /// anchored, or a hold ended.
-    pub anchor: Option<[f64; JOINTS]>,
+    pub anchor: Option<[f64; MERLIN_JOINTS]>,
 }
 
 /// The controller half of one link cycle: clears and re-anchors the
@@ -100,7 +101,7 @@ pub fn controller_cycle(
                 .map_or(*controller.q_cmd(), |(q, _)| Vector6::from(q));
             let (pose, _) = controller.mrf_pose(&q);
             state.q_cmd = (*controller.q_cmd()).into();
-            state.qd_cmd = [0.0; JOINTS];
+            state.qd_cmd = [0.0; MERLIN_JOINTS];
             state.mrf_pose = Pose {
                 position: pose.translation.vector.into(),
                 orientation: [
@@ -132,7 +133,9 @@ pub fn controller_cycle(
             state.status |= bit.bits();
         }
     }
-    let (q, qd) = view.measured.unwrap_or(([0.0; JOINTS], [0.0; JOINTS]));
+    let (q, qd) = view
+        .measured
+        .unwrap_or(([0.0; MERLIN_JOINTS], [0.0; MERLIN_JOINTS]));
     state.q = q;
     state.qd = qd;
     fault
@@ -177,7 +180,7 @@ impl LinkCore {
         state.framing_errors = saturate(stats.framing_errors);
         state.sequence_errors = saturate(stats.seq_errors());
 
-        let q_cmd: [f64; JOINTS] = (*self.controller.q_cmd()).into();
+        let q_cmd: [f64; MERLIN_JOINTS] = (*self.controller.q_cmd()).into();
         out.tx_len = self.host.transmit(now_ns, &q_cmd, &mut out.tx);
         out.fault = self.host.take_fresh_fault();
     }

@@ -9,27 +9,32 @@
 
 use reflex_kinematics::JointLimit;
 
-use reflex_scenario::world::{JOINTS, JointsConfig, ServoConfig};
+use reflex_scenario::world::{JointsConfig, ServoConfig};
+use reflex_status::MERLIN_JOINTS;
 
 /// True state of the six joints.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ArmDynamics {
     params: JointsConfig,
-    limits: [JointLimit; JOINTS],
+    limits: [JointLimit; MERLIN_JOINTS],
     /// Joint angles, rad.
-    pub q: [f64; JOINTS],
+    pub q: [f64; MERLIN_JOINTS],
     /// Joint rates, rad/s.
-    pub qd: [f64; JOINTS],
+    pub qd: [f64; MERLIN_JOINTS],
 }
 
 impl ArmDynamics {
     /// Joints at rest at `q0` (clamped into the hard stops `limits`).
-    pub fn new(params: JointsConfig, limits: [JointLimit; JOINTS], q0: [f64; JOINTS]) -> Self {
+    pub fn new(
+        params: JointsConfig,
+        limits: [JointLimit; MERLIN_JOINTS],
+        q0: [f64; MERLIN_JOINTS],
+    ) -> Self {
         Self {
             params,
             limits,
             q: std::array::from_fn(|j| limits[j].clamp(q0[j])),
-            qd: [0.0; JOINTS],
+            qd: [0.0; MERLIN_JOINTS],
         }
     }
 
@@ -39,7 +44,7 @@ impl ArmDynamics {
     }
 
     /// The hard stops.
-    pub fn limits(&self) -> &[JointLimit; JOINTS] {
+    pub fn limits(&self) -> &[JointLimit; MERLIN_JOINTS] {
         &self.limits
     }
 
@@ -56,8 +61,13 @@ impl ArmDynamics {
     /// the torque limits as well, so no caller can exceed them) and external
     /// joint torques `tau_ext`. Joints reaching a hard stop stop there
     /// (inelastic).
-    pub fn integrate(&mut self, tau_motor: &[f64; JOINTS], tau_ext: &[f64; JOINTS], h: f64) {
-        for j in 0..JOINTS {
+    pub fn integrate(
+        &mut self,
+        tau_motor: &[f64; MERLIN_JOINTS],
+        tau_ext: &[f64; MERLIN_JOINTS],
+        h: f64,
+    ) {
+        for j in 0..MERLIN_JOINTS {
             let limit = self.params.torque_limit_nm[j];
             let tau = tau_motor[j].clamp(-limit, limit) + tau_ext[j];
             let inertia = self.params.inertia_kg_m2[j];
@@ -94,18 +104,18 @@ impl ArmDynamics {
 /// output.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointServos {
-    kp: [f64; JOINTS],
-    ki: [f64; JOINTS],
-    kd: [f64; JOINTS],
-    integral_limit: [f64; JOINTS],
-    torque_limit: [f64; JOINTS],
+    kp: [f64; MERLIN_JOINTS],
+    ki: [f64; MERLIN_JOINTS],
+    kd: [f64; MERLIN_JOINTS],
+    integral_limit: [f64; MERLIN_JOINTS],
+    torque_limit: [f64; MERLIN_JOINTS],
     period_s: f64,
     filter_alpha: f64,
-    integral: [f64; JOINTS],
-    velocity: [f64; JOINTS],
-    last_q_meas: Option<[f64; JOINTS]>,
-    torque: [f64; JOINTS],
-    saturated: [bool; JOINTS],
+    integral: [f64; MERLIN_JOINTS],
+    velocity: [f64; MERLIN_JOINTS],
+    last_q_meas: Option<[f64; MERLIN_JOINTS]>,
+    torque: [f64; MERLIN_JOINTS],
+    saturated: [bool; MERLIN_JOINTS],
 }
 
 impl JointServos {
@@ -121,11 +131,11 @@ impl JointServos {
             torque_limit: joints.torque_limit_nm,
             period_s,
             filter_alpha: 1.0 - (-wc * period_s).exp(),
-            integral: [0.0; JOINTS],
-            velocity: [0.0; JOINTS],
+            integral: [0.0; MERLIN_JOINTS],
+            velocity: [0.0; MERLIN_JOINTS],
             last_q_meas: None,
-            torque: [0.0; JOINTS],
-            saturated: [false; JOINTS],
+            torque: [0.0; MERLIN_JOINTS],
+            saturated: [false; MERLIN_JOINTS],
         }
     }
 
@@ -133,11 +143,11 @@ impl JointServos {
     /// and their rates → motor torques (within the limits).
     pub fn update(
         &mut self,
-        q_meas: &[f64; JOINTS],
-        q_ref: &[f64; JOINTS],
-        qd_ref: &[f64; JOINTS],
-    ) -> [f64; JOINTS] {
-        for j in 0..JOINTS {
+        q_meas: &[f64; MERLIN_JOINTS],
+        q_ref: &[f64; MERLIN_JOINTS],
+        qd_ref: &[f64; MERLIN_JOINTS],
+    ) -> [f64; MERLIN_JOINTS] {
+        for j in 0..MERLIN_JOINTS {
             let raw_rate = match self.last_q_meas {
                 Some(last) => (q_meas[j] - last[j]) / self.period_s,
                 None => 0.0,
@@ -162,22 +172,22 @@ impl JointServos {
     }
 
     /// The torques of the last update, N·m.
-    pub fn torque(&self) -> &[f64; JOINTS] {
+    pub fn torque(&self) -> &[f64; MERLIN_JOINTS] {
         &self.torque
     }
 
     /// The integral terms, N·m.
-    pub fn integral(&self) -> &[f64; JOINTS] {
+    pub fn integral(&self) -> &[f64; MERLIN_JOINTS] {
         &self.integral
     }
 
     /// The filtered velocity estimate, rad/s.
-    pub fn velocity_estimate(&self) -> &[f64; JOINTS] {
+    pub fn velocity_estimate(&self) -> &[f64; MERLIN_JOINTS] {
         &self.velocity
     }
 
     /// Which outputs were clamped at the last update.
-    pub fn saturated(&self) -> &[bool; JOINTS] {
+    pub fn saturated(&self) -> &[bool; MERLIN_JOINTS] {
         &self.saturated
     }
 }

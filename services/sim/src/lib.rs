@@ -49,7 +49,7 @@ pub use launch::{SimArgs, build_world, run};
 pub use line::{LINE_QUEUE_BYTES, SerialLine};
 pub use pty::{PtyError, SimPty};
 pub use reflex_scenario::world::{
-    FaultConfig, FaultKind, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
+    FaultConfig, FaultKind, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
     PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
 };
 pub use rng::NoiseRng;

@@ -33,7 +33,8 @@ use reflex_merlin_proto::{
 
 use crate::joints::JointServos;
 use crate::line::SerialLine;
-use reflex_scenario::world::{JOINTS, JointsConfig, ServoConfig};
+use reflex_scenario::world::{JointsConfig, ServoConfig};
+use reflex_status::MERLIN_JOINTS;
 
 /// Operating mode of the servo CPU.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -83,7 +84,7 @@ pub struct ServoCpuConfig {
     /// The simulated joints' dynamics (inertia, friction, torque limits).
     pub joints: JointsConfig,
     /// Joint ranges (targets outside are refused), rad.
-    pub limits: [JointLimit; JOINTS],
+    pub limits: [JointLimit; MERLIN_JOINTS],
     /// Line rate, both directions, 8N1.
     pub baud: u32,
 }
@@ -106,14 +107,14 @@ pub struct ServoCpu {
     tick: u64,
     mode: ServoMode,
     enabled: bool,
-    counts: [i32; JOINTS],
-    q_meas: [f64; JOINTS],
-    setpoint: [f64; JOINTS],
-    setpoint_rate: [f64; JOINTS],
-    interp_target: [f64; JOINTS],
+    counts: [i32; MERLIN_JOINTS],
+    q_meas: [f64; MERLIN_JOINTS],
+    setpoint: [f64; MERLIN_JOINTS],
+    setpoint_rate: [f64; MERLIN_JOINTS],
+    interp_target: [f64; MERLIN_JOINTS],
     interp_left: u32,
     /// Last accepted target (reference of the step check while tracking).
-    last_target: Option<[i32; JOINTS]>,
+    last_target: Option<[i32; MERLIN_JOINTS]>,
     ack_seq: Option<u8>,
     last_command_ns: u64,
     latched: u16,
@@ -130,7 +131,7 @@ pub struct ServoCpu {
 
 impl ServoCpu {
     /// A servo CPU at boot, the arm at true angles `q0` (rad).
-    pub fn new(cfg: ServoCpuConfig, q0: &[f64; JOINTS]) -> Self {
+    pub fn new(cfg: ServoCpuConfig, q0: &[f64; MERLIN_JOINTS]) -> Self {
         let mut cpu = Self {
             period_ns: u64::from(cfg.servo.period_us) * 1000,
             decoder: Decoder::new(Direction::HostToServo),
@@ -141,11 +142,11 @@ impl ServoCpu {
             tick: 0,
             mode: ServoMode::Disabled,
             enabled: false,
-            counts: [0; JOINTS],
-            q_meas: [0.0; JOINTS],
-            setpoint: [0.0; JOINTS],
-            setpoint_rate: [0.0; JOINTS],
-            interp_target: [0.0; JOINTS],
+            counts: [0; MERLIN_JOINTS],
+            q_meas: [0.0; MERLIN_JOINTS],
+            setpoint: [0.0; MERLIN_JOINTS],
+            setpoint_rate: [0.0; MERLIN_JOINTS],
+            interp_target: [0.0; MERLIN_JOINTS],
             interp_left: 0,
             last_target: None,
             ack_seq: None,
@@ -209,7 +210,7 @@ impl ServoCpu {
             )
             .with(ServoStatus::HAS_COMMAND, self.ack_seq.is_some());
         let tol = self.cfg.servo.at_limit_tolerance_rad;
-        for j in 0..JOINTS {
+        for j in 0..MERLIN_JOINTS {
             let lim = self.cfg.limits[j];
             let q = self.q_meas[j];
             s = s
@@ -225,17 +226,17 @@ impl ServoCpu {
     }
 
     /// Encoder counts latched at the last tick.
-    pub fn counts(&self) -> &[i32; JOINTS] {
+    pub fn counts(&self) -> &[i32; MERLIN_JOINTS] {
         &self.counts
     }
 
     /// The PID reference (interpolated target or hold position), rad.
-    pub fn setpoint(&self) -> &[f64; JOINTS] {
+    pub fn setpoint(&self) -> &[f64; MERLIN_JOINTS] {
         &self.setpoint
     }
 
     /// Motor torques of the last tick, N·m.
-    pub fn torque(&self) -> &[f64; JOINTS] {
+    pub fn torque(&self) -> &[f64; MERLIN_JOINTS] {
         self.servos.torque()
     }
 
@@ -334,7 +335,11 @@ impl ServoCpu {
     /// One servo period: takes the bytes the host wrote since the last tick
     /// and the arm's true angles (rad), returns the motor torques to apply
     /// until the next tick (N·m, within the torque limits).
-    pub fn tick(&mut self, host_bytes: &[u8], q_true: &[f64; JOINTS]) -> [f64; JOINTS] {
+    pub fn tick(
+        &mut self,
+        host_bytes: &[u8],
+        q_true: &[f64; MERLIN_JOINTS],
+    ) -> [f64; MERLIN_JOINTS] {
         let now = self.now_ns();
         if !self.close_requested {
             let skip = self.drop_rx.min(host_bytes.len());
@@ -408,7 +413,7 @@ impl ServoCpu {
         n
     }
 
-    fn latch_encoders(&mut self, q_true: &[f64; JOINTS]) {
+    fn latch_encoders(&mut self, q_true: &[f64; MERLIN_JOINTS]) {
         match self.cfg.servo.scale.to_counts(q_true) {
             Ok(c) => {
                 self.counts = c;
@@ -426,16 +431,16 @@ impl ServoCpu {
 
     fn advance_setpoint(&mut self) {
         if self.mode != ServoMode::Tracking || self.interp_left == 0 {
-            self.setpoint_rate = [0.0; JOINTS];
+            self.setpoint_rate = [0.0; MERLIN_JOINTS];
             return;
         }
         self.interp_left -= 1;
         if self.interp_left == 0 {
             self.setpoint = self.interp_target;
-            self.setpoint_rate = [0.0; JOINTS];
+            self.setpoint_rate = [0.0; MERLIN_JOINTS];
         } else {
             let dt = self.cfg.servo.period_s();
-            for j in 0..JOINTS {
+            for j in 0..MERLIN_JOINTS {
                 self.setpoint[j] += self.setpoint_rate[j] * dt;
             }
         }
@@ -451,7 +456,7 @@ impl ServoCpu {
 
     fn stop_interpolation(&mut self) {
         self.interp_left = 0;
-        self.setpoint_rate = [0.0; JOINTS];
+        self.setpoint_rate = [0.0; MERLIN_JOINTS];
         self.last_target = None;
     }
 
@@ -569,10 +574,10 @@ impl ServoCpu {
     }
 
     /// Range and step checks; latches the fault and returns false on failure.
-    fn check_targets(&mut self, targets: &[i32; JOINTS]) -> bool {
+    fn check_targets(&mut self, targets: &[i32; MERLIN_JOINTS]) -> bool {
         let scale = self.cfg.servo.scale;
         let rad = scale.to_rad(targets);
-        for j in 0..JOINTS {
+        for j in 0..MERLIN_JOINTS {
             if !self.cfg.limits[j].contains(rad[j]) {
                 self.latch(FaultCode::TARGET_OUT_OF_RANGE, Some(j as u8), targets[j]);
                 return false;
@@ -589,7 +594,7 @@ impl ServoCpu {
         let max_step = scale
             .counts_per_rad()
             .map(|c| c * self.cfg.servo.max_target_step_rad);
-        for j in 0..JOINTS {
+        for j in 0..MERLIN_JOINTS {
             let step = i64::from(targets[j]) - i64::from(reference[j]);
             if step.unsigned_abs() as f64 > max_step[j] {
                 let value =
@@ -601,7 +606,7 @@ impl ServoCpu {
         true
     }
 
-    fn start_tracking(&mut self, targets: &[i32; JOINTS]) {
+    fn start_tracking(&mut self, targets: &[i32; MERLIN_JOINTS]) {
         let target = self.cfg.servo.scale.to_rad(targets);
         // A new target before the last one was reached continues from where
         // the interpolation is, so the setpoint never jumps.

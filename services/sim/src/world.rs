@@ -19,7 +19,8 @@ use crate::joints::ArmDynamics;
 use crate::jr3_model::{Jr3Model, Jr3Reading};
 use crate::servo_cpu::{ServoCpu, ServoCpuConfig};
 use reflex_config::ConfigError;
-use reflex_scenario::world::{JOINTS, WorldConfig};
+use reflex_scenario::world::WorldConfig;
+use reflex_status::MERLIN_JOINTS;
 
 /// Largest number of servo bytes handed out per tick (921 600 baud carries
 /// 93 bytes per ms; injected garbage may add a burst; the rest waits).
@@ -40,9 +41,9 @@ pub struct SlaveTruth {
     /// (the sense of `/slave/merlin/wrench_crf`).
     pub wrench_on_environment_crf: [f64; 6],
     /// Joint angles, rad.
-    pub q: [f64; JOINTS],
+    pub q: [f64; MERLIN_JOINTS],
     /// Joint rates, rad/s.
-    pub qd: [f64; JOINTS],
+    pub qd: [f64; MERLIN_JOINTS],
     /// MRF origin in CRF, m.
     pub mrf_position_crf: [f64; 3],
     /// MRF orientation in CRF, unit quaternion `[x, y, z, w]` (as `Pose`).
@@ -54,7 +55,7 @@ pub struct SlaveTruth {
     /// Deepest penetration, m.
     pub penetration_m: f64,
     /// Motor torques applied during the tick, N·m.
-    pub motor_torque_nm: [f64; JOINTS],
+    pub motor_torque_nm: [f64; MERLIN_JOINTS],
     /// Noise-free load on the JR3 in S (N, N·m).
     pub jr3_load_in_s: [f64; 6],
 }
@@ -104,7 +105,7 @@ struct Kin {
     /// J M⁻¹ Jᵀ of the MRF origin in CRF.
     mobility: Matrix3<f64>,
     /// Linear rows of ⁰J of the MRF origin.
-    jv0: SMatrix<f64, 3, JOINTS>,
+    jv0: SMatrix<f64, 3, MERLIN_JOINTS>,
     /// ⁰T_MRF.
     mrf_in_0: Isometry3<f64>,
 }
@@ -112,7 +113,7 @@ struct Kin {
 /// The simulated slave site.
 #[derive(Clone, Debug)]
 pub struct SlaveWorld {
-    chain: PreparedChain<JOINTS>,
+    chain: PreparedChain<MERLIN_JOINTS>,
     mrf_in_wrist: IsometryMatrix3<f64>,
     mrf_in_wrist_iso: Isometry3<f64>,
     sensor_in_wrist: Isometry3<f64>,
@@ -120,7 +121,7 @@ pub struct SlaveWorld {
     crf_from_0: Isometry3<f64>,
     /// ᵂT_0.
     world_from_0: Isometry3<f64>,
-    inv_inertia: [f64; JOINTS],
+    inv_inertia: [f64; MERLIN_JOINTS],
     substeps: u32,
     arm: ArmDynamics,
     cpu: ServoCpu,
@@ -157,7 +158,7 @@ impl SlaveWorld {
         if baud == 0 {
             return Err(ConfigError::new(origin, "baud", "expected a baud rate > 0"));
         }
-        let limits: [JointLimit; JOINTS] = chain.limits;
+        let limits: [JointLimit; MERLIN_JOINTS] = chain.limits;
         // `reflex up` checked this already (with the line); a world built
         // from code or another arm file must not start outside a limit either.
         if let Some((j, message)) = cfg.merlin.outside_limits(&limits, &arm.origin) {
@@ -212,15 +213,18 @@ impl SlaveWorld {
     }
 
     fn kinematics(&self) -> Kin {
-        let q = SVector::<f64, JOINTS>::from(self.arm.q);
-        let qd = SVector::<f64, JOINTS>::from(self.arm.qd);
+        let q = SVector::<f64, MERLIN_JOINTS>::from(self.arm.q);
+        let qd = SVector::<f64, MERLIN_JOINTS>::from(self.arm.qd);
         let fkj = self.chain.fk_and_jacobian_of(&q, &self.mrf_in_wrist);
-        let jv0: SMatrix<f64, 3, JOINTS> = fkj.jacobian.fixed_view::<3, JOINTS>(0, 0).into_owned();
+        let jv0: SMatrix<f64, 3, MERLIN_JOINTS> = fkj
+            .jacobian
+            .fixed_view::<3, MERLIN_JOINTS>(0, 0)
+            .into_owned();
         let r = self.crf_from_0.rotation.to_rotation_matrix().into_inner();
         let x = (self.crf_from_0 * Point3::from(fkj.position)).coords;
         let v = r * (jv0 * qd);
         let mut jm = jv0;
-        for c in 0..JOINTS {
+        for c in 0..MERLIN_JOINTS {
             let s = self.inv_inertia[c];
             jm.column_mut(c).scale_mut(s);
         }
@@ -248,7 +252,7 @@ impl SlaveWorld {
             let c = self.contact.evaluate(&k.x, &k.v, Some((&k.mobility, h)));
             let f0 = r0_from_crf * c.force_on_tool;
             let tau_ext_v = k.jv0.transpose() * f0;
-            let tau_ext: [f64; JOINTS] = tau_ext_v.into();
+            let tau_ext: [f64; MERLIN_JOINTS] = tau_ext_v.into();
             self.arm.integrate(&tau, &tau_ext, h);
         }
         let k = self.kinematics();
@@ -342,8 +346,8 @@ impl SlaveWorld {
     }
 
     /// ⁰J of the MRF origin now (6×6, rows vx vy vz ωx ωy ωz, frame-0 axes).
-    pub fn mrf_jacobian_0(&self) -> SMatrix<f64, 6, JOINTS> {
-        let q = SVector::<f64, JOINTS>::from(self.arm.q);
+    pub fn mrf_jacobian_0(&self) -> SMatrix<f64, 6, MERLIN_JOINTS> {
+        let q = SVector::<f64, MERLIN_JOINTS>::from(self.arm.q);
         self.chain
             .fk_and_jacobian_of(&q, &self.mrf_in_wrist)
             .jacobian

@@ -22,8 +22,8 @@ pub use master::rt::{
     MasterRt, MasterRtInputs, MasterRtOutputs, TeleopOutput, TorqueCommand, rt_status,
 };
 pub use master::{
-    GripKinematics, Joints, MASTER_JOINTS, MAX_VELOCITY_WINDOW, MasterConfig, MasterMode,
-    MasterOverrides, MasterSetupError, SupervisorState,
+    GripKinematics, Joints, MAX_VELOCITY_WINDOW, MasterConfig, MasterMode, MasterOverrides,
+    MasterSetupError, SupervisorState,
 };
 pub use resolved_rate::{RateSolution, ResolvedRate, SolveError, SolvePath};
 pub use slave::{

@@ -7,9 +7,9 @@
 //! receiver re-synchronises at the next 0x00 whatever came before; for bodies
 //! shorter than 254 bytes (all of ours) it costs exactly one byte.
 
-use crate::JOINTS;
 use crate::crc::crc16;
 use crate::status::{ServoStatus, TargetFlags};
+use reflex_status::MERLIN_JOINTS;
 
 /// Bytes of `type`, `seq` and `len` at the start of the body.
 pub const HEADER_LEN: usize = 3;
@@ -155,12 +155,12 @@ pub struct JointTargets {
     /// Command flags (enable, hold, reset faults).
     pub flags: TargetFlags,
     /// Target joint angle of each joint, in encoder counts (see `EncoderScale`).
-    pub targets: [i32; JOINTS],
+    pub targets: [i32; MERLIN_JOINTS],
 }
 
 impl JointTargets {
     /// Payload bytes: flags u8, then six i32 targets.
-    pub const PAYLOAD_LEN: usize = 1 + 4 * JOINTS;
+    pub const PAYLOAD_LEN: usize = 1 + 4 * MERLIN_JOINTS;
 }
 
 /// Servo → host measurement, sent in reply to every `JointTargets` (and every
@@ -175,12 +175,12 @@ pub struct JointState {
     /// `status.has_command()`.
     pub ack_seq: u8,
     /// Measured joint angles, in encoder counts.
-    pub positions: [i32; JOINTS],
+    pub positions: [i32; MERLIN_JOINTS],
 }
 
 impl JointState {
     /// Payload bytes: tick u32, status u32, ack_seq u8, six i32 positions.
-    pub const PAYLOAD_LEN: usize = 4 + 4 + 1 + 4 * JOINTS;
+    pub const PAYLOAD_LEN: usize = 4 + 4 + 1 + 4 * MERLIN_JOINTS;
 }
 
 /// Liveness and handshake, both ways (type tells the direction).
@@ -456,7 +456,7 @@ fn put_u32(buf: &mut [u8], at: usize, value: u32) {
     buf[at..at + 4].copy_from_slice(&value.to_le_bytes());
 }
 
-fn put_joints(buf: &mut [u8], at: usize, values: &[i32; JOINTS]) {
+fn put_joints(buf: &mut [u8], at: usize, values: &[i32; MERLIN_JOINTS]) {
     for (i, v) in values.iter().enumerate() {
         buf[at + 4 * i..at + 4 * i + 4].copy_from_slice(&v.to_le_bytes());
     }
@@ -485,7 +485,7 @@ fn write_payload(message: &Message, buf: &mut [u8; MAX_PAYLOAD_LEN]) -> Result<u
             buf[0] = m.code.0;
             buf[1] = match m.joint {
                 None => Fault::NO_JOINT,
-                Some(j) if usize::from(j) < JOINTS => j,
+                Some(j) if usize::from(j) < MERLIN_JOINTS => j,
                 Some(j) => {
                     return Err(EncodeError::InvalidField {
                         frame_type,
@@ -511,7 +511,7 @@ fn get_u32(p: &[u8], at: usize) -> u32 {
     u32::from_le_bytes([p[at], p[at + 1], p[at + 2], p[at + 3]])
 }
 
-fn get_joints(p: &[u8], at: usize) -> [i32; JOINTS] {
+fn get_joints(p: &[u8], at: usize) -> [i32; MERLIN_JOINTS] {
     std::array::from_fn(|i| get_u32(p, at + 4 * i) as i32)
 }
 
@@ -559,7 +559,7 @@ pub(crate) fn read_payload(frame_type: FrameType, p: &[u8]) -> Result<Message, B
         FrameType::Fault => {
             let joint = match p[1] {
                 Fault::NO_JOINT => None,
-                j if usize::from(j) < JOINTS => Some(j),
+                j if usize::from(j) < MERLIN_JOINTS => Some(j),
                 j => {
                     return Err(BadField {
                         field: "joint",

@@ -38,9 +38,6 @@ pub use timing::{
     MAX_LINK_LOAD, check_link_rate, frame_time, frame_wire_bytes, max_frame_rate, wire_time,
 };
 
-/// Joints of the Merlin 6500.
-pub const JOINTS: usize = 6;
-
 /// Protocol version carried in every heartbeat.
 pub const PROTOCOL_VERSION: u8 = 1;
 

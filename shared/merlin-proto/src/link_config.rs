@@ -16,8 +16,8 @@
 use reflex_config::{ConfigError, Document};
 use serde::Deserialize;
 
-use crate::JOINTS;
 use crate::scale::{DEFAULT_COUNTS_PER_REV, EncoderScale};
+use reflex_status::MERLIN_JOINTS;
 
 /// Default line rate, 8N1.
 pub const DEFAULT_BAUD: u32 = 115_200;
@@ -107,11 +107,14 @@ impl LinkConfig {
         let key = "encoder.counts_per_rev";
         let counts = match raw.encoder.counts_per_rev {
             None => DEFAULT_COUNTS_PER_REV.map(i64::from),
-            Some(v) => <[i64; JOINTS]>::try_from(v.as_slice()).map_err(|_| {
-                doc.error(key, format!("expected {JOINTS} counts, got {}", v.len()))
+            Some(v) => <[i64; MERLIN_JOINTS]>::try_from(v.as_slice()).map_err(|_| {
+                doc.error(
+                    key,
+                    format!("expected {MERLIN_JOINTS} counts, got {}", v.len()),
+                )
             })?,
         };
-        let mut per_rev = [0u32; JOINTS];
+        let mut per_rev = [0u32; MERLIN_JOINTS];
         for (j, (&c, out)) in counts.iter().zip(per_rev.iter_mut()).enumerate() {
             *out = u32::try_from(c).map_err(|_| {
                 doc.error(

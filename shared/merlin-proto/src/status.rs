@@ -2,7 +2,7 @@
 //! Reserved bits must be zero; a frame with one set is refused, so that a
 //! newer peer's meaning is never silently ignored.
 
-use crate::JOINTS;
+use reflex_status::MERLIN_JOINTS;
 
 /// Command flags of `JointTargets`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
@@ -99,7 +99,7 @@ impl ServoStatus {
     pub const AT_LIMIT_SHIFT: u32 = 8;
     /// First bit of the six per-joint fault bits.
     pub const JOINT_FAULT_SHIFT: u32 = 16;
-    const JOINT_MASK: u32 = (1 << JOINTS) - 1;
+    const JOINT_MASK: u32 = (1 << MERLIN_JOINTS) - 1;
     /// Every defined bit.
     pub const ALL: u32 = 0x7F
         | (Self::JOINT_MASK << Self::AT_LIMIT_SHIFT)
@@ -130,7 +130,7 @@ impl ServoStatus {
     /// (`joint` ≥ 6 is ignored).
     #[must_use]
     pub const fn with_at_limit(self, joint: usize, on: bool) -> Self {
-        if joint >= JOINTS {
+        if joint >= MERLIN_JOINTS {
             return self;
         }
         self.with(1 << (Self::AT_LIMIT_SHIFT + joint as u32), on)
@@ -140,7 +140,7 @@ impl ServoStatus {
     /// (`joint` ≥ 6 is ignored).
     #[must_use]
     pub const fn with_joint_fault(self, joint: usize, on: bool) -> Self {
-        if joint >= JOINTS {
+        if joint >= MERLIN_JOINTS {
             return self;
         }
         self.with(1 << (Self::JOINT_FAULT_SHIFT + joint as u32), on)
@@ -180,11 +180,11 @@ impl ServoStatus {
     }
     /// Joint `joint` is at a limit (false for `joint` ≥ 6).
     pub const fn at_limit(self, joint: usize) -> bool {
-        joint < JOINTS && self.has(1 << (Self::AT_LIMIT_SHIFT + joint as u32))
+        joint < MERLIN_JOINTS && self.has(1 << (Self::AT_LIMIT_SHIFT + joint as u32))
     }
     /// Joint `joint` has a servo fault (false for `joint` ≥ 6).
     pub const fn joint_fault(self, joint: usize) -> bool {
-        joint < JOINTS && self.has(1 << (Self::JOINT_FAULT_SHIFT + joint as u32))
+        joint < MERLIN_JOINTS && self.has(1 << (Self::JOINT_FAULT_SHIFT + joint as u32))
     }
     /// Bit i set when joint i is at a limit.
     pub const fn at_limit_mask(self) -> u8 {

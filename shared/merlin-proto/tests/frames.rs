@@ -4,6 +4,7 @@ use crate::common;
 
 use common::{Rng, wire_from_body};
 use reflex_merlin_proto::*;
+use reflex_status::MERLIN_JOINTS;
 
 fn decode_all(direction: Direction, bytes: &[u8]) -> (Vec<Event>, DecoderStats) {
     let mut decoder = Decoder::new(direction);
@@ -471,7 +472,7 @@ fn heartbeat_handshake_detects_version_and_scale_mismatch() {
         old.check(&scale),
         Err(HandshakeError::ProtocolVersion { peer: 0 })
     );
-    let other = EncoderScale::new([1000; JOINTS]).expect("valid scale");
+    let other = EncoderScale::new([1000; MERLIN_JOINTS]).expect("valid scale");
     assert!(matches!(
         Heartbeat::new(&other, 1_000, 5).check(&scale),
         Err(HandshakeError::ScaleMismatch { .. })

@@ -1,6 +1,7 @@
 //! Encoding and decoding allocate nothing: a counting global allocator proves it.
 
 use reflex_merlin_proto::*;
+use reflex_status::MERLIN_JOINTS;
 use reflex_test_kit::alloc::allocations;
 
 #[test]
@@ -22,7 +23,7 @@ fn encode_and_decode_do_not_allocate() {
         frames += at_servo.feed(&buf[..n]).filter(Result::is_ok).count() as u32;
         let state = Message::JointState(JointState {
             servo_tick: i as u32,
-            positions: [i; JOINTS],
+            positions: [i; MERLIN_JOINTS],
             ..JointState::default()
         });
         let n = servo.encode(&state, &mut buf).unwrap_or(0);

@@ -11,6 +11,7 @@ use std::path::Path;
 
 use proptest::prelude::*;
 use reflex_merlin_proto::*;
+use reflex_status::MERLIN_JOINTS;
 use reflex_test_kit::mutate::{self, Edit, Rejection, proptest_config as config};
 
 fn flags() -> impl Strategy<Value = TargetFlags> {
@@ -33,7 +34,7 @@ fn heartbeat() -> impl Strategy<Value = Heartbeat> {
 }
 
 /// Joint values with many zero bytes (COBS blocks) as well as arbitrary ones.
-fn joints() -> impl Strategy<Value = [i32; JOINTS]> {
+fn joints() -> impl Strategy<Value = [i32; MERLIN_JOINTS]> {
     let value = prop_oneof![
         any::<i32>(),
         -1000..1000i32,
@@ -61,7 +62,7 @@ fn message(direction: Direction) -> BoxedStrategy<Message> {
                 })
             ),
             1 => heartbeat().prop_map(Message::ServoHeartbeat),
-            1 => (any::<u8>(), proptest::option::of(0..JOINTS as u8), any::<u32>(), any::<i32>())
+            1 => (any::<u8>(), proptest::option::of(0..MERLIN_JOINTS as u8), any::<u32>(), any::<i32>())
                 .prop_map(|(code, joint, servo_tick, value)| Message::Fault(Fault {
                     code: FaultCode(code),
                     joint,

@@ -11,16 +11,13 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use crate::text::FixedText;
 
+use reflex_status::{FREFLEX_JOINTS, MERLIN_JOINTS};
 /// The typed views of the `status` words below (one definition per word,
 /// shared with the controller and the JR3 model).
 pub use reflex_status::{
     HealthStatus, Jr3RawStatus, MasterTorqueStatus, SlaveStatus, WrenchStatus,
 };
 
-/// Number of Merlin 6500 joints.
-pub const MERLIN_JOINTS: usize = 6;
-/// Number of FreFlex joints (and motors).
-pub const FREFLEX_JOINTS: usize = 7;
 /// JR3 channels (Fx, Fy, Fz, Mx, My, Mz).
 pub const JR3_CHANNELS: usize = 6;
 /// Capacity of fault-reason texts.

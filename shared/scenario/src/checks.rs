@@ -5,10 +5,11 @@ use std::fmt;
 
 use reflex_config::{ConfigError, Document};
 use reflex_kinematics::{ArmSpec, JointLimit};
+use reflex_status::{FREFLEX_JOINTS, MERLIN_JOINTS};
 
 use crate::Scenario;
 use crate::command::{CommandSource, SegmentCommand};
-use crate::world::{FREFLEX_JOINTS, FreflexWorldConfig, JOINTS, MerlinConfig, WorldConfig};
+use crate::world::{FreflexWorldConfig, MerlinConfig, WorldConfig};
 
 /// Every fault must fall inside the run: one at or after `duration_s`
 /// would never be injected, and the scenario would pass without testing it.
@@ -36,7 +37,7 @@ impl MerlinConfig {
     /// wrong (naming `arm_file`, where the limits come from).
     pub fn outside_limits(
         &self,
-        limits: &[JointLimit; JOINTS],
+        limits: &[JointLimit; MERLIN_JOINTS],
         arm_file: &str,
     ) -> Option<(usize, String)> {
         outside(&self.initial_q_rad, limits, arm_file)

@@ -42,9 +42,9 @@ pub use checks::{EngageThresholds, Warning};
 pub use command::{CommandScript, CommandSource, Segment, SegmentCommand};
 pub use operator::{OperatorConfig, OperatorSegment};
 pub use world::{
-    DEFAULT_FREFLEX_INITIAL_Q_DEG, DEFAULT_INITIAL_Q_DEG, FREFLEX_JOINTS, FaultConfig, FaultKind,
-    FreflexWorldConfig, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig,
-    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
+    DEFAULT_FREFLEX_INITIAL_Q_DEG, DEFAULT_INITIAL_Q_DEG, FaultConfig, FaultKind,
+    FreflexWorldConfig, JointsConfig, Jr3SimConfig, MerlinConfig, PayloadConfig, PlanePlacement,
+    ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
 };
 
 /// The top-level keys alone: checked first, so that a misspelt table is

@@ -46,9 +46,7 @@
 //! ```
 
 use reflex_merlin_proto::{DEFAULT_SERVO_PERIOD_US, EncoderScale};
-
-/// Joints of the Merlin.
-pub use reflex_merlin_proto::JOINTS;
+use reflex_status::{FREFLEX_JOINTS, MERLIN_JOINTS};
 
 /// Joint dynamics of the simulated Merlin (per joint 1…6, SI). The inertia is
 /// the constant reflected inertia each joint's motor sees (the gear ratio makes
@@ -59,16 +57,16 @@ pub use reflex_merlin_proto::JOINTS;
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct JointsConfig {
     /// kg·m².
-    pub inertia_kg_m2: [f64; JOINTS],
+    pub inertia_kg_m2: [f64; MERLIN_JOINTS],
     /// Viscous friction, N·m·s/rad.
-    pub viscous_nms_per_rad: [f64; JOINTS],
+    pub viscous_nms_per_rad: [f64; MERLIN_JOINTS],
     /// Coulomb friction level, N·m.
-    pub coulomb_nm: [f64; JOINTS],
+    pub coulomb_nm: [f64; MERLIN_JOINTS],
     /// The Coulomb term is `coulomb · tanh(q̇ / smoothing)`: smooth through
     /// zero velocity so that a holding joint does not chatter.
     pub coulomb_smoothing_rad_s: f64,
     /// Motor torque limit, N·m (the servo saturates its output here).
-    pub torque_limit_nm: [f64; JOINTS],
+    pub torque_limit_nm: [f64; MERLIN_JOINTS],
 }
 
 impl Default for JointsConfig {
@@ -92,13 +90,13 @@ pub struct ServoConfig {
     /// Servo loop period (the simulation tick), µs.
     pub period_us: u32,
     /// Proportional gain, N·m/rad.
-    pub kp_nm_per_rad: [f64; JOINTS],
+    pub kp_nm_per_rad: [f64; MERLIN_JOINTS],
     /// Integral gain, N·m/(rad·s).
-    pub ki_nm_per_rad_s: [f64; JOINTS],
+    pub ki_nm_per_rad_s: [f64; MERLIN_JOINTS],
     /// Derivative gain on the rate error, N·m·s/rad.
-    pub kd_nms_per_rad: [f64; JOINTS],
+    pub kd_nms_per_rad: [f64; MERLIN_JOINTS],
     /// The integral term is clamped to ± this (anti-windup), N·m.
-    pub integral_limit_nm: [f64; JOINTS],
+    pub integral_limit_nm: [f64; MERLIN_JOINTS],
     /// Cutoff of the first-order filter on the encoder-difference velocity, Hz.
     pub velocity_filter_hz: f64,
     /// A `JointTargets` whose target moved further than this from the
@@ -123,7 +121,7 @@ impl ServoConfig {
     /// ramps, which the loop follows without lag thanks to the rate term.
     /// The integral may use the whole torque range.
     pub fn derived(joints: &JointsConfig, bandwidth: f64) -> Self {
-        let kp: [f64; JOINTS] =
+        let kp: [f64; MERLIN_JOINTS] =
             std::array::from_fn(|j| joints.inertia_kg_m2[j] * bandwidth.powi(2));
         Self {
             period_us: DEFAULT_SERVO_PERIOD_US,
@@ -156,7 +154,7 @@ impl Default for ServoConfig {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MerlinConfig {
     /// Joint angles at start, rad.
-    pub initial_q_rad: [f64; JOINTS],
+    pub initial_q_rad: [f64; MERLIN_JOINTS],
     /// Dynamics steps per servo tick (the contact is stiff).
     pub physics_substeps: u32,
     /// Joint dynamics.
@@ -168,7 +166,7 @@ pub struct MerlinConfig {
 /// Default start pose of the Merlin, deg: away from the wrist singularity
 /// θ5 = 0 and inside every limit. The one definition; the JR3 reader's
 /// initial pose and the sim's both come from here.
-pub const DEFAULT_INITIAL_Q_DEG: [f64; JOINTS] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
+pub const DEFAULT_INITIAL_Q_DEG: [f64; MERLIN_JOINTS] = [0.0, -45.0, 30.0, 0.0, 45.0, 0.0];
 
 impl Default for MerlinConfig {
     fn default() -> Self {
@@ -244,9 +242,6 @@ pub struct Jr3SimConfig {
     /// The payload on the sensor.
     pub payload: PayloadConfig,
 }
-
-/// Joints of the FreFlex.
-pub const FREFLEX_JOINTS: usize = 7;
 
 /// Default start pose of the FreFlex, deg: arm forward and bent, inside every
 /// limit of `config/arms/freflex.toml`.

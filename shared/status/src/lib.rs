@@ -9,10 +9,19 @@
 //! know, so a newer peer's bits survive a round trip.
 //!
 //! Bit values are part of the recorded format: never renumber one, only add.
+//!
+//! The arms' joint counts live here too, as the one crate below both the
+//! sample types and the iceoryx2-free crates (Merlin protocol, controllers,
+//! scenario), which size their arrays by the same constants.
 
 #![no_std]
 
 use bitflags::bitflags;
+
+/// Joints of the Merlin 6500 (the slave).
+pub const MERLIN_JOINTS: usize = 6;
+/// Joints (and motors) of the FreFlex (the master).
+pub const FREFLEX_JOINTS: usize = 7;
 
 bitflags! {
     /// Status word of a processed wrench: `reflex_msgs::Wrench::status` and
@@ -138,12 +147,13 @@ impl SlaveStatus {
     /// this + i.
     pub const AT_LIMIT_SHIFT: u32 = 16;
     /// Every per-joint at-limit bit.
-    pub const AT_LIMIT: Self = Self::from_bits_retain(0x3f << Self::AT_LIMIT_SHIFT);
+    pub const AT_LIMIT: Self =
+        Self::from_bits_retain(((1 << MERLIN_JOINTS) - 1) << Self::AT_LIMIT_SHIFT);
 
-    /// The at-limit bit of joint `joint` (0-based); empty for `joint` ≥ 6,
-    /// which the Merlin does not have.
+    /// The at-limit bit of joint `joint` (0-based); empty for `joint` ≥
+    /// [`MERLIN_JOINTS`], which the Merlin does not have.
     pub const fn at_limit(joint: usize) -> Self {
-        if joint < 6 {
+        if joint < MERLIN_JOINTS {
             Self::from_bits_retain(1 << (Self::AT_LIMIT_SHIFT + joint as u32))
         } else {
             Self::empty()

@@ -12,15 +12,13 @@ use nalgebra::{UnitQuaternion, Vector3, Vector6};
 use reflex_config::units::values;
 use reflex_config::{ConfigError, Deg, Document, NonNegative, Positive, Seconds};
 use reflex_kinematics::rotation_from_euler_zyx;
+use reflex_status::FREFLEX_JOINTS;
 use serde::Deserialize;
 
 const DEG: f64 = std::f64::consts::PI / 180.0;
 
 /// Longest velocity window, samples (the estimator's ring buffer is fixed-size).
 pub const MAX_VELOCITY_WINDOW: usize = 32;
-
-/// FreFlex joints (and motors).
-pub const MASTER_JOINTS: usize = 7;
 
 /// How the grip commands the slave.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
@@ -92,7 +90,7 @@ pub struct MasterConfig {
     pub grip_moment_max_nm: f64,
     /// Largest change rate of each joint's total torque, N·m/s
     /// (`torque_rate_limit_nm_s`).
-    pub torque_rate_limit_nm_s: [f64; MASTER_JOINTS],
+    pub torque_rate_limit_nm_s: [f64; FREFLEX_JOINTS],
     /// A slave wrench older than this ramps the task term out, s (`wrench_stale_s`).
     pub wrench_stale_s: f64,
     /// master-rt: a torque command older than this is stale, s (`torque_stale_s`).
@@ -293,7 +291,7 @@ pub struct MasterOverrides {
     reflect_ramp_s: Option<Seconds>,
     grip_force_max_n: Option<Positive>,
     grip_moment_max_nm: Option<Positive>,
-    torque_rate_limit_nm_s: Option<[Positive; MASTER_JOINTS]>,
+    torque_rate_limit_nm_s: Option<[Positive; FREFLEX_JOINTS]>,
     wrench_stale_s: Option<Seconds>,
     torque_stale_s: Option<Seconds>,
     fallback_ramp_s: Option<Seconds>,

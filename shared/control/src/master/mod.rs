@@ -20,11 +20,12 @@ use nalgebra::{
 };
 use reflex_kinematics::dynamics::GravityModel;
 use reflex_kinematics::{ArmSpec, Jacobian, PreparedChain, rotate_jacobian};
+use reflex_status::FREFLEX_JOINTS;
 
-pub use config::{MASTER_JOINTS, MAX_VELOCITY_WINDOW, MasterConfig, MasterMode, MasterOverrides};
+pub use config::{MAX_VELOCITY_WINDOW, MasterConfig, MasterMode, MasterOverrides};
 
 /// Joint-space vector of the FreFlex.
-pub type Joints = SVector<f64, MASTER_JOINTS>;
+pub type Joints = SVector<f64, FREFLEX_JOINTS>;
 
 /// The system state as a master core sees it (`system/state`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -91,7 +92,7 @@ pub enum MasterSetupError {
 /// chain, `grip_in_wrist` and frame 0's placement in World.
 #[derive(Clone, Copy, Debug)]
 pub struct GripKinematics {
-    chain: PreparedChain<MASTER_JOINTS>,
+    chain: PreparedChain<FREFLEX_JOINTS>,
     grip_in_wrist: IsometryMatrix3<f64>,
     world_from_0_rotation: Matrix3<f64>,
     world_from_0_translation: Vector3<f64>,
@@ -130,7 +131,7 @@ impl GripKinematics {
 
     /// The grip's pose in World and the 6×7 Jacobian of the grip point, World axes.
     #[inline]
-    pub fn grip(&self, q: &Joints) -> (Isometry3<f64>, Jacobian<MASTER_JOINTS>) {
+    pub fn grip(&self, q: &Joints) -> (Isometry3<f64>, Jacobian<FREFLEX_JOINTS>) {
         let fk = self.chain.fk_and_jacobian_of(q, &self.grip_in_wrist);
         let r = self.world_from_0_rotation * fk.rotation;
         let p = self.world_from_0_rotation * fk.position + self.world_from_0_translation;
@@ -155,7 +156,7 @@ impl GripKinematics {
 pub fn gravity_model(
     arm: &ArmSpec,
     mass_scale: f64,
-) -> Result<GravityModel<MASTER_JOINTS>, MasterSetupError> {
+) -> Result<GravityModel<FREFLEX_JOINTS>, MasterSetupError> {
     GravityModel::from_arm7(arm, mass_scale).ok_or_else(|| MasterSetupError::Missing {
         origin: arm.origin.clone(),
         what: "[[links]] and [dynamics] (link masses for the gravity model)",

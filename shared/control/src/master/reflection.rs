@@ -25,11 +25,11 @@
 use nalgebra::{Isometry3, UnitQuaternion, Vector3, Vector6};
 use reflex_kinematics::ArmSpec;
 use reflex_kinematics::dynamics::GravityModel;
-use reflex_status::MasterTorqueStatus;
+use reflex_status::{FREFLEX_JOINTS, MasterTorqueStatus};
 
 use super::{
-    GripKinematics, Joints, MASTER_JOINTS, MasterConfig, MasterMode, MasterSetupError,
-    SupervisorState, approach, clip_norm, elapsed_s, gravity_model, rotate6,
+    GripKinematics, Joints, MasterConfig, MasterMode, MasterSetupError, SupervisorState, approach,
+    clip_norm, elapsed_s, gravity_model, rotate6,
 };
 
 /// Another axis becomes dominant only once its offset exceeds the current
@@ -108,7 +108,7 @@ pub struct NonFiniteState;
 pub struct ForceReflection {
     config: MasterConfig,
     kinematics: GripKinematics,
-    gravity: GravityModel<MASTER_JOINTS>,
+    gravity: GravityModel<FREFLEX_JOINTS>,
     period_s: f64,
     /// CRF-axis vectors to World axes: R_WB Rᵀ.
     world_from_crf: UnitQuaternion<f64>,
@@ -140,7 +140,7 @@ impl ForceReflection {
         config: MasterConfig,
         arm: &ArmSpec,
         period_s: f64,
-        gravity: GravityModel<MASTER_JOINTS>,
+        gravity: GravityModel<FREFLEX_JOINTS>,
     ) -> Result<Self, MasterSetupError> {
         config.validate("master config")?;
         if !(period_s.is_finite() && period_s > 0.0) {
@@ -286,7 +286,7 @@ impl ForceReflection {
         // before any torque command has arrived.
         let previous = self.last.map_or(gravity, |l| l.tau);
         let mut tau = desired;
-        for i in 0..MASTER_JOINTS {
+        for i in 0..FREFLEX_JOINTS {
             let max = c.torque_rate_limit_nm_s[i] * dt;
             let change = desired[i] - previous[i];
             if change.abs() > max {

@@ -25,10 +25,11 @@
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use reflex_kinematics::dynamics::GravityModel;
 use reflex_kinematics::{ArmSpec, Coupling, pose_difference};
+use reflex_status::FREFLEX_JOINTS;
 
 use super::{
-    GripKinematics, Joints, MASTER_JOINTS, MAX_VELOCITY_WINDOW, MasterConfig, MasterMode,
-    MasterSetupError, SupervisorState, approach, clip_norm, elapsed_s, gravity_model, rotate6,
+    GripKinematics, Joints, MAX_VELOCITY_WINDOW, MasterConfig, MasterMode, MasterSetupError,
+    SupervisorState, approach, clip_norm, elapsed_s, gravity_model, rotate6,
 };
 
 /// Bits of [`MasterRtOutputs::status`].
@@ -52,7 +53,7 @@ pub mod rt_status {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TorqueCommand {
     /// Total commanded joint torque, N·m.
-    pub tau: [f64; MASTER_JOINTS],
+    pub tau: [f64; FREFLEX_JOINTS],
     /// Its `header.stamp_ns`.
     pub stamp_ns: u64,
 }
@@ -63,7 +64,7 @@ pub struct MasterRtInputs {
     /// The step's time, ns (`StepContext::now_ns`).
     pub now_ns: u64,
     /// Motor pot angles θ, rad.
-    pub motor_angles: [f64; MASTER_JOINTS],
+    pub motor_angles: [f64; FREFLEX_JOINTS],
     /// Raw deadman switch.
     pub deadman: bool,
     /// Raw index switch.
@@ -200,8 +201,8 @@ pub struct MasterRt {
     config: MasterConfig,
     kinematics: GripKinematics,
     coupling: Coupling,
-    gravity: GravityModel<MASTER_JOINTS>,
-    motor_limits: [f64; MASTER_JOINTS],
+    gravity: GravityModel<FREFLEX_JOINTS>,
+    motor_limits: [f64; FREFLEX_JOINTS],
     period_s: f64,
     /// R⁻¹_WB then R: World-axis vectors to CRF axes.
     crf_from_world: UnitQuaternion<f64>,
@@ -246,11 +247,11 @@ impl MasterRt {
             .as_ref()
             .map(|d| d.motor_torque_limit_nm.clone())
             .unwrap_or_default();
-        let motor_limits: [f64; MASTER_JOINTS] = limits
+        let motor_limits: [f64; FREFLEX_JOINTS] = limits
             .as_slice()
             .try_into()
             .ok()
-            .filter(|l: &[f64; MASTER_JOINTS]| l.iter().all(|v| v.is_finite() && *v > 0.0))
+            .filter(|l: &[f64; FREFLEX_JOINTS]| l.iter().all(|v| v.is_finite() && *v > 0.0))
             .ok_or_else(|| MasterSetupError::MotorLimits {
                 origin: arm.origin.clone(),
                 got: limits.clone(),

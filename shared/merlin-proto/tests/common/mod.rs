@@ -2,9 +2,10 @@
 #![allow(dead_code)]
 
 use reflex_merlin_proto::{
-    Direction, Fault, FaultCode, Heartbeat, JOINTS, JointState, JointTargets, Message, ServoStatus,
+    Direction, Fault, FaultCode, Heartbeat, JointState, JointTargets, Message, ServoStatus,
     TargetFlags,
 };
+use reflex_status::MERLIN_JOINTS;
 
 /// SplitMix64: tiny, seeded, good enough to drive property tests.
 pub struct Rng(u64);
@@ -45,7 +46,7 @@ impl Rng {
         }
     }
 
-    pub fn joints(&mut self) -> [i32; JOINTS] {
+    pub fn joints(&mut self) -> [i32; MERLIN_JOINTS] {
         std::array::from_fn(|_| self.i32_mixed())
     }
 
@@ -86,7 +87,7 @@ impl Rng {
                     joint: if self.chance(0.3) {
                         None
                     } else {
-                        Some(self.below(JOINTS) as u8)
+                        Some(self.below(MERLIN_JOINTS) as u8)
                     },
                     servo_tick: self.next_u64() as u32,
                     value: self.i32_mixed(),

@@ -5,14 +5,15 @@
 use reflex_config::units::{rad, values};
 use reflex_config::{ConfigError, Deg, Document, Finite, Hz, NonNegative, Positive, Seconds};
 use reflex_merlin_proto::{DEFAULT_COUNTS_PER_REV, DEFAULT_SERVO_PERIOD_US, EncoderScale};
+use reflex_status::{FREFLEX_JOINTS, MERLIN_JOINTS};
 use serde::Deserialize;
 
 use super::faults::{RawFault, check_port_sequence, fault};
 use super::{
     DEFAULT_AMPLIFIER_WATCHDOG_S, DEFAULT_FREFLEX_INITIAL_Q_DEG, DEFAULT_FRICTION_VELOCITY_M_S,
-    DEFAULT_INITIAL_Q_DEG, DEFAULT_POT_BITS, DEFAULT_SERVO_BANDWIDTH_RAD_S, FREFLEX_JOINTS,
-    FreflexWorldConfig, JOINTS, JointsConfig, Jr3SimConfig, MerlinConfig, POT_BITS, PayloadConfig,
-    PlanePlacement, ServoConfig, SurfaceConfig, SurfaceShape, WorldConfig,
+    DEFAULT_INITIAL_Q_DEG, DEFAULT_POT_BITS, DEFAULT_SERVO_BANDWIDTH_RAD_S, FreflexWorldConfig,
+    JointsConfig, Jr3SimConfig, MerlinConfig, POT_BITS, PayloadConfig, PlanePlacement, ServoConfig,
+    SurfaceConfig, SurfaceShape, WorldConfig,
 };
 
 /// Servo periods the sim accepts, µs.
@@ -64,7 +65,7 @@ impl TryFrom<Vec<Deg>> for FreflexAngles {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawMerlin {
-    initial_q_deg: Option<[Deg; JOINTS]>,
+    initial_q_deg: Option<[Deg; MERLIN_JOINTS]>,
     physics_substeps: Option<u32>,
     #[serde(default)]
     joints: RawJoints,
@@ -75,11 +76,11 @@ struct RawMerlin {
 #[derive(Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 struct RawJoints {
-    inertia_kg_m2: Option<[Positive; JOINTS]>,
-    viscous_nms_per_rad: Option<[NonNegative; JOINTS]>,
-    coulomb_nm: Option<[NonNegative; JOINTS]>,
+    inertia_kg_m2: Option<[Positive; MERLIN_JOINTS]>,
+    viscous_nms_per_rad: Option<[NonNegative; MERLIN_JOINTS]>,
+    coulomb_nm: Option<[NonNegative; MERLIN_JOINTS]>,
     coulomb_smoothing_rad_s: Option<Positive>,
-    torque_limit_nm: Option<[Positive; JOINTS]>,
+    torque_limit_nm: Option<[Positive; MERLIN_JOINTS]>,
 }
 
 #[derive(Deserialize, Default)]
@@ -87,14 +88,14 @@ struct RawJoints {
 struct RawServo {
     period_us: Option<u32>,
     bandwidth_rad_s: Option<Positive>,
-    kp_nm_per_rad: Option<[NonNegative; JOINTS]>,
-    ki_nm_per_rad_s: Option<[NonNegative; JOINTS]>,
-    kd_nms_per_rad: Option<[NonNegative; JOINTS]>,
-    integral_limit_nm: Option<[NonNegative; JOINTS]>,
+    kp_nm_per_rad: Option<[NonNegative; MERLIN_JOINTS]>,
+    ki_nm_per_rad_s: Option<[NonNegative; MERLIN_JOINTS]>,
+    kd_nms_per_rad: Option<[NonNegative; MERLIN_JOINTS]>,
+    integral_limit_nm: Option<[NonNegative; MERLIN_JOINTS]>,
     velocity_filter_hz: Option<Hz>,
     max_target_step_deg: Option<Positive>,
     at_limit_tolerance_deg: Option<NonNegative>,
-    counts_per_rev: Option<[u32; JOINTS]>,
+    counts_per_rev: Option<[u32; MERLIN_JOINTS]>,
 }
 
 #[derive(Deserialize, Clone, Copy, PartialEq, Eq, Debug)]
