@@ -8,7 +8,9 @@
 use std::path::{Path, PathBuf};
 
 use reflex_kinematics::ArmSpec;
-use reflex_runtime::config::{ServiceConfig, ServiceKind, SystemConfig};
+use reflex_runtime::config::{
+    ServiceConfig, ServiceKind, SystemConfig, arm_file_name, file_beside,
+};
 use reflex_scenario::{EngageThresholds, Scenario, Warning};
 
 /// The parsed scenario (if the run has one) and what it will not do as written.
@@ -82,16 +84,12 @@ pub fn print_warnings(warnings: &[Warning]) {
     });
 }
 
-fn beside_config(cfg: &SystemConfig, rel: &str) -> PathBuf {
-    cfg.path
-        .parent()
-        .unwrap_or_else(|| Path::new("."))
-        .join(rel)
-}
-
 fn arm_file(cfg: &SystemConfig, flag: &Option<PathBuf>) -> PathBuf {
-    flag.clone()
-        .unwrap_or_else(|| beside_config(cfg, &format!("arms/{}.toml", cfg.instances.slave)))
+    file_beside(
+        &cfg.path,
+        flag.as_ref(),
+        arm_file_name(&cfg.instances.slave),
+    )
 }
 
 fn load_arm(path: &Path) -> Result<ArmSpec, String> {
@@ -129,17 +127,15 @@ fn check_service(
             let args = reflex_sim::SimArgs::parse(&service.args).map_err(args_error)?;
             let arm = arm_file(cfg, &args.arm);
             check_arm(scenario, &arm)?;
-            let link = args
-                .link
-                .unwrap_or_else(|| beside_config(cfg, "merlin-link.toml"));
-            let jr3 = args.jr3.unwrap_or_else(|| beside_config(cfg, "jr3.toml"));
+            let link = file_beside(&cfg.path, args.link.as_ref(), "merlin-link.toml");
+            let jr3 = file_beside(&cfg.path, args.jr3.as_ref(), "jr3.toml");
             reflex_sim::build_world(scenario, &arm, &jr3, &link).map_err(loader)?;
         }
         "jr3-reader" => {
             let args = reflex_jr3_reader::ReaderArgs::parse(&service.args).map_err(args_error)?;
             let arm = arm_file(cfg, &args.arm);
             check_arm(scenario, &arm)?;
-            let jr3 = args.jr3.unwrap_or_else(|| beside_config(cfg, "jr3.toml"));
+            let jr3 = file_beside(&cfg.path, args.jr3.as_ref(), "jr3.toml");
             let initial_q = scenario.map_or_else(
                 || reflex_scenario::WorldConfig::default().merlin.initial_q_rad,
                 |s| s.world.merlin.initial_q_rad,
@@ -199,7 +195,7 @@ fn check_logger_arms(
     args: &[String],
     args_error: impl Fn(anyhow::Error) -> String,
 ) -> Result<(), String> {
-    let mut dir = beside_config(cfg, "arms");
+    let mut dir = file_beside(&cfg.path, None, "arms");
     let mut it = args.iter();
     while let Some(a) = it.next() {
         if let Some(d) = a.strip_prefix("--arms=") {

@@ -16,7 +16,7 @@ use anyhow::{Context, anyhow};
 use reflex_jr3::{Jr3Config, Jr3Frames, Jr3Pipeline};
 use reflex_kinematics::ArmSpec;
 use reflex_msgs::{Jr3Command, SlaveState, Wrench, WrenchStatus};
-use reflex_runtime::config::{Invocation, SystemConfig};
+use reflex_runtime::config::{Invocation, arm_file_name, file_beside};
 use reflex_runtime::harness::{
     HarnessOptions, Runner, Service, ServiceError, StepContext, Trigger,
 };
@@ -293,14 +293,6 @@ impl<S: ForceSensor> Service for Jr3ReaderService<S> {
     }
 }
 
-fn beside_config(config: &SystemConfig, rel: &str) -> PathBuf {
-    config
-        .path
-        .parent()
-        .unwrap_or_else(|| Path::new("."))
-        .join(rel)
-}
-
 /// The reader and its pose source as `reflex service jr3-reader` builds
 /// them for `inv` (its own arguments, the system config, the scenario's
 /// initial pose), with the harness options of its service entry.
@@ -308,13 +300,12 @@ pub fn load_reader(inv: &Invocation) -> anyhow::Result<(Jr3Reader, PoseSource, H
     let args = ReaderArgs::parse(&inv.rest)?;
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
-    let jr3 = args
-        .jr3
-        .clone()
-        .unwrap_or_else(|| beside_config(&config, "jr3.toml"));
-    let arm = args.arm.clone().unwrap_or_else(|| {
-        beside_config(&config, &format!("arms/{}.toml", config.instances.slave))
-    });
+    let jr3 = file_beside(&config.path, args.jr3.as_ref(), "jr3.toml");
+    let arm = file_beside(
+        &config.path,
+        args.arm.as_ref(),
+        arm_file_name(&config.instances.slave),
+    );
     let initial_q = initial_q_from_scenario(inv.scenario.as_deref())?;
     let (reader, pose) = build_reader(&jr3, &arm, options.rate_hz, initial_q, args.tare_ticks)?;
     Ok((reader, pose, options))

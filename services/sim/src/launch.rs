@@ -10,7 +10,7 @@ use reflex_jr3::Jr3Config;
 use reflex_kinematics::ArmSpec;
 use reflex_merlin_proto::{LinkConfig, PortDevice};
 use reflex_runtime::ClockMode;
-use reflex_runtime::config::{Invocation, SystemConfig};
+use reflex_runtime::config::{Invocation, arm_file_name, file_beside};
 use reflex_runtime::devices::sim_device_path;
 use reflex_runtime::harness::{HarnessOptions, Runner};
 use reflex_scenario::world::WorldConfig;
@@ -46,14 +46,6 @@ impl SimArgs {
     pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
         <Self as clap::Parser>::try_parse_from(rest).map_err(|e| anyhow::anyhow!("{e}"))
     }
-}
-
-fn beside_config(config: &SystemConfig, rel: &str) -> PathBuf {
-    config
-        .path
-        .parent()
-        .unwrap_or_else(|| Path::new("."))
-        .join(rel)
 }
 
 fn read(path: &Path, what: &str) -> anyhow::Result<String> {
@@ -144,15 +136,13 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     {
         options.max_steps = Some(lockstep_steps(d, config.rate_hz));
     }
-    let link_path = args
-        .link
-        .unwrap_or_else(|| beside_config(&config, "merlin-link.toml"));
-    let arm_path = args.arm.unwrap_or_else(|| {
-        beside_config(&config, &format!("arms/{}.toml", config.instances.slave))
-    });
-    let jr3_path = args
-        .jr3
-        .unwrap_or_else(|| beside_config(&config, "jr3.toml"));
+    let link_path = file_beside(&config.path, args.link.as_ref(), "merlin-link.toml");
+    let arm_path = file_beside(
+        &config.path,
+        args.arm.as_ref(),
+        arm_file_name(&config.instances.slave),
+    );
+    let jr3_path = file_beside(&config.path, args.jr3.as_ref(), "jr3.toml");
     let (world, link, origin) = build_world(scenario.as_ref(), &arm_path, &jr3_path, &link_path)?;
     let (faults, seed) = scenario
         .as_ref()
@@ -167,9 +157,11 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let ticks_per_step = config
         .service(LINK_SERVICE)
         .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz));
-    let master_arm = args.master_arm.unwrap_or_else(|| {
-        beside_config(&config, &format!("arms/{}.toml", config.instances.master))
-    });
+    let master_arm = file_beside(
+        &config.path,
+        args.master_arm.as_ref(),
+        arm_file_name(&config.instances.master),
+    );
     let tick_ns = (1e9 / config.rate_hz).round() as u64;
     let master = build_master(scenario.as_ref(), &master_arm, tick_ns)?.map(|world| MasterSetup {
         world,
