@@ -288,29 +288,29 @@ impl Raw {
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc>()
-            .map_err(|e| anyhow!("iceoryx2 node ({}): {e:?}", role_name(role)))?;
+            .with_context(|| format!("iceoryx2 node ({})", role_name(role)))?;
         let qos = Wrench::KIND.spec().qos;
         let service = |name: &str| -> Result<PortFactory<Ipc, Wrench, ()>> {
             let service_name =
-                ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))?;
+                ServiceName::new(name).with_context(|| format!("service name {name}"))?;
             node.service_builder(&service_name)
                 .publish_subscribe::<Wrench>()
                 .history_size(qos.history)
                 .subscriber_max_buffer_size(qos.subscriber_buffer)
                 .enable_safe_overflow(true)
                 .open_or_create()
-                .map_err(|e| anyhow!("iceoryx2 service {name}: {e:?}"))
+                .with_context(|| format!("iceoryx2 service {name}"))
         };
         let tx_service = service(tx)?;
         let rx_service = service(rx)?;
         let publisher = tx_service
             .publisher_builder()
             .create()
-            .map_err(|e| anyhow!("iceoryx2 publisher {tx}: {e:?}"))?;
+            .with_context(|| format!("iceoryx2 publisher {tx}"))?;
         let subscriber = rx_service
             .subscriber_builder()
             .create()
-            .map_err(|e| anyhow!("iceoryx2 subscriber {rx}: {e:?}"))?;
+            .with_context(|| format!("iceoryx2 subscriber {rx}"))?;
         Ok(Self {
             tx: publisher,
             rx: subscriber,
@@ -322,26 +322,17 @@ impl Raw {
 
 impl Transport for Raw {
     fn send(&mut self, seq: u64) -> Result<()> {
-        let sample = self
-            .tx
-            .loan_uninit()
-            .map_err(|e| anyhow!("iceoryx2 loan: {e:?}"))?;
+        let sample = self.tx.loan_uninit().context("iceoryx2 loan")?;
         let mut w = Wrench::default();
         w.header.seq = seq;
-        sample
-            .write_payload(w)
-            .send()
-            .map_err(|e| anyhow!("iceoryx2 send: {e:?}"))?;
+        sample.write_payload(w).send().context("iceoryx2 send")?;
         Ok(())
     }
 
     fn recv(&mut self, deadline: Instant) -> Result<Option<u64>> {
         let mut backoff = Backoff::new();
         loop {
-            let got = self
-                .rx
-                .receive()
-                .map_err(|e| anyhow!("iceoryx2 receive: {e:?}"))?;
+            let got = self.rx.receive().context("iceoryx2 receive")?;
             if let Some(sample) = got {
                 return Ok(Some(sample.payload().header.seq));
             }
