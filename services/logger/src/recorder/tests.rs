@@ -148,7 +148,11 @@ fn a_rolled_recording_continues_in_a_whole_new_part_with_its_own_index() {
         // zero chunk period), but the roll's latched pair, flushed as one.
         let messages = summary.stats.as_ref().unwrap().message_count;
         let chunks = summary.chunk_indexes.len() as u64;
-        let expected = if path == &first { messages } else { messages - 1 };
+        let expected = if path == &first {
+            messages
+        } else {
+            messages - 1
+        };
         assert_eq!(chunks, expected, "{}", path.display());
         let mut on_a = Vec::new();
         let mut latched = Vec::new();
