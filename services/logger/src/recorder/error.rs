@@ -31,7 +31,7 @@ pub enum RecordError {
         /// The CDR encoder's error.
         source: cdr_encoding::Error,
     },
-    /// A [`TopicId`] that this recorder did not hand out.
+    /// A [`TopicId`](super::TopicId) that this recorder did not hand out.
     #[error("recording {path}: unknown topic id {id}")]
     UnknownTopic {
         /// The recording file.

@@ -6,7 +6,7 @@ use reflex_msgs::{ReasonText, SystemMode, SystemState};
 use crate::channel::Stamp;
 use crate::config::ClockMode;
 
-/// Per-step information handed to [`Service::step`]: the step's time, tick
+/// Per-step information handed to [`Service::step`](super::Service::step): the step's time, tick
 /// and stamp, the clock mode, the system state, and a fault slot.
 #[derive(Debug)]
 pub struct StepContext {
