@@ -19,9 +19,12 @@ use serde_json::Value;
 
 use crate::support::{self, TempSystem, recorded};
 
-/// The tmpfs: the recording fills it about 5 s into the 12 s run (~1 MB per
-/// simulated second), 2 s after the slave met the wall.
-const TMPFS_BYTES: u64 = 6 * 1024 * 1024;
+/// The tmpfs: the recording fills it about 8 s into the 12 s run (~1.2 MB
+/// per simulated second), 5 s after the slave met the wall. Not sooner: the
+/// file is cut back to its last complete chunk, and a chunk spans up to
+/// ~1.8 s of recorded time when lockstep runs ~3.6× real time (a 6 MiB
+/// tmpfs, full at ~5 s, once kept only up to 3.4 s, before the contact).
+const TMPFS_BYTES: u64 = 9 * 1024 * 1024;
 /// teleop-wall is in contact from ~3 s on (the wall is met ~3 s in).
 const CONTACT_FROM_S: f64 = 3.5;
 
