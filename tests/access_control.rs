@@ -180,7 +180,7 @@ fn a_system_is_its_owners_segments_files_recordings_and_control() {
         &[],
     )));
     let st = sys.wait_status("engaged in contact", |st| {
-        st["system"]["state"] == "engaged" && crate::fault_matrix::sim_tick(st) >= 4000
+        st["system"]["state"] == "engaged" && crate::support::faults::sim_tick(st) >= 4000
     });
     let pids = |st: &serde_json::Value| -> Vec<serde_json::Value> {
         support::services(st)

@@ -25,6 +25,7 @@ use std::time::{Duration, Instant};
 
 use serde::Deserialize;
 
+use crate::support::faults::sim_tick;
 use crate::support::recorded::{Topics, norm3, read_topics, samples};
 use crate::support::teleop::{
     DT, REFLECT_RAMP_S, assert_torque_rate_limited, scenario_text, sub, task_norm, write_scenario,
@@ -145,10 +146,6 @@ fn scenario(cases: &[Case]) -> String {
         );
     }
     format!("{head}{ops}{tail}{faults}")
-}
-
-fn sim_tick(st: &serde_json::Value) -> u64 {
-    support::service(st, "sim")["cycles"].as_u64().unwrap_or(0)
 }
 
 /// `hw/jr3/raw` as recorded (the sample type's fields in order).

@@ -18,10 +18,10 @@ use reflex_logger::decoded::{MasterTorque, SimTruth};
 use reflex_logger::events::SystemEvent;
 use reflex_runtime::clock::monotonic_ns;
 
-use crate::fault_matrix::{
+use crate::support::faults::{
     PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_within_the_arms_limits,
-    master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts, reset_after_the_release,
-    scenario, signal, sim_tick,
+    first_counted_attempt, master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts,
+    reset_after_the_release, scenario, signal, sim_tick,
 };
 use crate::support::recorded::samples;
 use crate::support::{self, TempSystem};
@@ -133,19 +133,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
 #[test]
 fn a_hung_device_service_in_realtime_trips_its_watchdog_the_slave_holds_and_sigcont_does_not_clear_it()
  {
-    let mut skipped = Vec::new();
-    let trip = (0..ATTEMPTS)
-        .find_map(|attempt| match hang_the_jr3_reader(attempt) {
-            Ok(t) => Some(t),
-            Err(reason) => {
-                skipped.push(reason);
-                None
-            }
-        })
-        .unwrap_or_else(|| panic!("every realtime attempt faulted before the stop: {skipped:#?}"));
-    for reason in &skipped {
-        println!("attempt not counted: the realtime run faulted first: {reason}");
-    }
+    let trip = first_counted_attempt(ATTEMPTS, hang_the_jr3_reader);
     assert!(
         trip.detection <= TRIP_BOUND,
         "jr3-reader blamed {:?} after SIGSTOP (bound {TRIP_BOUND:?}): {}",

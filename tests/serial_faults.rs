@@ -37,6 +37,7 @@
 //! is accepted, the fresh press engages and the contact force comes back.
 
 use crate::support;
+use crate::support::faults::sim_tick;
 use crate::support::recorded::{norm3, samples};
 use crate::support::teleop::{DT, assert_torque_rate_limited, scenario_text, sub};
 use reflex_logger::decoded::{MasterTorque, SimTruth, SlaveState};
@@ -253,10 +254,6 @@ fn scenario(cases: &[Case]) -> String {
         }
     }
     format!("{head}{ops}{tail}{faults}")
-}
-
-fn sim_tick(st: &serde_json::Value) -> u64 {
-    support::service(st, "sim")["cycles"].as_u64().unwrap_or(0)
 }
 
 fn t_of(e: &SystemEvent) -> f64 {

@@ -400,7 +400,7 @@ fn soak_full_loop_lockstep_no_gaps_no_misses_flat_memory() {
         } else if Instant::now() >= next_poll {
             next_poll = Instant::now() + POLL;
             let status = sys.status();
-            let tick = status.as_ref().map_or(0, crate::fault_matrix::sim_tick);
+            let tick = status.as_ref().map_or(0, crate::support::faults::sim_tick);
             finished = tick >= ticks;
             if let Some(pids) = status
                 .as_ref()

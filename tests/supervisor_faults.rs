@@ -25,10 +25,10 @@ use reflex_msgs::{MasterTorqueStatus, SlaveStatus};
 use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_NS};
 
-use crate::fault_matrix::{
+use crate::support::faults::{
     PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_master_torque_rate_limited,
-    master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts, reset_after_the_release,
-    scenario, signal, sim_tick,
+    first_counted_attempt, master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts,
+    reset_after_the_release, scenario, signal, sim_tick,
 };
 use crate::support::recorded::{Topics, norm3, samples};
 use crate::support::teleop::{DT, REFLECT_RAMP_S, sub};
@@ -173,19 +173,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
 
 #[test]
 fn a_hung_supervisor_is_judged_silent_by_its_services_which_hold_until_reset() {
-    let mut skipped = Vec::new();
-    let hang = (0..ATTEMPTS)
-        .find_map(|attempt| match hang_the_supervisor(attempt) {
-            Ok(h) => Some(h),
-            Err(reason) => {
-                skipped.push(reason);
-                None
-            }
-        })
-        .unwrap_or_else(|| panic!("every realtime attempt faulted before the stop: {skipped:#?}"));
-    for reason in &skipped {
-        println!("attempt not counted: the realtime run faulted first: {reason}");
-    }
+    let hang = first_counted_attempt(ATTEMPTS, hang_the_supervisor);
     assert!(
         hang.detection_ns <= SILENCE_DETECTION_BOUND_NS,
         "the slave held {} ms after SIGSTOP (bound {} ms)",

@@ -1,0 +1,224 @@
+//! What the fault tests share (the fault matrix, the supervisor's and the
+//! realtime faults): teleop-deadman stretched for a reset while the world
+//! runs, signals to a service, the reset after the release, the recording's
+//! parts merged, and the checks every fault case asserts (the arms' limits,
+//! the master torque's rate limit, the slave's motion in a stamp window).
+
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use reflex_logger::decoded::{MasterTorque, MotorCommand, SimTruth};
+
+use super::recorded::{Topics, norm3, samples};
+use super::teleop::{DT, TORQUE_RATE_LIMIT_NM_S, scenario_text, sub, write_scenario};
+use super::{self as support, TempSystem};
+
+/// An arm file of the shipped configuration.
+fn arm(name: &str) -> reflex_kinematics::ArmSpec {
+    let path = reflex_test_kit::repo::path(&format!("config/arms/{name}.toml"));
+    let text = std::fs::read_to_string(&path).expect("arm file");
+    reflex_kinematics::ArmSpec::from_toml_str(&text, &path.display().to_string()).expect("arm")
+}
+/// The operator lets go of the deadman at 7 s and presses it again at 11 s.
+pub const RELEASE_S: f64 = 7.0;
+pub const PRESS_AGAIN_S: f64 = 11.0;
+
+/// teleop-deadman with a 4 s release (room to reset while the world runs).
+pub fn scenario(sys: &TempSystem) -> std::path::PathBuf {
+    let text = scenario_text("teleop-deadman");
+    let text = text.replacen("duration_s = 11.0", "duration_s = 14.0", 1);
+    let text = text.replacen("duration_s = 1.5", "duration_s = 4.0", 1);
+    assert!(text.contains("duration_s = 14.0") && text.contains("duration_s = 4.0"));
+    write_scenario(sys, "matrix", &text)
+}
+
+pub fn sim_tick(st: &serde_json::Value) -> u64 {
+    support::service(st, "sim")["cycles"].as_u64().unwrap_or(0)
+}
+
+pub fn signal(service: &str, pid: u64, sig: libc::c_int) {
+    // SAFETY: kill(2) of a process of this test's system.
+    let sent = unsafe { libc::kill(pid as libc::pid_t, sig) };
+    assert_eq!(sent, 0, "signal {sig} to {service} (pid {pid})");
+}
+
+/// No Merlin joint beyond its limits in `/sim/truth`, no FreFlex motor
+/// torque beyond the motor limits in `/hw/freflex/motor`.
+pub fn assert_within_the_arms_limits(service: &str, topics: &Topics) {
+    let truth: Vec<SimTruth> = samples(topics, "/sim/truth");
+    let merlin = arm("merlin");
+    for s in &truth {
+        for (j, (q, l)) in s.merlin_q.iter().zip(merlin.chain.limits()).enumerate() {
+            assert!(
+                (l.min - 1e-9..=l.max + 1e-9).contains(q),
+                "{service}: Merlin joint {} at {:.2}° (limits {:.1}..{:.1}°) at t = {:.3} s",
+                j + 1,
+                q.to_degrees(),
+                l.min.to_degrees(),
+                l.max.to_degrees(),
+                s.header.t()
+            );
+        }
+    }
+    assert_motor_torque_within_limits(service, &samples(topics, "/hw/freflex/motor"));
+}
+
+/// `reflex reset` once the deadman is released (the world is past the
+/// release). The supervisor is not in lockstep: on a loaded machine its view
+/// of the master's switch may lag the world by a few of its rounds, so a
+/// refusal for a held deadman is tried again for a while, any other fails.
+pub fn reset_after_the_release(sys: &TempSystem, what: &str) {
+    let deadline = Instant::now() + Duration::from_secs(3);
+    loop {
+        let reset = sys.reflex(&["reset"]);
+        let said = format!(
+            "{}{}",
+            String::from_utf8_lossy(&reset.stdout),
+            String::from_utf8_lossy(&reset.stderr)
+        );
+        if reset.status.success() {
+            return;
+        }
+        assert!(
+            said.contains("release the deadman") && Instant::now() < deadline,
+            "{what}: reset with the deadman released: {said}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The parts' messages by topic, in part order.
+pub fn merge_parts(parts: Vec<Topics>) -> Topics {
+    let mut topics = Topics::new();
+    for part in parts {
+        for (topic, mut messages) in part {
+            topics.entry(topic).or_default().append(&mut messages);
+        }
+    }
+    topics
+}
+
+/// The largest MRF displacement, mm, of the `sim/truth` samples stamped in
+/// `from_ns..until_ns` from the first one stamped at or after `from_ns`.
+pub fn mrf_motion_mm(truth: &[SimTruth], from_ns: u64, until_ns: u64) -> f64 {
+    let at_start = truth
+        .iter()
+        .find(|s| s.header.stamp_ns >= from_ns)
+        .expect("truth at the start of the window")
+        .mrf_pose
+        .position;
+    truth
+        .iter()
+        .filter(|s| (from_ns..until_ns).contains(&s.header.stamp_ns))
+        .map(|s| norm3(sub(s.mrf_pose.position, at_start)) * 1e3)
+        .fold(0.0, f64::max)
+}
+
+/// Realtime runs on a shared machine may fault on their own before the
+/// injected fault (then the attempt does not count): the first of
+/// `attempts` runs that got to its fault, the others' reasons printed.
+pub fn first_counted_attempt<T>(
+    attempts: usize,
+    mut run: impl FnMut(usize) -> Result<T, String>,
+) -> T {
+    let mut skipped = Vec::new();
+    let counted = (0..attempts)
+        .find_map(|attempt| match run(attempt) {
+            Ok(t) => Some(t),
+            Err(reason) => {
+                skipped.push(reason);
+                None
+            }
+        })
+        .unwrap_or_else(|| panic!("every realtime attempt faulted before the stop: {skipped:#?}"));
+    for reason in &skipped {
+        println!("attempt not counted: the realtime run faulted first: {reason}");
+    }
+    counted
+}
+
+/// Every part of the recording (a restarted logger continues in a new one;
+/// the one it was killed in is read up to its cut), each part's messages by
+/// topic as `read_topics` gives them.
+pub fn read_parts(record: &Path) -> Vec<Topics> {
+    reflex_runtime::recording_files::parts(record)
+        .iter()
+        .map(|part| {
+            let bytes = std::fs::read(part).expect("recording part");
+            let mut topics = Topics::new();
+            for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+                let Ok(m) = m else { break };
+                topics
+                    .entry(m.channel.topic.clone())
+                    .or_default()
+                    .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
+            }
+            topics
+        })
+        .collect()
+}
+
+/// The motor torques master-rt wrote stay within the motor limits.
+fn assert_motor_torque_within_limits(service: &str, motor: &[MotorCommand]) {
+    assert!(!motor.is_empty(), "{service}: motor commands recorded");
+    let freflex = arm("freflex");
+    let limits = &freflex
+        .dynamics
+        .as_ref()
+        .expect("freflex [dynamics]")
+        .motor_torque_limit_nm;
+    for m in motor {
+        for (j, (t, limit)) in m.torque.iter().zip(limits).enumerate() {
+            assert!(
+                t.abs() <= limit + 1e-9,
+                "{service}: joint {} motor torque {t:.3} N·m past its limit {limit}",
+                j + 1
+            );
+        }
+    }
+}
+
+/// How far past the rate limit a realtime run's recorded torque may step:
+/// realtime recordings have shown single steps up to 0.73 % past limit ×
+/// stamp interval (lockstep holds it exactly; docs/safety.md, "Not yet
+/// proven here"), far from a step in the haptic sense.
+pub const REALTIME_STEP_RATIO: f64 = 1.01;
+
+/// The largest joint torque change between consecutive samples of one
+/// instance, as a share of what the rate limit allows over their interval.
+pub fn master_torque_step_ratio(torques: &[MasterTorque]) -> f64 {
+    assert!(!torques.is_empty(), "master torques recorded");
+    let mut worst: f64 = 0.0;
+    for w in torques.windows(2) {
+        if w[1].header.seq != w[0].header.seq + 1 {
+            continue;
+        }
+        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
+        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
+            worst = worst.max((w[1].tau[j] - w[0].tau[j]).abs() / (limit * dt));
+        }
+    }
+    worst
+}
+
+/// The master's joint torque (force-reflection's total) never steps beyond
+/// its rate limit between consecutive samples of one instance (a restarted
+/// one starts over, with master-rt ramping between them).
+pub fn assert_master_torque_rate_limited(service: &str, torques: &[MasterTorque]) {
+    assert!(!torques.is_empty(), "{service}: master torques recorded");
+    for w in torques.windows(2) {
+        if w[1].header.seq != w[0].header.seq + 1 {
+            continue;
+        }
+        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
+        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
+            let step = (w[1].tau[j] - w[0].tau[j]).abs();
+            assert!(
+                step <= limit * dt * (1.0 + 1e-9) + 1e-12,
+                "{service}: joint {} torque stepped {step:.5} N·m at t = {:.3} s (limit {limit} N·m/s)",
+                j + 1,
+                w[1].header.t()
+            );
+        }
+    }
+}
