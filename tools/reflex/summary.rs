@@ -218,8 +218,9 @@ pub struct RunSummary {
     pub misses: Vec<ServiceMisses>,
     /// The MCAP file, if the run was recorded.
     pub recording: Option<std::path::PathBuf>,
-    /// Its parts when it is more than one finished file (a logger was
-    /// restarted, or died and left a cut-off file); empty otherwise.
+    /// Its parts when it is more than one finished file (a run longer than
+    /// `[logger] part_s`, a restarted logger, or one that died and left a
+    /// cut-off file); empty otherwise.
     pub recording_parts: Vec<RecordingPart>,
     /// Settling time of the contact force ([`settling_time_s`]), when known
     /// (from a recording, which holds the whole force history).

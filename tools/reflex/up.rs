@@ -251,8 +251,9 @@ pub fn run(args: UpArgs) -> ExitCode {
 }
 
 /// The files of the run's recording when they are more than one finished
-/// file: a logger restarted mid-run continues in a new part, and one that
-/// was killed leaves its file cut off after its last chunk.
+/// file: a run longer than `[logger] part_s` continues in a new part, so
+/// does a logger restarted mid-run, and one that was killed leaves its file
+/// cut off after its last chunk.
 fn recording_parts(path: &Path) -> Vec<RecordingPart> {
     let files: Vec<_> = reflex_runtime::recording_files::parts(path)
         .iter()
