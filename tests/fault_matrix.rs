@@ -21,7 +21,7 @@ use std::time::{Duration, Instant};
 
 use crate::support::faults::{
     PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, assert_within_the_arms_limits,
-    merge_parts, read_parts, reset_after_the_release, scenario, signal, sim_tick,
+    merge_parts, read_parts, reset_after_the_release, signal, sim_tick, spawn_recorded,
 };
 use crate::support::recorded::samples;
 use crate::support::teleop::{DT, sub};
@@ -60,10 +60,8 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
         Failure::Hang => "h",
     };
     let sys = support::shipped_system(&format!("fm{failure_tag}-{}", short.join("-")), |s| s);
-    let scenario = scenario(&sys);
-    let record = sys.dir.join("run.mcap");
     let _turn = support::lockstep_system_turn();
-    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &[]);
+    let (mut up, record) = spawn_recorded(&sys, &[]);
     let log_text = || support::recorded::up_log(&sys);
 
     // Steady contact: 5 s into the run, pushing since 1.5 s.
@@ -301,10 +299,8 @@ fn other_cycles(st: &serde_json::Value) -> Vec<(String, u64)> {
 #[test]
 fn kill_9_of_the_sim_in_contact_faults_naming_it_refuses_reset_and_down_ends_the_run() {
     let sys = support::shipped_system("fmk-sim", |s| s);
-    let scenario = scenario(&sys);
-    let record = sys.dir.join("run.mcap");
     let _turn = support::lockstep_system_turn();
-    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &[]);
+    let (mut up, record) = spawn_recorded(&sys, &[]);
     let log_text = || support::recorded::up_log(&sys);
 
     let st = sys.wait_status("5 s of simulated time", |st| sim_tick(st) >= 5000);

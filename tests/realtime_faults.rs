@@ -19,9 +19,9 @@ use reflex_logger::events::SystemEvent;
 use reflex_runtime::clock::monotonic_ns;
 
 use crate::support::faults::{
-    PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_within_the_arms_limits,
-    first_counted_attempt, master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts,
-    reset_after_the_release, scenario, signal, sim_tick,
+    REALTIME_STEP_RATIO, assert_within_the_arms_limits, first_counted_attempt,
+    first_fault_then_engaged_again, master_torque_step_ratio, merge_parts, mrf_motion_mm,
+    read_parts, realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, spawn_recorded,
 };
 use crate::support::recorded::samples;
 use crate::support::{self, TempSystem};
@@ -56,19 +56,8 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
     // Alone on the machine: a realtime run beside another system would only
     // measure the load.
     let _turn = support::lockstep_system_turn();
-    let scenario = scenario(&sys);
-    let record = sys.dir.join("run.mcap");
-    let mut up = support::recorded::spawn_up(&sys, Some(&scenario), Some(&record), &["--realtime"]);
-    let st = sys.wait_status("5 s of contact, or a fault", |st| {
-        st["system"]["state"] == "fault"
-            || (sim_tick(st) >= 5000 && st["system"]["state"] == "engaged")
-    });
-    if st["system"]["state"] == "fault" {
-        let reason = st["system"]["fault"].to_string();
-        signal("reflex up", u64::from(up.id()), libc::SIGTERM);
-        support::recorded::wait_up(&mut up);
-        return Err(reason);
-    }
+    let (mut up, record) = spawn_recorded(&sys, &["--realtime"]);
+    let st = realtime_contact_or_own_fault(&sys, &mut up)?;
     let pid = support::service(&st, "jr3-reader")["pid"]
         .as_u64()
         .unwrap_or_else(|| panic!("jr3-reader pid: {st:#}"));
@@ -89,16 +78,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
         "SIGCONT left the fault: {st:#}"
     );
 
-    sys.wait_status("the deadman release", |st| {
-        sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
-    });
-    reset_after_the_release(&sys, "the jr3-reader hang");
-    let reset_ns = monotonic_ns();
-    assert_eq!(
-        support::recorded::wait_up(&mut up),
-        Some(1),
-        "a fault was latched"
-    );
+    let reset_ns = reset_and_run_to_the_end(&sys, &mut up, "the jr3-reader hang");
 
     let topics = merge_parts(read_parts(&record));
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
@@ -112,16 +92,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
     let hold_mm = mrf_motion_mm(&truth, stopped_ns, reset_ns);
     assert!(hold_mm < 1.0, "the slave moved {hold_mm:.3} mm while held");
     let events: Vec<SystemEvent> = samples(&topics, "/system/events");
-    let fault = events
-        .iter()
-        .position(|e| e.kind == "fault")
-        .expect("a fault event");
-    assert!(
-        events[fault..]
-            .iter()
-            .any(|e| e.kind == "state" && e.state == "engaged"),
-        "engaged again after the reset and the press at {PRESS_AGAIN_S} s: {events:#?}"
-    );
+    first_fault_then_engaged_again("jr3-reader hang", &events);
     Ok(Trip {
         detection,
         reason,

@@ -16,7 +16,6 @@
 //!   [`ORPHAN_BOUND`] (wall time, printed), the logger last, its file
 //!   finished and without a gap.
 
-use std::process::Child;
 use std::time::{Duration, Instant};
 
 use reflex_logger::decoded::{MasterState, MasterTorque, SimTruth, SlaveState};
@@ -26,9 +25,10 @@ use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_NS};
 
 use crate::support::faults::{
-    PRESS_AGAIN_S, REALTIME_STEP_RATIO, RELEASE_S, assert_master_torque_rate_limited,
-    first_counted_attempt, master_torque_step_ratio, merge_parts, mrf_motion_mm, read_parts,
-    reset_after_the_release, scenario, signal, sim_tick,
+    REALTIME_STEP_RATIO, assert_master_torque_rate_limited, first_counted_attempt,
+    first_fault_then_engaged_again, master_torque_step_ratio, merge_parts, mrf_motion_mm,
+    read_parts, realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, sim_tick,
+    spawn_recorded,
 };
 use crate::support::recorded::{Topics, norm3, samples};
 use crate::support::teleop::{DT, REFLECT_RAMP_S, sub};
@@ -42,13 +42,6 @@ const SILENCE_DETECTION_BOUND_NS: u64 = SUPERVISOR_SILENCE_NS + 250_000_000;
 /// Realtime runs on a shared machine may fault on their own before the
 /// supervisor is stopped (then the attempt does not count; see the note).
 const ATTEMPTS: usize = 3;
-
-fn spawn_up(sys: &TempSystem, extra: &[&str]) -> (Child, std::path::PathBuf) {
-    let record = sys.dir.join("run.mcap");
-    let scenario = scenario(sys);
-    let child = support::recorded::spawn_up(sys, Some(&scenario), Some(&record), extra);
-    (child, record)
-}
 
 fn merged(record: &std::path::Path) -> Topics {
     merge_parts(read_parts(record))
@@ -67,17 +60,8 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     // Alone on the machine: a realtime run beside another system would
     // only measure the load.
     let _turn = support::lockstep_system_turn();
-    let (mut up, record) = spawn_up(&sys, &["--realtime"]);
-    let st = sys.wait_status("5 s of contact, or a fault", |st| {
-        st["system"]["state"] == "fault"
-            || (sim_tick(st) >= 5000 && st["system"]["state"] == "engaged")
-    });
-    if st["system"]["state"] == "fault" {
-        let reason = st["system"]["fault"].to_string();
-        signal("reflex up", u64::from(up.id()), libc::SIGTERM);
-        support::recorded::wait_up(&mut up);
-        return Err(reason);
-    }
+    let (mut up, record) = spawn_recorded(&sys, &["--realtime"]);
+    realtime_contact_or_own_fault(&sys, &mut up)?;
     let pid = u64::from(up.id());
     let stopped_ns = monotonic_ns();
     signal("the supervisor", pid, libc::SIGSTOP);
@@ -91,16 +75,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
         reason.starts_with("supervisor stalled for "),
         "the latched fault is the stall: {reason:?}"
     );
-    sys.wait_status("the deadman release", |st| {
-        sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
-    });
-    reset_after_the_release(&sys, "the stall");
-    let reset_ns = monotonic_ns();
-    assert_eq!(
-        support::recorded::wait_up(&mut up),
-        Some(1),
-        "a fault was latched"
-    );
+    let reset_ns = reset_and_run_to_the_end(&sys, &mut up, "the stall");
 
     let topics = merged(&record);
     // The services' own judgement, while the supervisor was still stopped.
@@ -150,20 +125,11 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     assert!(hold_mm < 1.0, "the slave moved {hold_mm:.3} mm while held");
     // The stall is in /system/events, and the system engaged again after it.
     let events: Vec<SystemEvent> = samples(&topics, "/system/events");
-    let fault = events
-        .iter()
-        .position(|e| e.kind == "fault")
-        .expect("a fault event");
+    let fault = first_fault_then_engaged_again("supervisor hang", &events);
     assert!(
-        events[fault].reason.starts_with("supervisor stalled for "),
+        fault.reason.starts_with("supervisor stalled for "),
         "{:?}",
-        events[fault].reason
-    );
-    assert!(
-        events[fault..]
-            .iter()
-            .any(|e| e.kind == "state" && e.state == "engaged"),
-        "engaged again after the reset and the press at {PRESS_AGAIN_S} s: {events:#?}"
+        fault.reason
     );
     Ok(Hang {
         detection_ns: detected_ns - stopped_ns,
@@ -242,7 +208,7 @@ fn notices(sys: &TempSystem) -> Vec<(String, u64)> {
 fn a_killed_supervisor_leaves_orphans_that_ramp_to_gravity_hold_and_exit_within_the_bound() {
     let sys = support::shipped_system("sup-kill", |s| s);
     let _turn = support::lockstep_system_turn();
-    let (mut up, record) = spawn_up(&sys, &[]);
+    let (mut up, record) = spawn_recorded(&sys, &[]);
     let st = sys.wait_status("5 s of contact", |st| {
         sim_tick(st) >= 5000 && st["system"]["state"] == "engaged"
     });

@@ -4,10 +4,13 @@
 //! parts merged, and the checks every fault case asserts (the arms' limits,
 //! the master torque's rate limit, the slave's motion in a stamp window).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::process::Child;
 use std::time::{Duration, Instant};
 
 use reflex_logger::decoded::{MasterTorque, MotorCommand, SimTruth};
+use reflex_logger::events::SystemEvent;
+use reflex_runtime::clock::monotonic_ns;
 
 use super::recorded::{Topics, norm3, samples};
 use super::teleop::{DT, TORQUE_RATE_LIMIT_NM_S, scenario_text, sub, write_scenario};
@@ -24,12 +27,77 @@ pub const RELEASE_S: f64 = 7.0;
 pub const PRESS_AGAIN_S: f64 = 11.0;
 
 /// teleop-deadman with a 4 s release (room to reset while the world runs).
-pub fn scenario(sys: &TempSystem) -> std::path::PathBuf {
+fn scenario(sys: &TempSystem) -> std::path::PathBuf {
     let text = scenario_text("teleop-deadman");
     let text = text.replacen("duration_s = 11.0", "duration_s = 14.0", 1);
     let text = text.replacen("duration_s = 1.5", "duration_s = 4.0", 1);
     assert!(text.contains("duration_s = 14.0") && text.contains("duration_s = 4.0"));
     write_scenario(sys, "matrix", &text)
+}
+
+/// `reflex up` of [`scenario`] recorded to `run.mcap` in the system's
+/// directory (`extra`: more arguments, such as `--realtime`).
+pub fn spawn_recorded(sys: &TempSystem, extra: &[&str]) -> (Child, PathBuf) {
+    let record = sys.dir.join("run.mcap");
+    let scenario = scenario(sys);
+    let child = support::recorded::spawn_up(sys, Some(&scenario), Some(&record), extra);
+    (child, record)
+}
+
+/// A realtime run 5 s into steady contact (engaged), its status then; or,
+/// when the run faulted on its own before (a shared machine), the fault's
+/// reason, with the run ended (the attempt does not count).
+pub fn realtime_contact_or_own_fault(
+    sys: &TempSystem,
+    up: &mut Child,
+) -> Result<serde_json::Value, String> {
+    let st = sys.wait_status("5 s of contact, or a fault", |st| {
+        st["system"]["state"] == "fault"
+            || (sim_tick(st) >= 5000 && st["system"]["state"] == "engaged")
+    });
+    if st["system"]["state"] == "fault" {
+        let reason = st["system"]["fault"].to_string();
+        signal("reflex up", u64::from(up.id()), libc::SIGTERM);
+        support::recorded::wait_up(up);
+        return Err(reason);
+    }
+    Ok(st)
+}
+
+/// Once the world is past the release: the reset (see
+/// [`reset_after_the_release`]), then the run to its end, which exits 1 (a
+/// fault was latched). Returns the CLOCK_MONOTONIC time of the reset.
+pub fn reset_and_run_to_the_end(sys: &TempSystem, up: &mut Child, what: &str) -> u64 {
+    sys.wait_status("the deadman release", |st| {
+        sim_tick(st) >= ((RELEASE_S + 0.3) * 1e3) as u64
+    });
+    reset_after_the_release(sys, what);
+    let reset_ns = monotonic_ns();
+    assert_eq!(
+        support::recorded::wait_up(up),
+        Some(1),
+        "{what}: a fault was latched"
+    );
+    reset_ns
+}
+
+/// The first fault event of `/system/events`; the system engaged again
+/// after it (the reset and the press at [`PRESS_AGAIN_S`]).
+pub fn first_fault_then_engaged_again<'a>(
+    what: &str,
+    events: &'a [SystemEvent],
+) -> &'a SystemEvent {
+    let fault = events
+        .iter()
+        .position(|e| e.kind == "fault")
+        .unwrap_or_else(|| panic!("{what}: no fault event"));
+    assert!(
+        events[fault..]
+            .iter()
+            .any(|e| e.kind == "state" && e.state == "engaged"),
+        "{what}: engaged again after the reset and the press at {PRESS_AGAIN_S} s: {events:#?}"
+    );
+    &events[fault]
 }
 
 pub fn sim_tick(st: &serde_json::Value) -> u64 {
