@@ -21,9 +21,9 @@ use std::time::{Duration, Instant};
 
 use crate::support::faults::{
     PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, assert_within_the_arms_limits,
-    merge_parts, read_parts, reset_after_the_release, signal, sim_tick, spawn_recorded,
+    reset_after_the_release, signal, sim_tick, spawn_recorded,
 };
-use crate::support::recorded::samples;
+use crate::support::recorded::{merge_parts, read_parts, samples};
 use crate::support::teleop::{DT, sub};
 use crate::support::{self, recorded::norm3};
 use reflex_logger::decoded::{MotorCommand, SimTruth, SlaveState, TeleopCommand};

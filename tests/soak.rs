@@ -40,6 +40,7 @@ use std::time::{Duration, Instant};
 use mcap::records::Record;
 use mcap::sans_io::{LinearReadEvent, LinearReader};
 use reflex_logger::decoded::{Health, SimTruth};
+use reflex_logger::parts::OpeningRepeats;
 
 use crate::support::{self, teleop};
 
@@ -66,9 +67,6 @@ const CHUNK_INDEX_BYTES: usize = 963;
 const LEAD_IN_S: f64 = 3.5;
 /// From here on the slave is in steady contact (it meets the wall ~3 s in).
 const STEADY_FROM_S: f64 = 10.0;
-/// Bodies kept per channel to recognise a part's repeats of latched messages
-/// (the logger's `recorder::MAX_LATCHED`).
-const FIRST_BODIES: usize = reflex_logger::recorder::MAX_LATCHED;
 /// `reflex status` polls: often enough for several samples in the last 5 %.
 const POLL: Duration = Duration::from_millis(500);
 
@@ -168,10 +166,10 @@ struct Channel {
     next_seq: Option<u64>,
     missing: u64,
     gaps: Vec<String>,
-    /// The last body (a heartbeat's is read at the end).
+    /// Its metadata offers transient-local durability (a latched topic).
+    latched: bool,
+    /// The last body (heartbeats only: a heartbeat's is read at the end).
     last: Vec<u8>,
-    /// The first [`FIRST_BODIES`] bodies: what a later part may repeat.
-    first_bodies: Vec<Vec<u8>>,
 }
 
 /// Contact force per minute of simulated time, from `/sim/truth`.
@@ -212,15 +210,21 @@ fn read_recording(path: &Path) -> Recording {
     let parts = reflex_runtime::recording_files::parts(path);
     assert!(!parts.is_empty(), "{}: no recording", path.display());
     let mut by_topic: HashMap<String, usize> = HashMap::new();
+    let mut repeats = OpeningRepeats::default();
     for part in &parts {
         rec.bytes += std::fs::metadata(part).expect("a recording part").len();
-        read_part(part, &mut rec, &mut by_topic);
+        read_part(part, &mut rec, &mut by_topic, &mut repeats);
     }
     rec
 }
 
 /// One part into `rec`; channels are matched to `rec`'s by topic (ids are per file).
-fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, usize>) {
+fn read_part(
+    path: &Path,
+    rec: &mut Recording,
+    by_topic: &mut HashMap<String, usize>,
+    repeats: &mut OpeningRepeats,
+) {
     let mut file = std::fs::File::open(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut reader = LinearReader::new();
     let mut schemas: HashMap<u16, String> = HashMap::new();
@@ -234,10 +238,7 @@ fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, us
     } = rec;
     parts.push(Vec::new());
     let chunks = parts.last_mut().expect("just pushed");
-    // A part opens with the latched topics' messages again (`/tf_static`,
-    // one per arm): a channel's messages until its first new one in this
-    // part are checked against its first bodies.
-    let mut started = std::collections::HashSet::new();
+    repeats.next_part();
     while let Some(event) = reader.next_event() {
         match event.expect("the recording reads to its end") {
             LinearReadEvent::ReadRequest(need) => {
@@ -257,6 +258,7 @@ fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, us
                             channels.push(Channel {
                                 topic: c.topic,
                                 schema,
+                                latched: reflex_logger::recorder::is_transient_local(&c.metadata),
                                 ..Channel::default()
                             });
                             channels.len() - 1
@@ -270,17 +272,15 @@ fn read_part(path: &Path, rec: &mut Recording, by_topic: &mut HashMap<String, us
                             .unwrap_or_else(|| {
                                 panic!("message on unknown channel {}", header.channel_id)
                             });
-                        if !started.contains(&header.channel_id)
-                            && ch.first_bodies.iter().any(|b| b[..] == data[..])
+                        if ch.latched
+                            && repeats.is_latched_repeat(&ch.topic, header.publish_time, &data)
                         {
                             continue;
                         }
-                        started.insert(header.channel_id);
-                        if ch.first_bodies.len() < FIRST_BODIES {
-                            ch.first_bodies.push(data.to_vec());
+                        if ch.schema == "reflex_msgs/msg/Health" {
+                            ch.last.clear();
+                            ch.last.extend_from_slice(&data);
                         }
-                        ch.last.clear();
-                        ch.last.extend_from_slice(&data);
                         ch.messages += 1;
                         // SystemEvent has no Header; the ROS 2 views carry their own.
                         if ch.schema.starts_with("reflex_msgs/msg/")

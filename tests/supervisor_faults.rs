@@ -26,11 +26,10 @@ use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_
 
 use crate::support::faults::{
     REALTIME_STEP_RATIO, assert_master_torque_rate_limited, first_counted_attempt,
-    first_fault_then_engaged_again, master_torque_step_ratio, merge_parts, mrf_motion_mm,
-    read_parts, realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, sim_tick,
-    spawn_recorded,
+    first_fault_then_engaged_again, master_torque_step_ratio, mrf_motion_mm,
+    realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, sim_tick, spawn_recorded,
 };
-use crate::support::recorded::{Topics, norm3, samples};
+use crate::support::recorded::{norm3, read_topics, samples};
 use crate::support::teleop::{DT, REFLECT_RAMP_S, sub};
 use crate::support::{self, TempSystem};
 
@@ -42,10 +41,6 @@ const SILENCE_DETECTION_BOUND_NS: u64 = SUPERVISOR_SILENCE_NS + 250_000_000;
 /// Realtime runs on a shared machine may fault on their own before the
 /// supervisor is stopped (then the attempt does not count; see the note).
 const ATTEMPTS: usize = 3;
-
-fn merged(record: &std::path::Path) -> Topics {
-    merge_parts(read_parts(record))
-}
 
 /// What one hang measured (ns of CLOCK_MONOTONIC, as the stamps).
 struct Hang {
@@ -77,7 +72,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     );
     let reset_ns = reset_and_run_to_the_end(&sys, &mut up, "the stall");
 
-    let topics = merged(&record);
+    let topics = read_topics(&record);
     // The services' own judgement, while the supervisor was still stopped.
     let slave: Vec<SlaveState> = samples(&topics, "/slave/merlin/state");
     let held = slave
@@ -270,7 +265,7 @@ fn a_killed_supervisor_leaves_orphans_that_ramp_to_gravity_hold_and_exit_within_
         matches!(mcap::read::Summary::read(&bytes), Ok(Some(_))),
         "the recording was finished (summary written)"
     );
-    let topics = merged(&record);
+    let topics = read_topics(&record);
     let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
     let states: Vec<MasterState> = samples(&topics, "/master/freflex/state");

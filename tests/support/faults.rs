@@ -4,7 +4,7 @@
 //! parts merged, and the checks every fault case asserts (the arms' limits,
 //! the master torque's rate limit, the slave's motion in a stamp window).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
@@ -155,17 +155,6 @@ pub fn reset_after_the_release(sys: &TempSystem, what: &str) {
     }
 }
 
-/// The parts' messages by topic, in part order.
-pub fn merge_parts(parts: Vec<Topics>) -> Topics {
-    let mut topics = Topics::new();
-    for part in parts {
-        for (topic, mut messages) in part {
-            topics.entry(topic).or_default().append(&mut messages);
-        }
-    }
-    topics
-}
-
 /// The largest MRF displacement, mm, of the `sim/truth` samples stamped in
 /// `from_ns..until_ns` from the first one stamped at or after `from_ns`.
 pub fn mrf_motion_mm(truth: &[SimTruth], from_ns: u64, until_ns: u64) -> f64 {
@@ -203,27 +192,6 @@ pub fn first_counted_attempt<T>(
         println!("attempt not counted: the realtime run faulted first: {reason}");
     }
     counted
-}
-
-/// Every part of the recording (a restarted logger continues in a new one;
-/// the one it was killed in is read up to its cut), each part's messages by
-/// topic as `read_topics` gives them.
-pub fn read_parts(record: &Path) -> Vec<Topics> {
-    reflex_runtime::recording_files::parts(record)
-        .iter()
-        .map(|part| {
-            let bytes = std::fs::read(part).expect("recording part");
-            let mut topics = Topics::new();
-            for m in mcap::MessageStream::new(&bytes).expect("message stream") {
-                let Ok(m) = m else { break };
-                topics
-                    .entry(m.channel.topic.clone())
-                    .or_default()
-                    .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
-            }
-            topics
-        })
-        .collect()
 }
 
 /// The motor torques master-rt wrote stay within the motor limits.

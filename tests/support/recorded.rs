@@ -112,26 +112,64 @@ pub type Topics = BTreeMap<String, Vec<(f64, Vec<u8>)>>;
 /// continuations (a long run is written in parts), in order, as one; a
 /// part's opening repeats of a latched topic's messages are left out.
 pub fn read_topics(record: &Path) -> Topics {
+    merge_parts(read_each_part(record, false))
+}
+
+/// Every part of the recording at `record` (a restarted logger continues in
+/// a new one; the one it was killed in is read up to its cut), each part's
+/// messages by topic as [`read_topics`] gives them.
+pub fn read_parts(record: &Path) -> Vec<Topics> {
+    read_each_part(record, true)
+}
+
+/// The parts' messages by topic, in part order.
+pub fn merge_parts(parts: Vec<Topics>) -> Topics {
+    let mut topics = Topics::new();
+    for part in parts {
+        for (topic, mut messages) in part {
+            topics.entry(topic).or_default().append(&mut messages);
+        }
+    }
+    topics
+}
+
+/// Each part's messages by topic, without the parts' opening repeats;
+/// `to_a_cut`: a part may end in an unreadable message (a killed logger's
+/// file), and is read up to it.
+fn read_each_part(record: &Path, to_a_cut: bool) -> Vec<Topics> {
     let mut parts = reflex_runtime::recording_files::parts(record);
     if parts.is_empty() {
         parts.push(record.to_path_buf());
     }
-    let mut topics = Topics::new();
-    for part in &parts {
-        let bytes = std::fs::read(part).unwrap_or_else(|e| panic!("{}: {e}", part.display()));
-        let mut started = std::collections::BTreeSet::new();
-        for m in mcap::MessageStream::new(&bytes).expect("message stream") {
-            let m = m.expect("readable message");
-            let message = (m.publish_time as f64 * 1e-9, m.data.into_owned());
-            let messages = topics.entry(m.channel.topic.clone()).or_default();
-            let repeated = !started.contains(&m.channel.topic) && messages.contains(&message);
-            if !repeated {
-                started.insert(m.channel.topic.clone());
-                messages.push(message);
+    let mut repeats = reflex_logger::parts::OpeningRepeats::default();
+    parts
+        .iter()
+        .map(|part| {
+            let bytes = std::fs::read(part).unwrap_or_else(|e| panic!("{}: {e}", part.display()));
+            repeats.next_part();
+            let mut topics = Topics::new();
+            for m in mcap::MessageStream::new(&bytes).expect("message stream") {
+                let m = match m {
+                    Ok(m) => m,
+                    Err(_) if to_a_cut => break,
+                    Err(e) => panic!("{}: unreadable message: {e}", part.display()),
+                };
+                if repeats.is_repeat(
+                    &m.channel.topic,
+                    &m.channel.metadata,
+                    m.publish_time,
+                    &m.data,
+                ) {
+                    continue;
+                }
+                topics
+                    .entry(m.channel.topic.clone())
+                    .or_default()
+                    .push((m.publish_time as f64 * 1e-9, m.data.into_owned()));
             }
-        }
-    }
-    topics
+            topics
+        })
+        .collect()
 }
 
 fn messages<'a>(topics: &'a Topics, topic: &str) -> &'a [(f64, Vec<u8>)] {

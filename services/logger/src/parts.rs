@@ -132,10 +132,63 @@ fn read_summary(file: &mut File) -> mcap::McapResult<Option<mcap::Summary>> {
     Ok(reader.finish())
 }
 
+/// Tells a part's opening repeats from new samples while a recording's
+/// parts are read in order: every part after the first opens with the
+/// latched (transient-local) topics' latest messages again
+/// ([`crate::recorder::Recorder::roll`]), and a restarted logger's part with
+/// what their publishers' history hands it again. Only latched topics are
+/// checked, each against its latest [`crate::recorder::MAX_LATCHED`] kept
+/// messages, until its first new message of the part.
+#[derive(Debug, Default)]
+pub struct OpeningRepeats {
+    kept: std::collections::HashMap<String, std::collections::VecDeque<(u64, Vec<u8>)>>,
+    started: std::collections::HashSet<String>,
+}
+
+impl OpeningRepeats {
+    /// The next part begins.
+    pub fn next_part(&mut self) {
+        self.started.clear();
+    }
+
+    /// Whether the message (`publish_time`, CDR `data`) on `topic`, whose
+    /// channel has `channel_metadata`, repeats one kept from an earlier
+    /// part; a latched topic's new message is remembered.
+    pub fn is_repeat(
+        &mut self,
+        topic: &str,
+        channel_metadata: &std::collections::BTreeMap<String, String>,
+        publish_time: u64,
+        data: &[u8],
+    ) -> bool {
+        crate::recorder::is_transient_local(channel_metadata)
+            && self.is_latched_repeat(topic, publish_time, data)
+    }
+
+    /// As [`OpeningRepeats::is_repeat`] for a message of a topic the caller
+    /// knows to be latched ([`crate::recorder::is_transient_local`]).
+    pub fn is_latched_repeat(&mut self, topic: &str, publish_time: u64, data: &[u8]) -> bool {
+        let kept = self.kept.entry(topic.to_string()).or_default();
+        if !self.started.contains(topic)
+            && kept
+                .iter()
+                .any(|(p, d)| *p == publish_time && d[..] == data[..])
+        {
+            return true;
+        }
+        self.started.insert(topic.to_string());
+        if kept.len() == crate::recorder::MAX_LATCHED {
+            kept.pop_front();
+        }
+        kept.push_back((publish_time, data.to_vec()));
+        false
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::recorder::{DEFAULT_CHUNK_PERIOD, Recorder};
+    use crate::recorder::{DEFAULT_CHUNK_PERIOD, Durability, Recorder, channel_metadata};
 
     fn temp_dir(name: &str) -> PathBuf {
         let dir =
@@ -174,5 +227,25 @@ mod tests {
         std::fs::write(&cut, b"not mcap").unwrap();
         assert!(matches!(inspect(&cut), Err(InspectError::NotMcap { .. })));
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn only_a_latched_topics_opening_repeats_are_left_out() {
+        let latched = channel_metadata(Durability::TransientLocal, "tf2_msgs/msg/TFMessage", "");
+        let volatile = channel_metadata(Durability::Volatile, "reflex_msgs/msg/Health", "");
+        let mut r = OpeningRepeats::default();
+        r.next_part();
+        assert!(!r.is_repeat("/tf_static", &latched, 1, b"merlin"));
+        assert!(!r.is_repeat("/tf_static", &latched, 2, b"freflex"));
+        assert!(!r.is_repeat("/health", &volatile, 3, b"same"));
+        r.next_part();
+        // The new part opens with both fixed frames again: repeats.
+        assert!(r.is_repeat("/tf_static", &latched, 1, b"merlin"));
+        assert!(r.is_repeat("/tf_static", &latched, 2, b"freflex"));
+        // A volatile topic's equal message is a sample of its own.
+        assert!(!r.is_repeat("/health", &volatile, 3, b"same"));
+        // Once the topic's new messages have started, an equal one is new.
+        assert!(!r.is_repeat("/tf_static", &latched, 4, b"new"));
+        assert!(!r.is_repeat("/tf_static", &latched, 1, b"merlin"));
     }
 }

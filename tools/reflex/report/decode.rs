@@ -11,6 +11,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use reflex_logger::parts::OpeningRepeats;
 use reflex_logger::records::{Recordable, schema_text};
 use serde::Deserialize;
 
@@ -48,24 +49,24 @@ impl Recording {
             topics: BTreeMap::new(),
             metadata: BTreeMap::new(),
         };
+        let mut repeats = OpeningRepeats::default();
         if parts.is_empty() {
             // Names the path in the error a missing file gives.
-            recording.read_part(path)?;
+            recording.read_part(path, &mut repeats)?;
         }
         for part in &parts {
-            recording.read_part(part)?;
+            recording.read_part(part, &mut repeats)?;
         }
         Ok(recording)
     }
 
-    /// Appends one part's messages and metadata.
-    fn read_part(&mut self, path: &Path) -> Result<()> {
+    /// Appends one part's messages (its opening repeats of latched topics
+    /// left out) and metadata.
+    fn read_part(&mut self, path: &Path, repeats: &mut OpeningRepeats) -> Result<()> {
         let bytes = std::fs::read(path).with_context(|| format!("{}", path.display()))?;
         let stream = mcap::MessageStream::new(&bytes)
             .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-        // Per topic, whether this part's new messages have started: a part
-        // opens with the latched topics' messages again, which are no new samples.
-        let mut started = std::collections::BTreeSet::<String>::new();
+        repeats.next_part();
         for m in stream {
             let m = m.with_context(|| format!("{}: unreadable message", path.display()))?;
             let topic = self
@@ -87,13 +88,12 @@ impl Recording {
                         messages: Vec::new(),
                     }
                 });
-            let repeated =
-                !started.contains(&m.channel.topic)
-                    && topic.messages.iter().rev().any(|seen| {
-                        seen.publish_ns == m.publish_time && seen.data[..] == m.data[..]
-                    });
-            if !repeated {
-                started.insert(m.channel.topic.clone());
+            if !repeats.is_repeat(
+                &m.channel.topic,
+                &m.channel.metadata,
+                m.publish_time,
+                &m.data,
+            ) {
                 topic.messages.push(Msg {
                     log_ns: m.log_time,
                     publish_ns: m.publish_time,

@@ -27,7 +27,7 @@ mod qos;
 mod tests;
 
 pub use error::RecordError;
-pub use qos::{Durability, channel_metadata, default_path};
+pub use qos::{Durability, channel_metadata, default_path, is_transient_local};
 
 use crate::cdr::CdrBuffer;
 use mcap::records::MessageHeader;

@@ -41,6 +41,15 @@ pub fn channel_metadata(
     metadata
 }
 
+/// Whether a channel's metadata (as [`channel_metadata`] writes it) offers
+/// transient-local durability: a latched topic, whose messages every part
+/// of a recording repeats at its start.
+pub fn is_transient_local(metadata: &BTreeMap<String, String>) -> bool {
+    metadata
+        .get("offered_qos_profiles")
+        .is_some_and(|qos| qos.lines().any(|l| l.trim() == "durability: 1"))
+}
+
 /// `runs/<UTC timestamp>.mcap`, e.g. `runs/2026-12-14T09-30-00Z.mcap`
 /// (no `:` so the name is valid everywhere).
 pub fn default_path(runs_dir: &Path, unix_ns: u128) -> PathBuf {
