@@ -46,6 +46,23 @@ impl<const N: usize> FkJacobian<N> {
         )
     }
 
+    /// The pose ᵏT and the Jacobian ᵏJ of the frame of interest in a frame
+    /// k fixed relative to frame 0, given ᵏ₀R and ᵏP₀ (k does not move, so
+    /// the point's velocity needs no shift): the slave's MRF in its CRF, the
+    /// master's grip in World.
+    #[inline]
+    pub fn in_fixed_frame(
+        &self,
+        k_from_0_rotation: &Matrix3<f64>,
+        k_from_0_translation: &Vector3<f64>,
+    ) -> (Isometry3<f64>, Jacobian<N>) {
+        let pose = crate::dh::isometry(
+            &(k_from_0_rotation * self.rotation),
+            &(k_from_0_rotation * self.position + k_from_0_translation),
+        );
+        (pose, rotate_jacobian(k_from_0_rotation, &self.jacobian))
+    }
+
     /// The Jacobian expressed in the frame of interest itself
     /// (e.g. ᵂJ for the Wrist): diag(⁰Rᵀ, ⁰Rᵀ)·⁰J.
     pub fn jacobian_in_own_frame(&self) -> Jacobian<N> {

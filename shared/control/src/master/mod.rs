@@ -14,12 +14,9 @@ pub mod config;
 pub mod reflection;
 pub mod rt;
 
-use nalgebra::{
-    Isometry3, IsometryMatrix3, Matrix3, Rotation3, SVector, Translation3, UnitQuaternion, Vector3,
-    Vector6,
-};
+use nalgebra::{Isometry3, IsometryMatrix3, Matrix3, SVector, UnitQuaternion, Vector3, Vector6};
 use reflex_kinematics::dynamics::GravityModel;
-use reflex_kinematics::{ArmSpec, Jacobian, PreparedChain, rotate_jacobian};
+use reflex_kinematics::{ArmSpec, Jacobian, PreparedChain};
 use reflex_status::FREFLEX_JOINTS;
 
 pub use config::{MAX_VELOCITY_WINDOW, MasterConfig, MasterMode, MasterOverrides};
@@ -132,17 +129,9 @@ impl GripKinematics {
     /// The grip's pose in World and the 6×7 Jacobian of the grip point, World axes.
     #[inline]
     pub fn grip(&self, q: &Joints) -> (Isometry3<f64>, Jacobian<FREFLEX_JOINTS>) {
-        let fk = self.chain.fk_and_jacobian_of(q, &self.grip_in_wrist);
-        let r = self.world_from_0_rotation * fk.rotation;
-        let p = self.world_from_0_rotation * fk.position + self.world_from_0_translation;
-        let pose = Isometry3::from_parts(
-            Translation3::from(p),
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-        );
-        (
-            pose,
-            rotate_jacobian(&self.world_from_0_rotation, &fk.jacobian),
-        )
+        self.chain
+            .fk_and_jacobian_of(q, &self.grip_in_wrist)
+            .in_fixed_frame(&self.world_from_0_rotation, &self.world_from_0_translation)
     }
 
     /// The rotation from master (Base) axes to World axes.

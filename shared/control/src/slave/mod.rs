@@ -29,10 +29,8 @@
 
 mod io;
 
-use nalgebra::{
-    Isometry3, IsometryMatrix3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3, Vector6,
-};
-use reflex_kinematics::{ArmSpec, PreparedChain, pose_difference, rotate_jacobian};
+use nalgebra::{Isometry3, IsometryMatrix3, Matrix3, Vector3, Vector6};
+use reflex_kinematics::{ArmSpec, PreparedChain, pose_difference};
 
 use crate::resolved_rate::{ResolvedRate, SolvePath};
 use crate::slave_config::SlaveConfig;
@@ -220,17 +218,9 @@ impl SlaveController {
     /// ᶜJ = diag(ᶜ₀R, ᶜ₀R) ⁰J (the CRF is fixed relative to frame 0, so the
     /// point's velocity needs no shift).
     pub fn mrf_pose(&self, q: &Vector6<f64>) -> (Isometry3<f64>, nalgebra::Matrix6<f64>) {
-        let fk = self.chain.fk_and_jacobian_of(q, &self.mrf_in_wrist);
-        let r = self.crf_from_0_rotation * fk.rotation;
-        let p = self.crf_from_0_rotation * fk.position + self.crf_from_0_translation;
-        let pose = Isometry3::from_parts(
-            Translation3::from(p),
-            UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(r)),
-        );
-        (
-            pose,
-            rotate_jacobian(&self.crf_from_0_rotation, &fk.jacobian),
-        )
+        self.chain
+            .fk_and_jacobian_of(q, &self.mrf_in_wrist)
+            .in_fixed_frame(&self.crf_from_0_rotation, &self.crf_from_0_translation)
     }
 
     /// One link cycle.
