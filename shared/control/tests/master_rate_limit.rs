@@ -6,9 +6,10 @@
 //! changing at random, the joints moving, and now and then a non-finite
 //! master state (the step computes nothing). Between any two consecutive
 //! outputs no joint's torque changes by more than its limit times the time
-//! between their steps (capped at `MAX_STEP_S`), and the first output is
-//! within one period's limit of gravity: the strict bound of the core, not
-//! the 1 ms floor of the end-to-end check.
+//! since the step before the later one, whether that step computed an output
+//! or not (capped at `MAX_STEP_S`), and the first output is within that of
+//! gravity: the strict bound of the core, not the 1 ms floor of the
+//! end-to-end check.
 //!
 //! `PROPTEST_CASES=20000 cargo test -p reflex-control rate_limit` explores
 //! more (`REFLEX_PROPTEST_SEED` other seeds).
@@ -213,11 +214,9 @@ fn offset(fr: &ForceReflection, q: &Joints, d: [f64; 3]) -> Isometry3<f64> {
     )
 }
 
-/// What a run saw, for the exploratory statistics.
+/// What a run saw of the limit.
 #[derive(Clone, Copy, Debug, Default)]
 struct Seen {
-    ok: usize,
-    err: usize,
     /// Steps where the limit bound a joint.
     limited: usize,
     /// The largest |Δτ| / (limit · dt) of a pair with dt > 0.
@@ -234,9 +233,10 @@ fn run(s: &Start, steps: &[Step]) -> Result<Seen, TestCaseError> {
     let mut reference = offset(&fr, &q, s.reference_offset);
     let (mut deadman, mut reflect, mut system) = (s.deadman, s.reflect, s.system);
     let mut now = s.now_ns;
-    // The last step's time (Ok or Err) and the last output with its time.
+    // The last step's time (Ok or Err: the core's own dt runs from it) and
+    // the last output.
     let mut last_step_ns: Option<u64> = None;
-    let mut last: Option<(u64, ReflectionOutputs)> = None;
+    let mut last: Option<ReflectionOutputs> = None;
     let mut seen = Seen::default();
     for (k, st) in steps.iter().enumerate() {
         now += st.interval_ns;
@@ -300,10 +300,7 @@ fn run(s: &Start, steps: &[Step]) -> Result<Seen, TestCaseError> {
         let result = fr.step(&input);
         let step_before = last_step_ns.replace(now);
         let o = match (st.broken, result) {
-            (Some(_), Err(_)) => {
-                seen.err += 1;
-                continue;
-            }
+            (Some(_), Err(_)) => continue,
             (None, Ok(o)) => o,
             (b, r) => {
                 return Err(TestCaseError::fail(format!(
@@ -311,26 +308,19 @@ fn run(s: &Start, steps: &[Step]) -> Result<Seen, TestCaseError> {
                 )));
             }
         };
-        seen.ok += 1;
         prop_assert!(
             o.tau.iter().all(|v| v.is_finite()),
             "step {k}: tau {}",
             o.tau
         );
-        // The strict bound: the previous output (gravity before the first)
-        // and the time since it, as the core's own dt would be at most.
-        let (previous, dt) = match last {
-            Some((t, l)) => (l.tau, (now.saturating_sub(t) as f64 * 1e-9).min(MAX_STEP_S)),
-            None => {
-                // The first output starts from this step's gravity; its dt is
-                // the period on the very first step, else the time since the
-                // step that computed nothing.
-                let dt = step_before.map_or(DT, |t| {
-                    (now.saturating_sub(t) as f64 * 1e-9).min(MAX_STEP_S)
-                });
-                (o.gravity, dt)
-            }
-        };
+        // The strict bound, the core's own: from the previous output (this
+        // step's gravity before the first) by at most the limit times the
+        // time since the previous step, Ok or not (the period on the very
+        // first step).
+        let previous = last.map_or(o.gravity, |l| l.tau);
+        let dt = step_before.map_or(DT, |t| {
+            (now.saturating_sub(t) as f64 * 1e-9).min(MAX_STEP_S)
+        });
         let mut limited = false;
         for i in 0..7 {
             let change = (o.tau[i] - previous[i]).abs();
@@ -350,7 +340,7 @@ fn run(s: &Start, steps: &[Step]) -> Result<Seen, TestCaseError> {
             }
         }
         seen.limited += usize::from(limited);
-        last = Some((now, o));
+        last = Some(o);
     }
     Ok(seen)
 }
@@ -365,14 +355,13 @@ proptest! {
         s in start(),
         steps in prop::collection::vec(step(), 50..400),
     ) {
-        let seen = run(&s, &steps)?;
-        prop_assert!(seen.worst <= 1.0 + 1e-9);
+        run(&s, &steps)?;
     }
 }
 
-/// The property's inputs do reach the limit (a test that never limits would
-/// prove nothing): a run of jittered steps through a wrench jump and fast
-/// joint motion limits on many steps, with ratios at 1.
+/// The check of [`run`] does see the limit bind (a check that never limits
+/// would prove nothing): a run of jittered steps through a wrench jump and
+/// fast joint motion limits on many steps, with ratios at 1.
 #[test]
 fn the_rate_limit_property_exercises_the_limit() {
     let s = Start {
