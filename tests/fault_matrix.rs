@@ -19,13 +19,13 @@
 
 use std::time::{Duration, Instant};
 
+use crate::support;
 use crate::support::faults::{
-    PRESS_AGAIN_S, RELEASE_S, assert_master_torque_rate_limited, assert_within_the_arms_limits,
+    PRESS_AGAIN_S, RELEASE_S, assert_within_the_arms_limits, mrf_motion_mm,
     reset_after_the_release, signal, sim_tick, spawn_recorded,
 };
 use crate::support::recorded::{merge_parts, read_parts, samples};
-use crate::support::teleop::{DT, sub};
-use crate::support::{self, recorded::norm3};
+use crate::support::teleop::{DT, assert_torque_rate_limited};
 use reflex_logger::decoded::{MotorCommand, SimTruth, SlaveState, TeleopCommand};
 use reflex_logger::events::SystemEvent;
 
@@ -163,23 +163,17 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
     let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
     // The slave holds while the system is faulted: from the kill's tick
     // until the release ends (the reset comes within it).
-    let at_fault = truth
-        .iter()
-        .find(|s| s.header.t() >= fault_s - DT / 2.0)
-        .expect("truth at the fault")
-        .mrf_pose
-        .position;
-    let hold_mm = truth
-        .iter()
-        .filter(|s| s.header.t() >= fault_s && s.header.t() < PRESS_AGAIN_S)
-        .map(|s| norm3(sub(s.mrf_pose.position, at_fault)) * 1e3)
-        .fold(0.0, f64::max);
+    let hold_mm = mrf_motion_mm(
+        &truth,
+        ((fault_s - DT / 2.0) * 1e9) as u64,
+        (PRESS_AGAIN_S * 1e9) as u64,
+    );
     assert!(
         hold_mm < 1.0,
         "{service}: the slave moved {hold_mm:.3} mm while faulted"
     );
     assert_within_the_arms_limits(service, &topics);
-    assert_master_torque_rate_limited(service, &samples(&topics, "/master/freflex/torque"));
+    assert_torque_rate_limited(&samples(&topics, "/master/freflex/torque"), service);
     Outcome {
         detection,
         hold_mm,
@@ -433,7 +427,7 @@ fn kill_9_of_the_sim_in_contact_faults_naming_it_refuses_reset_and_down_ends_the
         "{:?}",
         fault.reason
     );
-    assert_master_torque_rate_limited("sim", &samples(topics, "/master/freflex/torque"));
+    assert_torque_rate_limited(&samples(topics, "/master/freflex/torque"), "sim");
     println!(
         "kill -9 sim (restart policy never) detected in {:.1} ms (status poll); \
          world's last tick {} ({} sim/truth samples, no gap); no step after it; \

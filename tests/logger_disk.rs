@@ -17,6 +17,7 @@ use std::time::{Duration, Instant};
 
 use serde_json::Value;
 
+use crate::support::faults::sim_tick;
 use crate::support::{self, TempSystem, recorded};
 
 /// The tmpfs: the recording fills it about 8 s into the 12 s run (~1.2 MB
@@ -116,7 +117,7 @@ fn full_disk_run(tag: &str, on_write_error: &str, mnt: &Tmpfs) -> (TempSystem, O
             let reported =
                 logger["warning"].as_str().is_some() || logger["last_fault"].as_str().is_some();
             if reported {
-                let ticks = support::service(&st, "sim")["cycles"].as_u64().unwrap_or(0);
+                let ticks = sim_tick(&st);
                 seen = Some((st, ticks));
             }
         }

@@ -20,10 +20,11 @@ use reflex_runtime::clock::monotonic_ns;
 
 use crate::support::faults::{
     REALTIME_STEP_RATIO, assert_within_the_arms_limits, first_counted_attempt,
-    first_fault_then_engaged_again, master_torque_step_ratio, mrf_motion_mm,
-    realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, spawn_recorded,
+    first_fault_then_engaged_again, mrf_motion_mm, realtime_contact_or_own_fault,
+    reset_and_run_to_the_end, signal, spawn_recorded,
 };
 use crate::support::recorded::{read_topics, samples};
+use crate::support::teleop::largest_torque_step;
 use crate::support::{self, TempSystem};
 
 /// From SIGSTOP until the watchdog blames the service: its trigger bound
@@ -82,7 +83,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
 
     let topics = read_topics(&record);
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
-    let step_ratio = master_torque_step_ratio(&torques);
+    let step_ratio = largest_torque_step(&torques).ratio;
     assert!(
         step_ratio <= REALTIME_STEP_RATIO,
         "jr3-reader hang: a master joint torque changed {step_ratio:.4}× its rate limit in one step"

@@ -8,6 +8,7 @@
 //! killed mid-run for what its file keeps.
 
 use crate::support;
+use crate::support::faults::sim_tick;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -347,12 +348,8 @@ fn a_killed_logger_leaves_a_readable_file_and_the_run_continues_in_a_new_part() 
     );
     // In steady contact (6 s of the 12 s run): past the first chunks, which
     // end every 500 ms of wall time (1.5–3 s of lockstep time).
-    let st = sys.wait_status("6 s of simulated time", |st| {
-        support::services(st)
-            .iter()
-            .any(|s| s["name"] == "sim" && s["cycles"].as_u64() >= Some(6000))
-    });
-    let killed_at = support::service(&st, "sim")["cycles"].as_u64().unwrap_or(0);
+    let st = sys.wait_status("6 s of simulated time", |st| sim_tick(st) >= 6000);
+    let killed_at = sim_tick(&st);
     let logger = support::service(&st, "logger")["pid"]
         .as_u64()
         .expect("logger pid");

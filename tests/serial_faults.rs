@@ -37,7 +37,7 @@
 //! is accepted, the fresh press engages and the contact force comes back.
 
 use crate::support;
-use crate::support::faults::sim_tick;
+use crate::support::faults::{assert_merlin_within_its_limits, sim_tick};
 use crate::support::recorded::{norm3, samples};
 use crate::support::teleop::{DT, assert_torque_rate_limited, scenario_text, sub};
 use reflex_logger::decoded::{MasterTorque, SimTruth, SlaveState};
@@ -297,24 +297,7 @@ fn serial_link_faults_in_contact_are_counted_or_fault_the_link_the_slave_holds_a
         truth.last().map(|s| s.header.tick)
     );
     assert_torque_rate_limited(&torques, "serial faults");
-    let merlin = {
-        let path = reflex_test_kit::repo::path("config/arms/merlin.toml");
-        let text = std::fs::read_to_string(&path).expect("arm file");
-        reflex_kinematics::ArmSpec::from_toml_str(&text, &path.display().to_string()).expect("arm")
-    };
-    for s in &truth {
-        for (j, (q, l)) in s.merlin_q.iter().zip(merlin.chain.limits()).enumerate() {
-            assert!(
-                (l.min - 1e-9..=l.max + 1e-9).contains(q),
-                "Merlin joint {} at {:.2}° (limits {:.1}..{:.1}°) at t = {:.3} s",
-                j + 1,
-                q.to_degrees(),
-                l.min.to_degrees(),
-                l.max.to_degrees(),
-                s.header.t()
-            );
-        }
-    }
+    assert_merlin_within_its_limits("serial faults", &truth);
 
     let truth_at = |tick: u64| {
         truth

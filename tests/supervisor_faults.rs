@@ -25,12 +25,11 @@ use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_NS};
 
 use crate::support::faults::{
-    REALTIME_STEP_RATIO, assert_master_torque_rate_limited, first_counted_attempt,
-    first_fault_then_engaged_again, master_torque_step_ratio, mrf_motion_mm,
+    REALTIME_STEP_RATIO, first_counted_attempt, first_fault_then_engaged_again, mrf_motion_mm,
     realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, sim_tick, spawn_recorded,
 };
-use crate::support::recorded::{norm3, read_topics, samples};
-use crate::support::teleop::{DT, REFLECT_RAMP_S, sub};
+use crate::support::recorded::{read_topics, samples};
+use crate::support::teleop::{DT, REFLECT_RAMP_S, assert_torque_rate_limited, largest_torque_step};
 use crate::support::{self, TempSystem};
 
 /// How long the supervisor stays stopped.
@@ -46,6 +45,8 @@ const ATTEMPTS: usize = 3;
 struct Hang {
     detection_ns: u64,
     hold_mm: f64,
+    /// The largest master torque step as a share of the rate limit.
+    step_ratio: f64,
 }
 
 /// One realtime run with the supervisor stopped in contact; `Err` when the
@@ -90,7 +91,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     // Reflection ramps out to gravity compensation, within the rate limit,
     // never to zero torque, while the supervisor is stopped.
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
-    let step_ratio = master_torque_step_ratio(&torques);
+    let step_ratio = largest_torque_step(&torques).ratio;
     assert!(
         step_ratio <= REALTIME_STEP_RATIO,
         "supervisor hang: a master joint torque changed {step_ratio:.4}× its rate limit in one step"
@@ -129,6 +130,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     Ok(Hang {
         detection_ns: detected_ns - stopped_ns,
         hold_mm,
+        step_ratio,
     })
 }
 
@@ -142,10 +144,11 @@ fn a_hung_supervisor_is_judged_silent_by_its_services_which_hold_until_reset() {
         SILENCE_DETECTION_BOUND_NS / 1_000_000
     );
     println!(
-        "SIGSTOP supervisor: the slave held {:.1} ms after it (bound {} ms), moved {:.3} mm until the reset",
+        "SIGSTOP supervisor: the slave held {:.1} ms after it (bound {} ms), moved {:.3} mm until the reset; largest torque step {:.4}× the rate limit",
         hang.detection_ns as f64 * 1e-6,
         SILENCE_DETECTION_BOUND_NS / 1_000_000,
-        hang.hold_mm
+        hang.hold_mm,
+        hang.step_ratio
     );
 }
 
@@ -321,7 +324,7 @@ fn a_killed_supervisor_leaves_orphans_that_ramp_to_gravity_hold_and_exit_within_
 
     // Reflection ramps out (never a step beyond the rate limit), gravity
     // compensation stays to the last torque command.
-    assert_master_torque_rate_limited("supervisor kill", &torques);
+    assert_torque_rate_limited(&torques, "supervisor kill");
     let after = &torques[from..];
     assert!(
         after
@@ -371,17 +374,8 @@ fn a_killed_supervisor_leaves_orphans_that_ramp_to_gravity_hold_and_exit_within_
         truth_end - detected_t,
         ORPHAN_GRACE_NS as f64 * 1e-9
     );
-    let at_notice = truth
-        .iter()
-        .find(|s| s.header.t() >= detected_t - DT / 2.0)
-        .expect("truth at the notice")
-        .mrf_pose
-        .position;
-    let hold_mm = truth
-        .iter()
-        .filter(|s| s.header.t() >= detected_t)
-        .map(|s| norm3(sub(s.mrf_pose.position, at_notice)) * 1e3)
-        .fold(0.0, f64::max);
+    // From the first sample at the notice (within half a tick) on.
+    let hold_mm = mrf_motion_mm(&truth, ((detected_t - DT / 2.0) * 1e9) as u64, u64::MAX);
     assert!(
         hold_mm < 1.0,
         "the slave moved {hold_mm:.3} mm after the notice"

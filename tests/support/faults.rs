@@ -8,12 +8,12 @@ use std::path::PathBuf;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
-use reflex_logger::decoded::{MasterTorque, MotorCommand, SimTruth};
+use reflex_logger::decoded::{MotorCommand, SimTruth};
 use reflex_logger::events::SystemEvent;
 use reflex_runtime::clock::monotonic_ns;
 
 use super::recorded::{Topics, norm3, samples};
-use super::teleop::{DT, TORQUE_RATE_LIMIT_NM_S, scenario_text, sub, write_scenario};
+use super::teleop::{scenario_text, sub, write_scenario};
 use super::{self as support, TempSystem};
 
 /// An arm file of the shipped configuration.
@@ -114,12 +114,19 @@ pub fn signal(service: &str, pid: u64, sig: libc::c_int) {
 /// torque beyond the motor limits in `/hw/freflex/motor`.
 pub fn assert_within_the_arms_limits(service: &str, topics: &Topics) {
     let truth: Vec<SimTruth> = samples(topics, "/sim/truth");
+    assert_merlin_within_its_limits(service, &truth);
+    assert_motor_torque_within_limits(service, &samples(topics, "/hw/freflex/motor"));
+}
+
+/// No Merlin joint beyond its limits in the `sim/truth` samples.
+pub fn assert_merlin_within_its_limits(what: &str, truth: &[SimTruth]) {
+    assert!(!truth.is_empty(), "{what}: sim/truth recorded");
     let merlin = arm("merlin");
-    for s in &truth {
+    for s in truth {
         for (j, (q, l)) in s.merlin_q.iter().zip(merlin.chain.limits()).enumerate() {
             assert!(
                 (l.min - 1e-9..=l.max + 1e-9).contains(q),
-                "{service}: Merlin joint {} at {:.2}° (limits {:.1}..{:.1}°) at t = {:.3} s",
+                "{what}: Merlin joint {} at {:.2}° (limits {:.1}..{:.1}°) at t = {:.3} s",
                 j + 1,
                 q.to_degrees(),
                 l.min.to_degrees(),
@@ -128,7 +135,6 @@ pub fn assert_within_the_arms_limits(service: &str, topics: &Topics) {
             );
         }
     }
-    assert_motor_torque_within_limits(service, &samples(topics, "/hw/freflex/motor"));
 }
 
 /// `reflex reset` once the deadman is released (the world is past the
@@ -164,9 +170,13 @@ pub fn mrf_motion_mm(truth: &[SimTruth], from_ns: u64, until_ns: u64) -> f64 {
         .expect("truth at the start of the window")
         .mrf_pose
         .position;
-    truth
+    let window: Vec<&SimTruth> = truth
         .iter()
         .filter(|s| (from_ns..until_ns).contains(&s.header.stamp_ns))
+        .collect();
+    assert!(!window.is_empty(), "no sim/truth sample in the window");
+    window
+        .iter()
         .map(|s| norm3(sub(s.mrf_pose.position, at_start)) * 1e3)
         .fold(0.0, f64::max)
 }
@@ -219,42 +229,3 @@ fn assert_motor_torque_within_limits(service: &str, motor: &[MotorCommand]) {
 /// stamp interval (lockstep holds it exactly; docs/safety.md, "Not yet
 /// proven here"), far from a step in the haptic sense.
 pub const REALTIME_STEP_RATIO: f64 = 1.01;
-
-/// The largest joint torque change between consecutive samples of one
-/// instance, as a share of what the rate limit allows over their interval.
-pub fn master_torque_step_ratio(torques: &[MasterTorque]) -> f64 {
-    assert!(!torques.is_empty(), "master torques recorded");
-    let mut worst: f64 = 0.0;
-    for w in torques.windows(2) {
-        if w[1].header.seq != w[0].header.seq + 1 {
-            continue;
-        }
-        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
-        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
-            worst = worst.max((w[1].tau[j] - w[0].tau[j]).abs() / (limit * dt));
-        }
-    }
-    worst
-}
-
-/// The master's joint torque (force-reflection's total) never steps beyond
-/// its rate limit between consecutive samples of one instance (a restarted
-/// one starts over, with master-rt ramping between them).
-pub fn assert_master_torque_rate_limited(service: &str, torques: &[MasterTorque]) {
-    assert!(!torques.is_empty(), "{service}: master torques recorded");
-    for w in torques.windows(2) {
-        if w[1].header.seq != w[0].header.seq + 1 {
-            continue;
-        }
-        let dt = (w[1].header.t() - w[0].header.t()).max(DT);
-        for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
-            let step = (w[1].tau[j] - w[0].tau[j]).abs();
-            assert!(
-                step <= limit * dt * (1.0 + 1e-9) + 1e-12,
-                "{service}: joint {} torque stepped {step:.5} N·m at t = {:.3} s (limit {limit} N·m/s)",
-                j + 1,
-                w[1].header.t()
-            );
-        }
-    }
-}

@@ -199,21 +199,61 @@ pub fn assert_steady_contact(truth: &[SimTruth], from: f64, to: f64, what: &str)
     o
 }
 
-/// No joint's total torque ever changes by more than its rate limit per tick.
-pub fn assert_torque_rate_limited(torques: &[MasterTorque], what: &str) {
+/// The largest joint torque change between two consecutive samples of one
+/// force-reflection instance (consecutive `seq`: a restarted one starts
+/// over, with master-rt ramping between them).
+pub struct TorqueStep {
+    /// The change as a share of what the rate limit allows over the pair's
+    /// stamp interval (at least a tick).
+    pub ratio: f64,
+    /// The change, N·m.
+    pub step_nm: f64,
+    /// What the rate limit allows over the interval, N·m.
+    pub allowed_nm: f64,
+    /// The joint, 1-based.
+    pub joint: usize,
+    /// The later sample's stamp, s.
+    pub t: f64,
+}
+
+/// The largest [`TorqueStep`] of `torques`; at least one pair is compared.
+pub fn largest_torque_step(torques: &[MasterTorque]) -> TorqueStep {
+    let mut worst: Option<TorqueStep> = None;
     for pair in torques.windows(2) {
+        if pair[1].header.seq != pair[0].header.seq + 1 {
+            continue;
+        }
         let dt = (pair[1].header.t() - pair[0].header.t()).max(DT);
         for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
-            let step = (pair[1].tau[j] - pair[0].tau[j]).abs();
-            assert!(
-                step <= limit * dt * (1.0 + 1e-9) + 1e-12,
-                "{what}: joint {} torque stepped {step:.5} N·m in {dt:.4} s at t = {:.3} s \
-                 (limit {limit} N·m/s)",
-                j + 1,
-                pair[1].header.t(),
-            );
+            let step_nm = (pair[1].tau[j] - pair[0].tau[j]).abs();
+            let allowed_nm = limit * dt;
+            let ratio = step_nm / allowed_nm;
+            if worst.as_ref().is_none_or(|w| ratio > w.ratio) {
+                worst = Some(TorqueStep {
+                    ratio,
+                    step_nm,
+                    allowed_nm,
+                    joint: j + 1,
+                    t: pair[1].header.t(),
+                });
+            }
         }
     }
+    worst.expect("two consecutive master torque samples to compare")
+}
+
+/// No joint's total torque ever changes by more than its rate limit over
+/// the interval between two consecutive samples of one instance.
+pub fn assert_torque_rate_limited(torques: &[MasterTorque], what: &str) {
+    let w = largest_torque_step(torques);
+    assert!(
+        w.step_nm <= w.allowed_nm * (1.0 + 1e-9) + 1e-12,
+        "{what}: joint {} torque stepped {:.5} N·m at t = {:.3} s (the limit allows {:.5} N·m)",
+        w.joint,
+        w.step_nm,
+        w.t,
+        w.allowed_nm
+    );
 }
 
 pub fn task_norm(t: &MasterTorque) -> f64 {
