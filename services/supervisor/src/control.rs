@@ -2,7 +2,7 @@
 
 use std::time::{Duration, Instant};
 
-use iceoryx2::node::{NodeCreationFailure, NodeListFailure, NodeView};
+use iceoryx2::node::{NodeListFailure, NodeView};
 use iceoryx2::port::ReceiveError;
 use iceoryx2::port::client::RequestSendError;
 use iceoryx2::prelude::*;
@@ -11,6 +11,7 @@ use iceoryx2::service::port_factory::client::ClientCreateError;
 use iceoryx2::service::service_name::ServiceNameError;
 use reflex_msgs::FixedText;
 use reflex_runtime::config::SystemConfig;
+use reflex_runtime::node::{NodeError, SystemContext, SystemNode};
 
 use crate::supervision::Command;
 
@@ -167,12 +168,9 @@ pub enum ClientError {
     /// iceoryx2 could not list the prefix's nodes.
     #[error("iceoryx2: cannot list nodes: {0}")]
     ListNodes(#[source] NodeListFailure),
-    /// iceoryx2 refused the client's node name.
-    #[error("iceoryx2: `{CLIENT_NODE}` is not a valid node name: {0}")]
-    NodeName(#[source] SemanticStringError),
-    /// iceoryx2 could not create the client's node.
-    #[error("iceoryx2: cannot create node: {0}")]
-    CreateNode(#[source] NodeCreationFailure),
+    /// The client's node could not be created.
+    #[error(transparent)]
+    Node(reflex_runtime::node::NodeError),
     /// The control service could not be opened.
     #[error("iceoryx2: {0}")]
     Service(#[from] ControlServiceError),
@@ -186,9 +184,6 @@ pub enum ClientError {
     #[error("iceoryx2: cannot receive: {0}")]
     Receive(#[source] ReceiveError),
 }
-
-/// Node name of a CLI client.
-const CLIENT_NODE: &str = "reflex-cli";
 
 /// Whether an alive `reflex-supervisor` node exists on this prefix; its pid
 /// if so. A prefix whose segments are another user's is
@@ -222,15 +217,14 @@ pub fn request(
     if supervisor_alive(cfg)?.is_none() {
         return Err(ClientError::NoSupervisor(prefix));
     }
-    reflex_runtime::access::prepare(cfg.iceoryx2(), &cfg.prefix)?;
-    let node_name = NodeName::new(CLIENT_NODE).map_err(ClientError::NodeName)?;
-    let node = NodeBuilder::new()
-        .name(&node_name)
-        .config(cfg.iceoryx2())
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<reflex_runtime::node::Ipc>()
-        .map_err(ClientError::CreateNode)?;
-    let service = control_service(&node)?;
+    // Node `reflex-cli`, as every node of the system is made.
+    let node = SystemNode::new(&SystemContext::from_config(cfg, cfg.clock), "cli").map_err(
+        |e| match e {
+            NodeError::Access(e) => ClientError::Access(e),
+            e => ClientError::Node(e),
+        },
+    )?;
+    let service = control_service(node.iceoryx())?;
     let client = service
         .client_builder()
         .create()
