@@ -5,12 +5,10 @@
 //! system.toml). A mistake in any of them is reported here, with its file,
 //! key and line, instead of by a service that crash-loops after start.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use reflex_kinematics::ArmSpec;
-use reflex_runtime::config::{
-    ServiceConfig, ServiceKind, SystemConfig, arm_file_name, file_beside,
-};
+use reflex_runtime::config::{ServiceConfig, ServiceKind, SystemConfig};
 use reflex_scenario::{EngageThresholds, Scenario, Warning};
 
 /// The parsed scenario (if the run has one) and what it will not do as written.
@@ -84,14 +82,6 @@ pub fn print_warnings(warnings: &[Warning]) {
     });
 }
 
-fn arm_file(cfg: &SystemConfig, flag: &Option<PathBuf>) -> PathBuf {
-    file_beside(
-        &cfg.path,
-        flag.as_ref(),
-        arm_file_name(&cfg.instances.slave),
-    )
-}
-
 fn load_arm(path: &Path) -> Result<ArmSpec, String> {
     let text = std::fs::read_to_string(path)
         .map_err(|e| format!("{}: cannot read the arm file: {e}", path.display()))?;
@@ -125,17 +115,15 @@ fn check_service(
     match builtin {
         "sim" => {
             let args = reflex_sim::SimArgs::parse(&service.args).map_err(args_error)?;
-            let arm = arm_file(cfg, &args.arm);
-            check_arm(scenario, &arm)?;
-            let link = file_beside(&cfg.path, args.link.as_ref(), "merlin-link.toml");
-            let jr3 = file_beside(&cfg.path, args.jr3.as_ref(), "jr3.toml");
-            reflex_sim::build_world(scenario, &arm, &jr3, &link).map_err(loader)?;
+            let files = args.files(&cfg.path, &cfg.instances.slave, &cfg.instances.master);
+            check_arm(scenario, &files.arm)?;
+            reflex_sim::build_world(scenario, &files.arm, &files.jr3, &files.link)
+                .map_err(loader)?;
         }
         "jr3-reader" => {
             let args = reflex_jr3_reader::ReaderArgs::parse(&service.args).map_err(args_error)?;
-            let arm = arm_file(cfg, &args.arm);
+            let (jr3, arm) = args.files(&cfg.path, &cfg.instances.slave);
             check_arm(scenario, &arm)?;
-            let jr3 = file_beside(&cfg.path, args.jr3.as_ref(), "jr3.toml");
             let initial_q = scenario.map_or_else(
                 || reflex_scenario::WorldConfig::default().merlin.initial_q_rad,
                 |s| s.world.merlin.initial_q_rad,
@@ -195,26 +183,12 @@ fn check_logger_arms(
     args: &[String],
     args_error: impl Fn(anyhow::Error) -> String,
 ) -> Result<(), String> {
-    let mut dir = file_beside(&cfg.path, None, "arms");
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        if let Some(d) = a.strip_prefix("--arms=") {
-            dir = d.into();
-        } else if a == "--arms" {
-            let d = it
-                .next()
-                .ok_or_else(|| args_error(anyhow::anyhow!("--arms: expected a directory")))?;
-            dir = d.into();
-        } else {
-            return Err(args_error(anyhow::anyhow!(
-                "unknown argument `{a}` (expected --arms DIR)"
-            )));
-        }
-    }
+    let arms = reflex_logger::arms_arg(args).map_err(|e| args_error(e.into()))?;
+    let dir = reflex_logger::arms_dir(&cfg.path, arms.as_ref());
     for instance in [&cfg.instances.slave, &cfg.instances.master] {
-        let path = dir.join(format!("{instance}.toml"));
-        if path.exists() {
-            load_arm(&path)?;
+        // A missing one is the logger's warning at start, not an error.
+        if reflex_logger::arm_path(&dir, instance).exists() {
+            reflex_logger::load_arm(&dir, instance).map_err(|e| e.to_string())?;
         }
     }
     Ok(())

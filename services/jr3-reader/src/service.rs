@@ -54,6 +54,15 @@ impl ReaderArgs {
     pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
         <Self as clap::Parser>::try_parse_from(rest).map_err(|e| anyhow::anyhow!("{e}"))
     }
+
+    /// The JR3 config and the arm file, defaults resolved beside
+    /// `system_config` for the instance `slave`.
+    pub fn files(&self, system_config: &Path, slave: &str) -> (PathBuf, PathBuf) {
+        (
+            file_beside(system_config, self.jr3.as_ref(), "jr3.toml"),
+            file_beside(system_config, self.arm.as_ref(), arm_file_name(slave)),
+        )
+    }
 }
 
 /// The initial joint angles (rad): the scenario's `world.merlin.initial_q_deg`,
@@ -300,12 +309,7 @@ pub fn load_reader(inv: &Invocation) -> anyhow::Result<(Jr3Reader, PoseSource, H
     let args = ReaderArgs::parse(&inv.rest)?;
     let (config, clock) = inv.load()?;
     let options = HarnessOptions::from_config(&config, clock, &inv.name)?;
-    let jr3 = file_beside(&config.path, args.jr3.as_ref(), "jr3.toml");
-    let arm = file_beside(
-        &config.path,
-        args.arm.as_ref(),
-        arm_file_name(&config.instances.slave),
-    );
+    let (jr3, arm) = args.files(&config.path, &config.instances.slave);
     let initial_q = initial_q_from_scenario(inv.scenario.as_deref())?;
     let (reader, pose) = build_reader(&jr3, &arm, options.rate_hz, initial_q, args.tare_ticks)?;
     Ok((reader, pose, options))

@@ -62,9 +62,44 @@ pub struct LoggerArgs {
     pub name: String,
 }
 
-/// Loads `<dir>/<instance>.toml` if it exists.
-fn load_arm(dir: &Path, instance: &str) -> Result<Option<ArmSpec>, LoggerError> {
-    let path = dir.join(format!("{instance}.toml"));
+/// The arm files' directory of `--arms DIR` (or `--arms=DIR`) in a logger
+/// service's own arguments, `None` when not given; anything else is an error.
+pub fn arms_arg(rest: &[String]) -> Result<Option<PathBuf>, LoggerError> {
+    let mut arms = None;
+    let mut rest = rest.iter();
+    while let Some(a) = rest.next() {
+        match (a.as_str(), a.strip_prefix("--arms=")) {
+            (_, Some(dir)) => arms = Some(dir.into()),
+            ("--arms", None) => {
+                let dir = rest.next().ok_or_else(|| {
+                    LoggerError::Setup("logger: --arms: expected a directory".into())
+                })?;
+                arms = Some(dir.into());
+            }
+            (other, None) => {
+                return Err(LoggerError::Setup(format!(
+                    "logger: unknown argument `{other}` (expected --arms DIR)"
+                )));
+            }
+        }
+    }
+    Ok(arms)
+}
+
+/// Where the logger reads the arm files: `arms` if given, else `arms/`
+/// beside the system config.
+pub fn arms_dir(system_config: &Path, arms: Option<&PathBuf>) -> PathBuf {
+    reflex_runtime::config::file_beside(system_config, arms, "arms")
+}
+
+/// The arm file of `instance` in the arm files' directory `dir`.
+pub fn arm_path(dir: &Path, instance: &str) -> PathBuf {
+    dir.join(format!("{instance}.toml"))
+}
+
+/// Loads [`arm_path`] if it exists.
+pub fn load_arm(dir: &Path, instance: &str) -> Result<Option<ArmSpec>, LoggerError> {
+    let path = arm_path(dir, instance);
     let text = match std::fs::read_to_string(&path) {
         Ok(t) => t,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
@@ -105,10 +140,7 @@ pub fn plan_from_args(
     if !plan.services.iter().any(|s| s == "supervisor") {
         plan.services.push("supervisor".to_string());
     }
-    let arms_dir = match &args.arms {
-        Some(d) => d.clone(),
-        None => args.config.parent().unwrap_or(Path::new(".")).join("arms"),
-    };
+    let arms_dir = arms_dir(&args.config, args.arms.as_ref());
     plan.slave_arm = load_arm(&arms_dir, &cfg.instances.slave)?;
     plan.master_arm = load_arm(&arms_dir, &cfg.instances.master)?;
     let meta = &mut plan.metadata;
@@ -148,30 +180,13 @@ pub fn run(args: LoggerArgs) -> Result<RecordingSummary, LoggerError> {
 /// `--clock`, `--scenario`, `--record`; `--arms DIR` among the service's own
 /// arguments), honouring a clock override.
 pub fn run_invocation(inv: &Invocation) -> Result<RecordingSummary, LoggerError> {
-    let mut args = LoggerArgs {
+    let args = LoggerArgs {
         config: inv.config.clone(),
         scenario: inv.scenario.clone(),
         record: inv.record.clone(),
-        arms: None,
+        arms: arms_arg(&inv.rest)?,
         name: inv.name.clone(),
     };
-    let mut rest = inv.rest.iter();
-    while let Some(a) = rest.next() {
-        match (a.as_str(), a.strip_prefix("--arms=")) {
-            (_, Some(dir)) => args.arms = Some(dir.into()),
-            ("--arms", None) => {
-                let dir = rest.next().ok_or_else(|| {
-                    LoggerError::Setup("logger: --arms: expected a directory".into())
-                })?;
-                args.arms = Some(dir.into());
-            }
-            (other, None) => {
-                return Err(LoggerError::Setup(format!(
-                    "logger: unknown argument `{other}` (expected --arms DIR)"
-                )));
-            }
-        }
-    }
     record(plan_from_args(&args, inv.clock)?)
 }
 

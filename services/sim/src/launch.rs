@@ -46,6 +46,34 @@ impl SimArgs {
     pub fn parse(rest: &[String]) -> anyhow::Result<Self> {
         <Self as clap::Parser>::try_parse_from(rest).map_err(|e| anyhow::anyhow!("{e}"))
     }
+
+    /// The files, defaults resolved beside `system_config` for the
+    /// instances `slave` and `master`.
+    pub fn files(&self, system_config: &Path, slave: &str, master: &str) -> SimFiles {
+        SimFiles {
+            link: file_beside(system_config, self.link.as_ref(), "merlin-link.toml"),
+            arm: file_beside(system_config, self.arm.as_ref(), arm_file_name(slave)),
+            jr3: file_beside(system_config, self.jr3.as_ref(), "jr3.toml"),
+            master_arm: file_beside(
+                system_config,
+                self.master_arm.as_ref(),
+                arm_file_name(master),
+            ),
+        }
+    }
+}
+
+/// The files the sim reads.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SimFiles {
+    /// The link config (`merlin-link.toml`: the servo CPU's side of it).
+    pub link: PathBuf,
+    /// The slave's arm file.
+    pub arm: PathBuf,
+    /// The JR3 config (the simulated sensor's calibration and mounting).
+    pub jr3: PathBuf,
+    /// The master's arm file (read when the command source is the master).
+    pub master_arm: PathBuf,
 }
 
 fn read(path: &Path, what: &str) -> anyhow::Result<String> {
@@ -136,20 +164,19 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     {
         options.max_steps = Some(lockstep_steps(d, config.rate_hz));
     }
-    let link_path = file_beside(&config.path, args.link.as_ref(), "merlin-link.toml");
-    let arm_path = file_beside(
+    let files = args.files(
         &config.path,
-        args.arm.as_ref(),
-        arm_file_name(&config.instances.slave),
+        &config.instances.slave,
+        &config.instances.master,
     );
-    let jr3_path = file_beside(&config.path, args.jr3.as_ref(), "jr3.toml");
-    let (world, link, origin) = build_world(scenario.as_ref(), &arm_path, &jr3_path, &link_path)?;
+    let (world, link, origin) =
+        build_world(scenario.as_ref(), &files.arm, &files.jr3, &files.link)?;
     let (faults, seed) = scenario
         .as_ref()
         .map_or((Vec::new(), 0), |s| (s.world.faults.clone(), s.world.seed));
     if let PortDevice::Path(p) = &link.device {
         tracing::warn!(
-            link = %link_path.display(),
+            link = %files.link.display(),
             device = %p,
             "the link config names a real port; the sim serves its pty all the same"
         );
@@ -157,18 +184,14 @@ pub fn run(inv: &Invocation) -> anyhow::Result<()> {
     let ticks_per_step = config
         .service(LINK_SERVICE)
         .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz));
-    let master_arm = file_beside(
-        &config.path,
-        args.master_arm.as_ref(),
-        arm_file_name(&config.instances.master),
-    );
     let tick_ns = (1e9 / config.rate_hz).round() as u64;
-    let master = build_master(scenario.as_ref(), &master_arm, tick_ns)?.map(|world| MasterSetup {
-        world,
-        ticks_per_step: config
-            .service(MASTER_SERVICE)
-            .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz)),
-    });
+    let master =
+        build_master(scenario.as_ref(), &files.master_arm, tick_ns)?.map(|world| MasterSetup {
+            world,
+            ticks_per_step: config
+                .service(MASTER_SERVICE)
+                .map(|s| reflex_runtime::clock::ticks_per_step(config.rate_hz, s.rate_hz)),
+        });
     let mut runner = Runner::new(options)?;
     let device = sim_device_path(&config.prefix, &config.instances.slave);
     let pty = SimPty::open(&device, link.baud)?;

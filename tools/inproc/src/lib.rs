@@ -36,10 +36,10 @@ use nalgebra::Vector6;
 use reflex_control::{MasterRt, MasterRtInputs, ReflectionInputs, SupervisorState, TorqueCommand};
 use reflex_jr3_reader::{Jr3Reader, PoseSource, RawSample, build_reader};
 use reflex_merlin_link::service::operator_command;
-use reflex_merlin_link::setup::LinkFiles;
+use reflex_merlin_link::setup::LinkArgs;
 use reflex_merlin_link::{LinkCore, LinkOutputs};
 use reflex_msgs::{SlaveState, SystemMode, TeleopCommand, Wrench};
-use reflex_runtime::config::{SystemConfig, arm_file_name, file_beside};
+use reflex_runtime::config::SystemConfig;
 use reflex_scenario::{CommandSource, Scenario};
 use reflex_script::ScriptPlayer;
 use reflex_sim::{FreflexWorld, SlaveTruth, SlaveWorld, WorldOutputs};
@@ -160,17 +160,20 @@ impl Loop {
             service: "scenario",
             message: e.to_string(),
         })?;
-        let path = &config.path;
-        let beside = |name: &str| file_beside(path, None, name);
-        let slave_arm = file_beside(path, None, arm_file_name(&config.instances.slave));
-        let master_arm = file_beside(path, None, arm_file_name(&config.instances.master));
+        // Every service's files as it resolves them with no arguments.
+        let (path, slave, master) = (
+            &config.path,
+            &config.instances.slave,
+            &config.instances.master,
+        );
+        let sim_files = reflex_sim::SimArgs::default().files(path, slave, master);
         let tick_ns = (1e9 / config.rate_hz).round() as u64;
 
         let (world, _, _) = reflex_sim::build_world(
             Some(&parsed),
-            &slave_arm,
-            &beside("jr3.toml"),
-            &beside("merlin-link.toml"),
+            &sim_files.arm,
+            &sim_files.jr3,
+            &sim_files.link,
         )
         .map_err(setup_err("sim"))?;
         if world.tick_period_ns() != tick_ns {
@@ -186,8 +189,9 @@ impl Loop {
             });
         }
 
+        let (jr3, slave_arm) = reflex_jr3_reader::ReaderArgs::default().files(path, slave);
         let (reader, pose) = build_reader(
-            &beside("jr3.toml"),
+            &jr3,
             &slave_arm,
             config.rate_hz,
             parsed.world.merlin.initial_q_rad,
@@ -198,11 +202,7 @@ impl Loop {
         let link_rate = config
             .service(LINK_SERVICE)
             .map_or(config.rate_hz, |s| s.rate_hz);
-        let files = LinkFiles {
-            link: beside("merlin-link.toml"),
-            control: beside("control.toml"),
-            arm: slave_arm.clone(),
-        };
+        let files = LinkArgs::default().files(path, slave);
         let setup = reflex_merlin_link::setup::load(&files, Some(scenario), link_rate)
             .map_err(setup_err("merlin-link"))?;
         let link = LinkCore::new(setup.controller, setup.link.scale, setup.period_ns);
@@ -220,16 +220,14 @@ impl Loop {
                 )
             }
             CommandSource::Master => {
-                let world = reflex_sim::launch::build_master(Some(&parsed), &master_arm, tick_ns)
-                    .map_err(setup_err("sim"))?
-                    .ok_or_else(|| InprocError::Setup {
-                        service: "sim",
-                        message: format!("{}: no master site to simulate", scenario.display()),
-                    })?;
-                let files = reflex_master_rt::MasterFiles {
-                    control: beside("control.toml"),
-                    arm: master_arm.clone(),
-                };
+                let world =
+                    reflex_sim::launch::build_master(Some(&parsed), &sim_files.master_arm, tick_ns)
+                        .map_err(setup_err("sim"))?
+                        .ok_or_else(|| InprocError::Setup {
+                            service: "sim",
+                            message: format!("{}: no master site to simulate", scenario.display()),
+                        })?;
+                let files = reflex_master_rt::MasterArgs::default().files(path, master);
                 let setup = reflex_master_rt::load(&files, Some(scenario))
                     .map_err(setup_err("master-rt"))?;
                 let rate = |name: &str| config.service(name).map_or(config.rate_hz, |s| s.rate_hz);
