@@ -86,15 +86,6 @@ pub struct LoggerSettings {
 /// [`LoggerSettings::part_span`] when `part_s` is not given: five minutes.
 pub const DEFAULT_PART_SPAN: Duration = Duration::from_secs(300);
 
-impl Default for LoggerSettings {
-    fn default() -> Self {
-        LoggerSettings {
-            on_write_error: RecordingLoss::default(),
-            part_span: DEFAULT_PART_SPAN,
-        }
-    }
-}
-
 /// Restart policy of one service. A restart never clears a latched fault.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RestartPolicy {
