@@ -81,10 +81,17 @@ pub const MAX_LATCHED: usize = 16;
 
 /// A part's file opened for writing: the MCAP writer, a second handle to
 /// cut the file back, and what the writes below the writer count.
+/// One file of the recording being written, and what is known of it.
 struct Part {
+    path: PathBuf,
     writer: mcap::Writer<BufWriter<Disk>>,
+    /// A second handle of the file, to cut it back after a failed write.
     cut: File,
     disk: Arc<DiskState>,
+    /// Bytes on disk after the last successful flush: a record boundary.
+    complete_bytes: u64,
+    /// `log_time` of the first and the newest message of this part, ns.
+    log_ns: Option<(u64, u64)>,
 }
 
 impl Part {
@@ -120,19 +127,21 @@ impl Part {
                 path: path.to_path_buf(),
                 source,
             })?;
-        Ok(Part { writer, cut, disk })
+        Ok(Part {
+            path: path.to_path_buf(),
+            writer,
+            cut,
+            disk,
+            complete_bytes: 0,
+            log_ns: None,
+        })
     }
 }
 
 /// One MCAP recording being written: its topics, the CDR buffer and the chunk timer.
 pub struct Recorder {
-    path: PathBuf,
-    writer: mcap::Writer<BufWriter<Disk>>,
-    /// A second handle of the file, to cut it back after a failed write.
-    cut: File,
-    disk: Arc<DiskState>,
-    /// Bytes on disk after the last successful flush: a record boundary.
-    complete_bytes: u64,
+    /// The file being written.
+    part: Part,
     /// Set once a write failed: nothing more is recorded.
     lost: bool,
     topics: Vec<Topic>,
@@ -148,8 +157,6 @@ pub struct Recorder {
     metadata: Vec<mcap::records::Metadata>,
     /// Recorded time after which [`part_due`](Self::part_due) says to roll.
     part_span: Option<Duration>,
-    /// `log_time` of the first and the newest message of this part, ns.
-    part_log_ns: Option<(u64, u64)>,
 }
 
 impl Recorder {
@@ -157,13 +164,8 @@ impl Recorder {
     /// An existing file is never overwritten (it may be what a killed logger
     /// left): that is a [`RecordError::Create`] with `AlreadyExists`.
     pub fn create(path: &Path, chunk_period: Duration) -> Result<Recorder, RecordError> {
-        let Part { writer, cut, disk } = Part::create(path)?;
         Ok(Recorder {
-            path: path.to_path_buf(),
-            writer,
-            cut,
-            disk,
-            complete_bytes: 0,
+            part: Part::create(path)?,
             lost: false,
             topics: Vec::new(),
             cdr: CdrBuffer::with_capacity(4096),
@@ -173,7 +175,6 @@ impl Recorder {
             finished: false,
             metadata: Vec::new(),
             part_span: None,
-            part_log_ns: None,
         })
     }
 
@@ -185,7 +186,7 @@ impl Recorder {
 
     /// Path of the file being written (the current part).
     pub fn path(&self) -> &Path {
-        &self.path
+        &self.part.path
     }
 
     /// Adds a metadata record (name + string map), e.g. the run's configuration.
@@ -196,14 +197,14 @@ impl Recorder {
     ) -> Result<(), RecordError> {
         if self.finished {
             return Err(RecordError::Finished {
-                path: self.path.clone(),
+                path: self.part.path.clone(),
             });
         }
         let record = mcap::records::Metadata {
             name: name.to_string(),
             metadata: metadata.clone(),
         };
-        let written = self.writer.write_metadata(&record);
+        let written = self.part.writer.write_metadata(&record);
         self.metadata.push(record);
         written.map_err(|e| self.mcap_err(e))
     }
@@ -214,7 +215,7 @@ impl Recorder {
     fn mcap_err(&mut self, source: mcap::McapError) -> RecordError {
         if self.lost {
             return RecordError::Mcap {
-                path: self.path.clone(),
+                path: self.part.path.clone(),
                 source,
             };
         }
@@ -222,20 +223,20 @@ impl Recorder {
         // The writer's own finish (on drop) must not try again either.
         self.finished = true;
         self.pending_since = None;
-        self.disk.stopped.store(true, Ordering::Relaxed);
-        let written = self.disk.written.load(Ordering::Relaxed);
-        if written > self.complete_bytes
-            && let Err(e) = self.cut.set_len(self.complete_bytes)
+        self.part.disk.stopped.store(true, Ordering::Relaxed);
+        let written = self.part.disk.written.load(Ordering::Relaxed);
+        if written > self.part.complete_bytes
+            && let Err(e) = self.part.cut.set_len(self.part.complete_bytes)
         {
             tracing::error!(
-                path = %self.path.display(), error = %e, bytes = written,
+                path = %self.part.path.display(), error = %e, bytes = written,
                 "cannot cut the recording back to its last complete chunk: \
                  a reader stops at the partial one"
             );
         }
         RecordError::Lost {
-            path: self.path.clone(),
-            kept_bytes: self.complete_bytes.min(written),
+            path: self.part.path.clone(),
+            kept_bytes: self.part.complete_bytes.min(written),
             source,
         }
     }
@@ -247,7 +248,7 @@ impl Recorder {
 
     /// Bytes on disk up to the end of the last complete chunk flushed.
     pub fn complete_bytes(&self) -> u64 {
-        self.complete_bytes
+        self.part.complete_bytes
     }
 
     /// Registers a CDR topic with a ros2msg schema (schemas with the same
@@ -281,7 +282,7 @@ impl Recorder {
     ) -> Result<TopicId, RecordError> {
         if self.finished {
             return Err(RecordError::Finished {
-                path: self.path.clone(),
+                path: self.part.path.clone(),
             });
         }
         let channel_id = self.add_channel(topic, schema_name, schema_text, durability)?;
@@ -307,10 +308,12 @@ impl Recorder {
         durability: Durability,
     ) -> Result<u16, RecordError> {
         let schema_id = self
+            .part
             .writer
             .add_schema(schema_name, "ros2msg", schema_text.as_bytes())
             .map_err(|e| self.mcap_err(e))?;
-        self.writer
+        self.part
+            .writer
             .add_channel(
                 schema_id,
                 topic,
@@ -335,12 +338,12 @@ impl Recorder {
         }
         if self.finished {
             return Err(RecordError::Finished {
-                path: self.path.clone(),
+                path: self.part.path.clone(),
             });
         }
         let Some(topic) = self.topics.get_mut(id.0) else {
             return Err(RecordError::UnknownTopic {
-                path: self.path.clone(),
+                path: self.part.path.clone(),
                 id: id.0,
             });
         };
@@ -348,7 +351,7 @@ impl Recorder {
             Ok(d) => d,
             Err(source) => {
                 return Err(RecordError::Encode {
-                    path: self.path.clone(),
+                    path: self.part.path.clone(),
                     topic: topic.name.clone(),
                     source,
                 });
@@ -369,10 +372,10 @@ impl Recorder {
             log_time,
             publish_time,
         };
-        if let Err(e) = self.writer.write_to_known_channel(&header, data) {
+        if let Err(e) = self.part.writer.write_to_known_channel(&header, data) {
             return Err(self.mcap_err(e));
         }
-        self.part_log_ns = Some(match self.part_log_ns {
+        self.part.log_ns = Some(match self.part.log_ns {
             None => (log_time, log_time),
             Some((first, last)) => (first, last.max(log_time)),
         });
@@ -410,9 +413,9 @@ impl Recorder {
         if self.finished {
             return Ok(());
         }
-        match self.writer.flush() {
+        match self.part.writer.flush() {
             Ok(()) => {
-                self.complete_bytes = self.disk.written.load(Ordering::Relaxed);
+                self.part.complete_bytes = self.part.disk.written.load(Ordering::Relaxed);
                 Ok(())
             }
             Err(e) => Err(self.mcap_err(e)),
@@ -434,7 +437,7 @@ impl Recorder {
         !self.lost
             && !self.finished
             && self.part_span.is_some_and(|span| {
-                self.part_log_ns.is_some_and(|(first, last)| {
+                self.part.log_ns.is_some_and(|(first, last)| {
                     Duration::from_nanos(last.saturating_sub(first)) >= span
                 })
             })
@@ -450,7 +453,7 @@ impl Recorder {
         if self.lost || self.finished {
             return Ok(());
         }
-        let log_ns = self.part_log_ns.map_or(0, |(_, last)| last);
+        let log_ns = self.part.log_ns.map_or(0, |(_, last)| last);
         self.finish()?;
         let part = match Part::create(next) {
             Ok(p) => p,
@@ -469,19 +472,14 @@ impl Recorder {
             }
         };
         // The finished writer goes with the old part, and its chunk indexes with it.
-        self.writer = part.writer;
-        self.cut = part.cut;
-        self.disk = part.disk;
-        self.path = next.to_path_buf();
-        self.complete_bytes = 0;
+        self.part = part;
         self.finished = false;
         self.pending_since = None;
-        self.part_log_ns = None;
-        for record in std::mem::take(&mut self.metadata) {
-            let written = self.writer.write_metadata(&record);
-            self.metadata.push(record);
-            written.map_err(|e| self.mcap_err(e))?;
-        }
+        let written = self
+            .metadata
+            .iter()
+            .try_for_each(|record| self.part.writer.write_metadata(record));
+        written.map_err(|e| self.mcap_err(e))?;
         for i in 0..self.topics.len() {
             let t = &self.topics[i];
             let (name, schema_name, schema_text) =
@@ -498,10 +496,10 @@ impl Recorder {
                     log_time: log_ns,
                     publish_time: *publish_time,
                 };
-                if let Err(e) = self.writer.write_to_known_channel(&header, body) {
+                if let Err(e) = self.part.writer.write_to_known_channel(&header, body) {
                     return Err(self.mcap_err(e));
                 }
-                self.part_log_ns = Some((log_ns, log_ns));
+                self.part.log_ns = Some((log_ns, log_ns));
             }
         }
         // Its channels at once, as the first part's: a logger killed now
@@ -522,7 +520,7 @@ impl Recorder {
             return Ok(());
         }
         self.finished = true;
-        if let Err(e) = self.writer.finish() {
+        if let Err(e) = self.part.writer.finish() {
             // Not finished after all: cut back and report it lost.
             self.finished = false;
             return Err(self.mcap_err(e));
@@ -536,8 +534,8 @@ impl Drop for Recorder {
         if !self.finished {
             // Dropped on an error path: the mcap writer would finish the file
             // itself and panic on an I/O error; finish here and report instead.
-            if let Err(e) = self.writer.finish() {
-                tracing::error!(path = %self.path.display(), error = %e, "could not finish recording");
+            if let Err(e) = self.part.writer.finish() {
+                tracing::error!(path = %self.part.path.display(), error = %e, "could not finish recording");
             }
         }
     }

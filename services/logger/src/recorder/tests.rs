@@ -34,7 +34,7 @@ fn a_failed_write_cuts_the_file_back_to_its_last_complete_chunk_and_stops_record
     let kept = r.complete_bytes();
     assert_eq!(std::fs::metadata(&path).unwrap().len(), kept);
     // The next chunk finds room for only part of itself.
-    r.disk.capacity.store(kept + 64, Ordering::Relaxed);
+    r.part.disk.capacity.store(kept + 64, Ordering::Relaxed);
     for i in 100..5_000u64 {
         r.write(t, i, i, &(i as f64 * 0.37).sin(), now).unwrap();
     }
