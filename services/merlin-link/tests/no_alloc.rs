@@ -47,9 +47,7 @@ fn counted(rig: &mut Rig, ms: u64, inputs: &SlaveInputs, out: &mut LinkOutputs) 
 
 #[test]
 fn link_step_never_allocates_in_steady_state() {
-    let before = allocations();
-    drop(black_box(vec![1u8; 16]));
-    assert_eq!(allocations() - before, 1, "counting allocator not active");
+    reflex_test_kit::alloc::assert_counting_this_thread();
 
     let mut rig = Rig::standard();
     let idle = inputs([0.0; 6], false, false);

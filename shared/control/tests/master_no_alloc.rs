@@ -14,9 +14,7 @@ use SupervisorState::{Engaged, Fault};
 
 #[test]
 fn master_rt_step_never_allocates() {
-    let before = allocations();
-    drop(black_box(vec![1u8; 16]));
-    assert_eq!(allocations() - before, 1, "counting allocator not active");
+    reflex_test_kit::alloc::assert_counting_this_thread();
     for mode in [MasterMode::Rate, MasterMode::Pose] {
         let mut c = shipped_master();
         c.mode = mode;

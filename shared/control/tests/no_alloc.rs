@@ -32,9 +32,7 @@ fn solve_counting<const N: usize>(
 #[test]
 fn solve_never_allocates() {
     // The counter must see allocations at all, or the test proves nothing.
-    let before = allocations();
-    drop(black_box(vec![1u8; 16]));
-    assert_eq!(allocations() - before, 1, "counting allocator not active");
+    reflex_test_kit::alloc::assert_counting_this_thread();
 
     let xdot = Vector6::new(0.05, -0.02, 0.03, 0.1, -0.2, 0.05);
     let s6 = solver::<6>(0.5);

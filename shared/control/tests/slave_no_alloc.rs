@@ -23,9 +23,7 @@ fn counted_step(
 
 #[test]
 fn step_never_allocates() {
-    let before = allocations();
-    drop(black_box(vec![1u8; 16]));
-    assert_eq!(allocations() - before, 1, "counting allocator not active");
+    reflex_test_kit::alloc::assert_counting_this_thread();
 
     let mut near = home();
     near[4] = 0.3 * DEG;

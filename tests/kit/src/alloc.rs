@@ -126,6 +126,18 @@ pub fn allocations() -> usize {
     COUNTS.with(|c| c.total.get())
 }
 
+/// Shows that this thread's allocations are being counted: one boxed
+/// allocation counts one. A no-allocation test calls it first, since a count
+/// of 0 proves nothing unless the thread is counted.
+///
+/// # Panics
+/// If the allocation was not counted (or [`CountingAlloc`] is not installed).
+pub fn assert_counting_this_thread() {
+    let before = allocations();
+    drop(std::hint::black_box(vec![1u8; 16]));
+    assert_eq!(allocations() - before, 1, "counting allocator not active");
+}
+
 /// Opens this thread's counting window: zero counts, counting on.
 /// Windows do not nest; a second start restarts the window.
 ///

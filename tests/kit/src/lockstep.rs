@@ -88,9 +88,7 @@ pub fn spawn_counted<S: Service>(
     let (ctx, name) = (ctx.clone(), name.to_owned());
     std::thread::spawn(move || {
         // A count of 0 proves nothing unless this thread is being counted.
-        let before = allocations();
-        drop(std::hint::black_box(vec![1u8; 16]));
-        assert_eq!(allocations() - before, 1, "counting allocator not active");
+        crate::alloc::assert_counting_this_thread();
         let mut runner = runner(ctx, &name, rate_hz, steps);
         let mut counted = AllocCounted::new(build(&runner), allocations, warmup);
         let stats = run(&mut runner, &mut counted, &name);

@@ -74,9 +74,8 @@ pub struct Wire {
     pub cut_to_servo: bool,
     /// Fault injection: the servo's bytes never reach the host.
     pub cut_to_host: bool,
-    /// Bytes each end has written so far (what the service counts).
+    /// Bytes the host has written so far (what the service counts).
     pub host_tx_total: u64,
-    pub servo_tx_total: u64,
 }
 
 impl Wire {
@@ -91,7 +90,6 @@ impl Wire {
         world.step(host, out);
         self.to_servo.clear();
         let tx = out.tx_bytes();
-        self.servo_tx_total += tx.len() as u64;
         if !self.cut_to_host {
             self.to_host.extend_from_slice(tx);
         }
