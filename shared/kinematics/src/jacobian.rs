@@ -84,6 +84,51 @@ pub fn rotate_jacobian<const N: usize>(k_from_0: &Matrix3<f64>, j: &Jacobian<N>)
     out
 }
 
+/// A tool frame on a chain seen from a frame k fixed to the chain's frame 0:
+/// the slave's MRF from its CRF, the master's grip from World. Everything
+/// the per-cycle evaluation needs, prepared once.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ToolInFixedFrame<const N: usize> {
+    chain: PreparedChain<N>,
+    tool_in_wrist: IsometryMatrix3<f64>,
+    /// ᵏ₀R and ᵏP₀: frame 0 in frame k.
+    k_from_0_rotation: Matrix3<f64>,
+    k_from_0_translation: Vector3<f64>,
+}
+
+impl<const N: usize> ToolInFixedFrame<N> {
+    /// The tool `tool_in_wrist` (ᵂT) of `chain`, seen from the frame k in
+    /// which frame 0 stands at `k_from_0` (ᵏ₀T).
+    pub fn new(
+        chain: &Chain<N>,
+        tool_in_wrist: &Isometry3<f64>,
+        k_from_0: &Isometry3<f64>,
+    ) -> Self {
+        Self {
+            chain: PreparedChain::new(*chain),
+            tool_in_wrist: IsometryMatrix3::from_parts(
+                tool_in_wrist.translation,
+                tool_in_wrist.rotation.to_rotation_matrix(),
+            ),
+            k_from_0_rotation: k_from_0.rotation.to_rotation_matrix().into_inner(),
+            k_from_0_translation: k_from_0.translation.vector,
+        }
+    }
+
+    /// The tool's pose ᵏT and the Jacobian ᵏJ of its origin, frame k axes.
+    #[inline]
+    pub fn pose_and_jacobian(&self, q: &SVector<f64, N>) -> (Isometry3<f64>, Jacobian<N>) {
+        self.chain
+            .fk_and_jacobian_of(q, &self.tool_in_wrist)
+            .in_fixed_frame(&self.k_from_0_rotation, &self.k_from_0_translation)
+    }
+
+    /// The chain, with its cached trigonometry.
+    pub fn chain(&self) -> &PreparedChain<N> {
+        &self.chain
+    }
+}
+
 /// Sine and cosine of every α_{i-1}, precomputed once per chain so that the
 /// per-cycle evaluation only pays for the joint angles.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -17,7 +17,9 @@ pub use arm::{AngleUnit, ArmChain, ArmSpec, Coupling, FixedFrames, LengthUnit};
 pub use dh::{Chain, DhRow};
 pub use dynamics::{ArmDynamicsSpec, GravityModel, LinkInertial};
 pub use euler::{euler_zyx_from_matrix, euler_zyx_from_rotation, rotation_from_euler_zyx};
-pub use jacobian::{FkJacobian, Jacobian, PreparedChain, jacobian_of_point, rotate_jacobian};
+pub use jacobian::{
+    FkJacobian, Jacobian, PreparedChain, ToolInFixedFrame, jacobian_of_point, rotate_jacobian,
+};
 pub use limits::JointLimit;
 pub use metrics::{SingularValues6, condition_number, manipulability};
 pub use pose::{

@@ -14,9 +14,9 @@ pub mod config;
 pub mod reflection;
 pub mod rt;
 
-use nalgebra::{Isometry3, IsometryMatrix3, Matrix3, SVector, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{Isometry3, SVector, UnitQuaternion, Vector3, Vector6};
 use reflex_kinematics::dynamics::GravityModel;
-use reflex_kinematics::{ArmSpec, Jacobian, PreparedChain};
+use reflex_kinematics::{ArmSpec, Jacobian, ToolInFixedFrame};
 use reflex_status::FREFLEX_JOINTS;
 
 pub use config::{MAX_VELOCITY_WINDOW, MasterConfig, MasterMode, MasterOverrides};
@@ -89,10 +89,7 @@ pub enum MasterSetupError {
 /// chain, `grip_in_wrist` and frame 0's placement in World.
 #[derive(Clone, Copy, Debug)]
 pub struct GripKinematics {
-    chain: PreparedChain<FREFLEX_JOINTS>,
-    grip_in_wrist: IsometryMatrix3<f64>,
-    world_from_0_rotation: Matrix3<f64>,
-    world_from_0_translation: Vector3<f64>,
+    grip: ToolInFixedFrame<FREFLEX_JOINTS>,
     world_from_base: UnitQuaternion<f64>,
 }
 
@@ -113,15 +110,8 @@ impl GripKinematics {
                 origin: arm.origin.clone(),
                 what: "frames.grip_in_wrist",
             })?;
-        let world_from_0 = arm.frames.frame0_in_world();
         Ok(Self {
-            chain: chain.prepared(),
-            grip_in_wrist: IsometryMatrix3::from_parts(
-                grip.translation,
-                grip.rotation.to_rotation_matrix(),
-            ),
-            world_from_0_rotation: world_from_0.rotation.to_rotation_matrix().into_inner(),
-            world_from_0_translation: world_from_0.translation.vector,
+            grip: ToolInFixedFrame::new(chain, &grip, &arm.frames.frame0_in_world()),
             world_from_base: arm.frames.base_in_world.rotation,
         })
     }
@@ -129,9 +119,7 @@ impl GripKinematics {
     /// The grip's pose in World and the 6×7 Jacobian of the grip point, World axes.
     #[inline]
     pub fn grip(&self, q: &Joints) -> (Isometry3<f64>, Jacobian<FREFLEX_JOINTS>) {
-        self.chain
-            .fk_and_jacobian_of(q, &self.grip_in_wrist)
-            .in_fixed_frame(&self.world_from_0_rotation, &self.world_from_0_translation)
+        self.grip.pose_and_jacobian(q)
     }
 
     /// The rotation from master (Base) axes to World axes.

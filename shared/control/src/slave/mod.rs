@@ -29,8 +29,8 @@
 
 mod io;
 
-use nalgebra::{Isometry3, IsometryMatrix3, Matrix3, Vector3, Vector6};
-use reflex_kinematics::{ArmSpec, PreparedChain, pose_difference};
+use nalgebra::{Isometry3, Vector6};
+use reflex_kinematics::{ArmSpec, ToolInFixedFrame, pose_difference};
 
 use crate::resolved_rate::{ResolvedRate, SolvePath};
 use crate::slave_config::SlaveConfig;
@@ -51,11 +51,8 @@ pub struct SlaveController {
     config: SlaveConfig,
     engage: EngageLimits,
     solver: ResolvedRate<6>,
-    chain: PreparedChain<6>,
-    mrf_in_wrist: IsometryMatrix3<f64>,
-    /// ᶜ₀R and ᶜP₀: frame 0 in CRF.
-    crf_from_0_rotation: Matrix3<f64>,
-    crf_from_0_translation: Vector3<f64>,
+    /// The MRF on the arm's chain, seen from the CRF.
+    mrf: ToolInFixedFrame<6>,
     /// Joint limits with the margin applied.
     lower: [f64; 6],
     upper: [f64; 6],
@@ -122,13 +119,7 @@ impl SlaveController {
             config,
             engage: EngageLimits::DEFAULT,
             solver,
-            chain: chain.prepared(),
-            mrf_in_wrist: IsometryMatrix3::from_parts(
-                mrf.translation,
-                mrf.rotation.to_rotation_matrix(),
-            ),
-            crf_from_0_rotation: crf_from_0.rotation.to_rotation_matrix().into_inner(),
-            crf_from_0_translation: crf_from_0.translation.vector,
+            mrf: ToolInFixedFrame::new(chain, &mrf, &crf_from_0),
             lower,
             upper,
             dt,
@@ -218,9 +209,7 @@ impl SlaveController {
     /// ᶜJ = diag(ᶜ₀R, ᶜ₀R) ⁰J (the CRF is fixed relative to frame 0, so the
     /// point's velocity needs no shift).
     pub fn mrf_pose(&self, q: &Vector6<f64>) -> (Isometry3<f64>, nalgebra::Matrix6<f64>) {
-        self.chain
-            .fk_and_jacobian_of(q, &self.mrf_in_wrist)
-            .in_fixed_frame(&self.crf_from_0_rotation, &self.crf_from_0_translation)
+        self.mrf.pose_and_jacobian(q)
     }
 
     /// One link cycle.
