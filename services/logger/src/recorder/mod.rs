@@ -79,9 +79,9 @@ struct Topic {
 /// `/tf_static`'s one per arm, few enough to write at every roll.
 pub const MAX_LATCHED: usize = 16;
 
-/// A part's file opened for writing: the MCAP writer, a second handle to
-/// cut the file back, and what the writes below the writer count.
-/// One file of the recording being written, and what is known of it.
+/// One file (part) of the recording being written: the MCAP writer, a
+/// second handle to cut the file back, what the writes below the writer
+/// count, and what is known of it.
 struct Part {
     path: PathBuf,
     writer: mcap::Writer<BufWriter<Disk>>,
