@@ -9,7 +9,8 @@
 //!   beyond the motor limits, no Merlin joint beyond its limits;
 //! - `/system/events` records the fault with its reason, and the recording
 //!   holds every `sim/truth` sample without a gap (within each part, when
-//!   the logger is the one killed);
+//!   the logger is the one killed), and a killed service's output channel
+//!   its samples and then the restarted instance's, each without a gap;
 //! - once the supervisor restarted the service, `reflex reset` (deadman
 //!   released) is accepted and the fresh deadman press engages again.
 //!
@@ -24,7 +25,7 @@ use crate::support::faults::{
     PRESS_AGAIN_S, RELEASE_S, assert_within_the_arms_limits, mrf_motion_mm,
     reset_after_the_release, signal, sim_tick, spawn_recorded,
 };
-use crate::support::recorded::{merge_parts, read_parts, samples};
+use crate::support::recorded::{Topics, merge_parts, read_parts, samples, seqs};
 use crate::support::teleop::{DT, assert_torque_rate_limited};
 use reflex_logger::decoded::{MotorCommand, SimTruth, SlaveState, TeleopCommand};
 use reflex_logger::events::SystemEvent;
@@ -143,6 +144,11 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
         );
     }
     let topics = merge_parts(parts);
+    if failure == Failure::Kill
+        && let Some(topic) = output_topic(service)
+    {
+        assert_restarted_without_a_gap(service, topic, &topics);
+    }
     let events: Vec<SystemEvent> = samples(&topics, "/system/events");
     let fault = events
         .iter()
@@ -179,6 +185,40 @@ fn fail_and_recover(service: &str, failure: Failure) -> Outcome {
         hold_mm,
         reason,
         others,
+    }
+}
+
+/// The main output channel of a restartable service (the logger, the reader
+/// itself, has none).
+fn output_topic(service: &str) -> Option<&'static str> {
+    match service {
+        "jr3-reader" => Some("/slave/merlin/wrench"),
+        "merlin-link" => Some("/slave/merlin/state"),
+        "master-rt" => Some("/master/freflex/state"),
+        "force-reflection" => Some("/master/freflex/torque"),
+        _ => None,
+    }
+}
+
+/// The killed instance's samples and then the restarted one's, from its
+/// seq 0, each without a gap: the logger attached to the new publisher
+/// before it ran a buffer ahead (a lockstep publisher does not wait for a
+/// reader that has not attached yet; docs/runtime.md).
+fn assert_restarted_without_a_gap(service: &str, topic: &str, topics: &Topics) {
+    let seq = seqs(topics, topic);
+    let restarts: Vec<usize> = (1..seq.len()).filter(|&i| seq[i] == 0).collect();
+    assert_eq!(
+        restarts.len(),
+        1,
+        "{service}: one restarted instance on {topic}, seq restarts at {restarts:?}"
+    );
+    for (i, pair) in seq.windows(2).enumerate() {
+        assert!(
+            pair[1] == pair[0] + 1 || i + 1 == restarts[0],
+            "{service}: {topic} seq {} after {}",
+            pair[1],
+            pair[0]
+        );
     }
 }
 

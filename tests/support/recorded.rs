@@ -178,6 +178,20 @@ fn messages<'a>(topics: &'a Topics, topic: &str) -> &'a [(f64, Vec<u8>)] {
         .unwrap_or_else(|| panic!("no {topic} in the recording"))
 }
 
+/// The `Header.seq` of each `reflex_msgs` sample on `topic`, in order (the
+/// first field after the CDR encapsulation).
+pub fn seqs(topics: &Topics, topic: &str) -> Vec<u64> {
+    messages(topics, topic)
+        .iter()
+        .map(|(_, data)| {
+            let seq = data
+                .get(4..12)
+                .unwrap_or_else(|| panic!("{topic}: no header"));
+            u64::from_le_bytes(seq.try_into().expect("8 bytes"))
+        })
+        .collect()
+}
+
 /// A WrenchStamped view as (t, [fx, fy, fz, nx, ny, nz]).
 pub fn wrenches(topics: &Topics, topic: &str) -> Vec<(f64, [f64; 6])> {
     messages(topics, topic)

@@ -3,6 +3,7 @@
 use std::time::Duration;
 
 use reflex_msgs::{Jr3Raw, Wrench};
+use reflex_runtime::channel::backpressure_discards;
 use reflex_runtime::node::remove_system_files;
 use reflex_runtime::{ClockMode, Publisher, Stamp, Subscriber, SystemContext, SystemNode};
 use reflex_test_kit::iox::unique_prefix;
@@ -173,6 +174,56 @@ fn late_subscriber_gets_history_of_one() {
     let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
     publ.update_connections();
     assert_eq!(sub.try_recv().unwrap().unwrap().header.tick, 7);
+}
+
+/// iceoryx2 waits for a full lockstep reader only once that reader has
+/// attached to the publisher, which it does on its first receive after the
+/// publisher appeared. Until then its buffer takes the first samples and the
+/// publisher goes on without it: a reader outside the lockstep chain must be
+/// receiving before the chain can run a buffer ahead (docs/runtime.md).
+#[test]
+fn a_lockstep_reader_is_waited_for_only_from_its_first_receive() {
+    let ctx = SystemContext::new(unique_prefix("attach"), ClockMode::Lockstep);
+    let _cleanup_ctx = Cleanup(ctx.clone());
+    let node = SystemNode::new(&ctx, "attach").unwrap();
+    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
+    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+    let buffer = reflex_msgs::ChannelKind::Jr3Raw
+        .spec()
+        .qos
+        .subscriber_buffer as u64;
+    let discards = backpressure_discards();
+
+    // Not attached yet: the samples past its buffer are dropped at once,
+    // without the publisher waiting for it (no discard at the block limit).
+    for tick in 1..=buffer + 4 {
+        publ.publish(stamp(tick), |_| {}).unwrap();
+    }
+    assert_eq!(
+        backpressure_discards(),
+        discards,
+        "waited for a reader that never received"
+    );
+    let mut ticks = Vec::new();
+    sub.drain(|s| ticks.push(s.header.tick)).unwrap();
+    assert_eq!(ticks, (1..=buffer).collect::<Vec<_>>());
+
+    // Attached by that receive: a full buffer now holds the publisher up to
+    // the block limit, and only then is the sample skipped and counted.
+    let first = buffer + 5;
+    for tick in first..first + buffer {
+        publ.publish(stamp(tick), |_| {}).unwrap();
+    }
+    assert_eq!(backpressure_discards(), discards);
+    publ.publish(stamp(first + buffer), |_| {}).unwrap();
+    assert_eq!(
+        backpressure_discards(),
+        discards + 1,
+        "the full reader was waited for"
+    );
+    ticks.clear();
+    sub.drain(|s| ticks.push(s.header.tick)).unwrap();
+    assert_eq!(ticks, (first..first + buffer).collect::<Vec<_>>());
 }
 
 #[test]
