@@ -7,8 +7,8 @@
 //! - `SIGCONT` does not clear the fault;
 //! - the slave holds (its wrench goes stale): MRF motion from the stop until
 //!   the reset < 1 mm; no master joint torque step beyond the rate limit
-//!   (within 1 %, realtime stamps), no
-//!   Merlin joint or FreFlex motor torque beyond its limits;
+//!   over the stamps' interval (exact, as in lockstep), no Merlin joint or
+//!   FreFlex motor torque beyond its limits;
 //! - `/system/events` records the fault, and after `reflex reset` (deadman
 //!   released) and the fresh press the system engages again.
 
@@ -19,12 +19,11 @@ use reflex_logger::events::SystemEvent;
 use reflex_runtime::clock::monotonic_ns;
 
 use crate::support::faults::{
-    REALTIME_STEP_RATIO, assert_within_the_arms_limits, first_counted_attempt,
-    first_fault_then_engaged_again, mrf_motion_mm, realtime_contact_or_own_fault,
-    reset_and_run_to_the_end, signal, spawn_recorded,
+    assert_within_the_arms_limits, first_counted_attempt, first_fault_then_engaged_again,
+    mrf_motion_mm, realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, spawn_recorded,
 };
 use crate::support::recorded::{read_topics, samples};
-use crate::support::teleop::largest_torque_step;
+use crate::support::teleop::assert_torque_rate_limited;
 use crate::support::{self, TempSystem};
 
 /// From SIGSTOP until the watchdog blames the service: its trigger bound
@@ -83,11 +82,7 @@ fn hang_the_jr3_reader(attempt: usize) -> Result<Trip, String> {
 
     let topics = read_topics(&record);
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
-    let step_ratio = largest_torque_step(&torques).ratio;
-    assert!(
-        step_ratio <= REALTIME_STEP_RATIO,
-        "jr3-reader hang: a master joint torque changed {step_ratio:.4}× its rate limit in one step"
-    );
+    let step_ratio = assert_torque_rate_limited(&torques, "jr3-reader hang").ratio;
     assert_within_the_arms_limits("jr3-reader hang", &topics);
     let truth: Vec<SimTruth> = samples(&topics, "/sim/truth");
     let hold_mm = mrf_motion_mm(&truth, stopped_ns, reset_ns);

@@ -25,11 +25,11 @@ use reflex_runtime::clock::monotonic_ns;
 use reflex_runtime::harness::{ORPHAN_BOUND, ORPHAN_GRACE_NS, SUPERVISOR_SILENCE_NS};
 
 use crate::support::faults::{
-    REALTIME_STEP_RATIO, first_counted_attempt, first_fault_then_engaged_again, mrf_motion_mm,
+    first_counted_attempt, first_fault_then_engaged_again, mrf_motion_mm,
     realtime_contact_or_own_fault, reset_and_run_to_the_end, signal, sim_tick, spawn_recorded,
 };
 use crate::support::recorded::{read_topics, samples};
-use crate::support::teleop::{DT, REFLECT_RAMP_S, assert_torque_rate_limited, largest_torque_step};
+use crate::support::teleop::{DT, REFLECT_RAMP_S, assert_torque_rate_limited};
 use crate::support::{self, TempSystem};
 
 /// How long the supervisor stays stopped.
@@ -91,11 +91,7 @@ fn hang_the_supervisor(attempt: usize) -> Result<Hang, String> {
     // Reflection ramps out to gravity compensation, within the rate limit,
     // never to zero torque, while the supervisor is stopped.
     let torques: Vec<MasterTorque> = samples(&topics, "/master/freflex/torque");
-    let step_ratio = largest_torque_step(&torques).ratio;
-    assert!(
-        step_ratio <= REALTIME_STEP_RATIO,
-        "supervisor hang: a master joint torque changed {step_ratio:.4}× its rate limit in one step"
-    );
+    let step_ratio = assert_torque_rate_limited(&torques, "supervisor hang").ratio;
     let stopped: Vec<&MasterTorque> = torques
         .iter()
         .filter(|m| (stopped_ns..continued_ns).contains(&m.header.stamp_ns))

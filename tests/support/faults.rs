@@ -223,9 +223,3 @@ fn assert_motor_torque_within_limits(service: &str, motor: &[MotorCommand]) {
         }
     }
 }
-
-/// How far past the rate limit a realtime run's recorded torque may step:
-/// realtime recordings have shown single steps up to 0.73 % past limit ×
-/// stamp interval (lockstep holds it exactly; docs/safety.md, "Not yet
-/// proven here"), far from a step in the haptic sense.
-pub const REALTIME_STEP_RATIO: f64 = 1.01;

@@ -204,7 +204,7 @@ pub fn assert_steady_contact(truth: &[SimTruth], from: f64, to: f64, what: &str)
 /// over, with master-rt ramping between them).
 pub struct TorqueStep {
     /// The change as a share of what the rate limit allows over the pair's
-    /// stamp interval (at least a tick).
+    /// stamp interval.
     pub ratio: f64,
     /// The change, N·m.
     pub step_nm: f64,
@@ -214,20 +214,36 @@ pub struct TorqueStep {
     pub joint: usize,
     /// The later sample's stamp, s.
     pub t: f64,
+    /// The two samples.
+    pub pair: [MasterTorque; 2],
 }
 
 /// The largest [`TorqueStep`] of `torques`; at least one pair is compared.
+/// The interval is the stamps' difference in nanoseconds, as the limiter
+/// takes it (seconds since boot as `f64` would round a realtime interval
+/// by up to ~1e-9 of itself).
 pub fn largest_torque_step(torques: &[MasterTorque]) -> TorqueStep {
     let mut worst: Option<TorqueStep> = None;
     for pair in torques.windows(2) {
         if pair[1].header.seq != pair[0].header.seq + 1 {
             continue;
         }
-        let dt = (pair[1].header.t() - pair[0].header.t()).max(DT);
+        let interval_ns = pair[1]
+            .header
+            .stamp_ns
+            .saturating_sub(pair[0].header.stamp_ns);
+        let dt = interval_ns as f64 * 1e-9;
         for (j, limit) in TORQUE_RATE_LIMIT_NM_S.iter().enumerate() {
             let step_nm = (pair[1].tau[j] - pair[0].tau[j]).abs();
             let allowed_nm = limit * dt;
-            let ratio = step_nm / allowed_nm;
+            // No change is within any limit; a change in no time is past it.
+            let ratio = if step_nm == 0.0 {
+                0.0
+            } else if allowed_nm == 0.0 {
+                f64::INFINITY
+            } else {
+                step_nm / allowed_nm
+            };
             if worst.as_ref().is_none_or(|w| ratio > w.ratio) {
                 worst = Some(TorqueStep {
                     ratio,
@@ -235,6 +251,7 @@ pub fn largest_torque_step(torques: &[MasterTorque]) -> TorqueStep {
                     allowed_nm,
                     joint: j + 1,
                     t: pair[1].header.t(),
+                    pair: [pair[0], pair[1]],
                 });
             }
         }
@@ -243,17 +260,21 @@ pub fn largest_torque_step(torques: &[MasterTorque]) -> TorqueStep {
 }
 
 /// No joint's total torque ever changes by more than its rate limit over
-/// the interval between two consecutive samples of one instance.
-pub fn assert_torque_rate_limited(torques: &[MasterTorque], what: &str) {
+/// the interval between two consecutive samples of one instance (to float
+/// rounding), in either clock mode; returns the largest step.
+pub fn assert_torque_rate_limited(torques: &[MasterTorque], what: &str) -> TorqueStep {
     let w = largest_torque_step(torques);
     assert!(
         w.step_nm <= w.allowed_nm * (1.0 + 1e-9) + 1e-12,
-        "{what}: joint {} torque stepped {:.5} N·m at t = {:.3} s (the limit allows {:.5} N·m)",
+        "{what}: joint {} torque stepped {:.6} N·m at t = {:.6} s, {:.6}× what the limit allows ({:.6} N·m); the samples: {:#?}",
         w.joint,
         w.step_nm,
         w.t,
-        w.allowed_nm
+        w.ratio,
+        w.allowed_nm,
+        w.pair
     );
+    w
 }
 
 pub fn task_norm(t: &MasterTorque) -> f64 {
