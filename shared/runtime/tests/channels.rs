@@ -120,48 +120,66 @@ fn two_prefixes_do_not_see_each_other() {
     assert!(sub_a.try_recv().unwrap().is_none());
 }
 
+/// One node's JR3 raw subscriber and publisher, the subscriber made first;
+/// fields drop in order, so the ports and the node go before the files.
+struct Jr3Pair {
+    sub: Subscriber<Jr3Raw>,
+    publ: Publisher<Jr3Raw>,
+    _node: SystemNode,
+    _cleanup: Cleanup,
+}
+
+fn jr3_pair(tag: &str, clock: ClockMode) -> Jr3Pair {
+    let ctx = SystemContext::new(unique_prefix(tag), clock);
+    let cleanup = Cleanup(ctx.clone());
+    let node = SystemNode::new(&ctx, tag).unwrap();
+    Jr3Pair {
+        sub: Subscriber::<Jr3Raw>::new(&node).unwrap(),
+        publ: Publisher::<Jr3Raw>::new(&node).unwrap(),
+        _node: node,
+        _cleanup: cleanup,
+    }
+}
+
+/// A JR3 raw subscriber's buffer, samples.
+fn jr3_buffer() -> u64 {
+    reflex_msgs::ChannelKind::Jr3Raw
+        .spec()
+        .qos
+        .subscriber_buffer as u64
+}
+
 #[test]
 fn tick_matched_receive_skips_older_and_keeps_newer() {
-    let ctx = SystemContext::new(unique_prefix("tick"), ClockMode::Lockstep);
-    let _cleanup_ctx = Cleanup(ctx.clone());
-    let node = SystemNode::new(&ctx, "ticks").unwrap();
-    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
-    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
+    let mut p = jr3_pair("tick", ClockMode::Lockstep);
     for tick in [1u64, 2, 3, 5] {
-        publ.publish(stamp(tick), |_| {}).unwrap();
+        p.publ.publish(stamp(tick), |_| {}).unwrap();
     }
-    assert!(sub.recv_tick(0).unwrap().is_none());
-    assert_eq!(sub.recv_tick(2).unwrap().unwrap().header.tick, 2);
+    assert!(p.sub.recv_tick(0).unwrap().is_none());
+    assert_eq!(p.sub.recv_tick(2).unwrap().unwrap().header.tick, 2);
     // Tick 4 never comes: 3 is consumed, 5 stays pending.
-    assert!(!sub.has_tick(4).unwrap());
-    assert_eq!(sub.next_tick().unwrap(), Some(5));
-    assert_eq!(sub.recv_tick(5).unwrap().unwrap().header.tick, 5);
-    assert!(sub.try_recv().unwrap().is_none());
+    assert!(!p.sub.has_tick(4).unwrap());
+    assert_eq!(p.sub.next_tick().unwrap(), Some(5));
+    assert_eq!(p.sub.recv_tick(5).unwrap().unwrap().header.tick, 5);
+    assert!(p.sub.try_recv().unwrap().is_none());
 }
 
 #[test]
 fn realtime_overflow_keeps_latest_and_counts_loss() {
-    let ctx = SystemContext::new(unique_prefix("ovf"), ClockMode::Realtime);
-    let _cleanup_ctx = Cleanup(ctx.clone());
-    let node = SystemNode::new(&ctx, "ovf").unwrap();
-    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
-    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
-    let buffer = reflex_msgs::ChannelKind::Jr3Raw
-        .spec()
-        .qos
-        .subscriber_buffer as u64;
+    let mut p = jr3_pair("ovf", ClockMode::Realtime);
+    let buffer = jr3_buffer();
     // One sample received first, so the subscriber knows where it stands.
-    publ.publish(stamp(1), |_| {}).unwrap();
-    assert_eq!(sub.try_recv().unwrap().unwrap().header.seq, 0);
+    p.publ.publish(stamp(1), |_| {}).unwrap();
+    assert_eq!(p.sub.try_recv().unwrap().unwrap().header.seq, 0);
     let n = buffer * 3;
     for tick in 0..n {
-        publ.publish(stamp(tick + 2), |_| {}).unwrap();
+        p.publ.publish(stamp(tick + 2), |_| {}).unwrap();
     }
-    let latest = *sub.latest().unwrap().unwrap();
+    let latest = *p.sub.latest().unwrap().unwrap();
     assert_eq!(latest.header.tick, n + 1, "latest wins");
     // The buffer held the newest `buffer` samples; the ones before were overwritten.
-    assert_eq!(sub.received(), 1 + buffer);
-    assert_eq!(sub.lost_samples(), n - buffer);
+    assert_eq!(p.sub.received(), 1 + buffer);
+    assert_eq!(p.sub.lost_samples(), n - buffer);
 }
 
 #[test]
@@ -183,21 +201,14 @@ fn late_subscriber_gets_history_of_one() {
 /// receiving before the chain can run a buffer ahead (docs/runtime.md).
 #[test]
 fn a_lockstep_reader_is_waited_for_only_from_its_first_receive() {
-    let ctx = SystemContext::new(unique_prefix("attach"), ClockMode::Lockstep);
-    let _cleanup_ctx = Cleanup(ctx.clone());
-    let node = SystemNode::new(&ctx, "attach").unwrap();
-    let mut sub = Subscriber::<Jr3Raw>::new(&node).unwrap();
-    let mut publ = Publisher::<Jr3Raw>::new(&node).unwrap();
-    let buffer = reflex_msgs::ChannelKind::Jr3Raw
-        .spec()
-        .qos
-        .subscriber_buffer as u64;
+    let mut p = jr3_pair("attach", ClockMode::Lockstep);
+    let buffer = jr3_buffer();
     let discards = backpressure_discards();
 
     // Not attached yet: the samples past its buffer are dropped at once,
     // without the publisher waiting for it (no discard at the block limit).
     for tick in 1..=buffer + 4 {
-        publ.publish(stamp(tick), |_| {}).unwrap();
+        p.publ.publish(stamp(tick), |_| {}).unwrap();
     }
     assert_eq!(
         backpressure_discards(),
@@ -205,24 +216,24 @@ fn a_lockstep_reader_is_waited_for_only_from_its_first_receive() {
         "waited for a reader that never received"
     );
     let mut ticks = Vec::new();
-    sub.drain(|s| ticks.push(s.header.tick)).unwrap();
+    p.sub.drain(|s| ticks.push(s.header.tick)).unwrap();
     assert_eq!(ticks, (1..=buffer).collect::<Vec<_>>());
 
     // Attached by that receive: a full buffer now holds the publisher up to
     // the block limit, and only then is the sample skipped and counted.
     let first = buffer + 5;
     for tick in first..first + buffer {
-        publ.publish(stamp(tick), |_| {}).unwrap();
+        p.publ.publish(stamp(tick), |_| {}).unwrap();
     }
     assert_eq!(backpressure_discards(), discards);
-    publ.publish(stamp(first + buffer), |_| {}).unwrap();
+    p.publ.publish(stamp(first + buffer), |_| {}).unwrap();
     assert_eq!(
         backpressure_discards(),
         discards + 1,
         "the full reader was waited for"
     );
     ticks.clear();
-    sub.drain(|s| ticks.push(s.header.tick)).unwrap();
+    p.sub.drain(|s| ticks.push(s.header.tick)).unwrap();
     assert_eq!(ticks, (first..first + buffer).collect::<Vec<_>>());
 }
 
