@@ -25,7 +25,9 @@ use crate::support::faults::{
     PRESS_AGAIN_S, RELEASE_S, assert_within_the_arms_limits, mrf_motion_mm,
     reset_after_the_release, signal, sim_tick, spawn_recorded,
 };
-use crate::support::recorded::{Topics, merge_parts, read_parts, samples, seqs};
+use crate::support::recorded::{
+    Topics, lockstep_seq_breaks, merge_parts, read_parts, reader_buffer, samples, seqs,
+};
 use crate::support::teleop::{DT, assert_torque_rate_limited};
 use reflex_logger::decoded::{MotorCommand, SimTruth, SlaveState, TeleopCommand};
 use reflex_logger::events::SystemEvent;
@@ -201,23 +203,21 @@ fn output_topic(service: &str) -> Option<&'static str> {
 }
 
 /// The killed instance's samples and then the restarted one's, from its
-/// seq 0, each without a gap: the logger attached to the new publisher
-/// before it ran a buffer ahead (a lockstep publisher does not wait for a
-/// reader that has not attached yet; docs/runtime.md).
+/// seq 0, each without a gap but for a late attach: the logger may receive
+/// from the new publisher only after it ran a buffer ahead, and then it
+/// misses a run right after the first `buffer` samples (docs/runtime.md).
 fn assert_restarted_without_a_gap(service: &str, topic: &str, topics: &Topics) {
     let seq = seqs(topics, topic);
-    let restarts: Vec<usize> = (1..seq.len()).filter(|&i| seq[i] == 0).collect();
+    let restarts = (1..seq.len()).filter(|&i| seq[i] == 0).count();
     assert_eq!(
-        restarts.len(),
-        1,
-        "{service}: one restarted instance on {topic}, seq restarts at {restarts:?}"
+        restarts, 1,
+        "{service}: one restarted instance on {topic}, seq back to 0 {restarts} times"
     );
-    for (i, pair) in seq.windows(2).enumerate() {
-        assert!(
-            pair[1] == pair[0] + 1 || i + 1 == restarts[0],
-            "{service}: {topic} seq {} after {}",
-            pair[1],
-            pair[0]
+    let (breaks, late) = lockstep_seq_breaks(&seq, reader_buffer(topic));
+    assert!(breaks.is_empty(), "{service}: {topic}: {breaks:?}");
+    if late > 0 {
+        println!(
+            "{service}: the logger attached late to the restarted {topic} and missed {late} samples"
         );
     }
 }

@@ -9,6 +9,7 @@
 
 use crate::support;
 use crate::support::faults::sim_tick;
+use crate::support::recorded::{lockstep_seq_breaks, reader_buffer};
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -193,8 +194,7 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
 
     // Counts and seq continuity, message by message.
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
-    let mut next_seq: BTreeMap<String, u64> = BTreeMap::new();
-    let mut gaps: Vec<String> = Vec::new();
+    let mut seqs: BTreeMap<String, Vec<u64>> = BTreeMap::new();
     for m in mcap::MessageStream::new(&bytes).expect("message stream") {
         let m = m.expect("every message decodes");
         assert_eq!(&m.data[..4], &[0, 1, 0, 0], "{}", m.channel.topic);
@@ -204,13 +204,20 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
         if schema.starts_with("reflex_msgs/msg/") && schema != "reflex_msgs/msg/SystemEvent" {
             // Header.seq is the first field of every sample.
             let seq = u64::from_le_bytes(m.data[4..12].try_into().expect("8 bytes"));
-            if let Some(&expected) = next_seq.get(&topic)
-                && seq != expected
-                && gaps.len() < 20
-            {
-                gaps.push(format!("{topic}: seq {seq} after {}", expected - 1));
-            }
-            next_seq.insert(topic, seq + 1);
+            seqs.entry(topic).or_default().push(seq);
+        }
+    }
+    // Here the transformer starts while the source already ticks (no start
+    // order holds the clock as in the system), so the logger may attach to
+    // a publisher late; that loss, and no other, is allowed and printed.
+    let mut gaps: Vec<String> = Vec::new();
+    let mut late_missed: BTreeMap<&str, u64> = BTreeMap::new();
+    for (topic, seqs) in &seqs {
+        let (breaks, late) = lockstep_seq_breaks(seqs, reader_buffer(topic));
+        gaps.extend(breaks.into_iter().map(|b| format!("{topic}: {b}")));
+        if late > 0 {
+            println!("{topic}: the logger attached late and missed {late} samples");
+            late_missed.insert(topic, late);
         }
     }
     assert!(gaps.is_empty(), "seq gaps: {gaps:#?}");
@@ -219,11 +226,20 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
         "/slave/merlin/wrench",
         "/slave/merlin/wrench_crf",
     ] {
-        assert_eq!(counts.get(topic), Some(&TICKS), "{topic}: {counts:#?}");
+        // The CRF view is derived from each wrench sample.
+        let source = topic.trim_end_matches("_crf");
+        let missed = late_missed.get(source).copied().unwrap_or(0);
+        assert_eq!(
+            counts.get(topic).map(|n| n + missed),
+            Some(TICKS),
+            "{topic}: {counts:#?}"
+        );
     }
-    // Every 1 kHz sample from tick 0 on: the first seq recorded is 0.
+    // Every 1 kHz sample from tick 0 on, to the last tick.
     for topic in ["/hw/jr3/raw", "/slave/merlin/wrench"] {
-        assert_eq!(next_seq.get(topic), Some(&TICKS), "{topic}");
+        let recorded = &seqs[topic];
+        assert_eq!(recorded.first(), Some(&0), "{topic}");
+        assert_eq!(recorded.last(), Some(&(TICKS - 1)), "{topic}");
     }
     for topic in [
         "/system/state",
