@@ -122,11 +122,6 @@ impl<const N: usize> ToolInFixedFrame<N> {
             .fk_and_jacobian_of(q, &self.tool_in_wrist)
             .in_fixed_frame(&self.k_from_0_rotation, &self.k_from_0_translation)
     }
-
-    /// The chain, with its cached trigonometry.
-    pub fn chain(&self) -> &PreparedChain<N> {
-        &self.chain
-    }
 }
 
 /// Sine and cosine of every α_{i-1}, precomputed once per chain so that the
