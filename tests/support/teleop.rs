@@ -212,8 +212,6 @@ pub struct TorqueStep {
     pub allowed_nm: f64,
     /// The joint, 1-based.
     pub joint: usize,
-    /// The later sample's stamp, s.
-    pub t: f64,
     /// The two samples.
     pub pair: [MasterTorque; 2],
 }
@@ -250,7 +248,6 @@ pub fn largest_torque_step(torques: &[MasterTorque]) -> TorqueStep {
                     step_nm,
                     allowed_nm,
                     joint: j + 1,
-                    t: pair[1].header.t(),
                     pair: [pair[0], pair[1]],
                 });
             }
@@ -269,7 +266,7 @@ pub fn assert_torque_rate_limited(torques: &[MasterTorque], what: &str) -> Torqu
         "{what}: joint {} torque stepped {:.6} N·m at t = {:.6} s, {:.6}× what the limit allows ({:.6} N·m); the samples: {:#?}",
         w.joint,
         w.step_nm,
-        w.t,
+        w.pair[1].header.t(),
         w.ratio,
         w.allowed_nm,
         w.pair
