@@ -25,12 +25,11 @@ use crate::support::faults::{
     PRESS_AGAIN_S, RELEASE_S, assert_within_the_arms_limits, mrf_motion_mm,
     reset_after_the_release, signal, sim_tick, spawn_recorded,
 };
-use crate::support::recorded::{
-    Topics, lockstep_seq_breaks, merge_parts, read_parts, reader_buffer, samples, seqs,
-};
+use crate::support::recorded::{Topics, merge_parts, read_parts, reader_buffer, samples, seqs};
 use crate::support::teleop::{DT, assert_torque_rate_limited};
 use reflex_logger::decoded::{MotorCommand, SimTruth, SlaveState, TeleopCommand};
 use reflex_logger::events::SystemEvent;
+use reflex_test_kit::seq::lockstep_seq_breaks;
 
 /// From the kill until `reflex status` shows the fault (wall time; a death is
 /// seen by waitpid at once, the bound leaves room for a loaded machine).

@@ -9,7 +9,8 @@
 
 use crate::support;
 use crate::support::faults::sim_tick;
-use crate::support::recorded::{lockstep_seq_breaks, reader_buffer};
+use crate::support::recorded::{header_seq, reader_buffer};
+use reflex_test_kit::seq::lockstep_seq_breaks;
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -202,8 +203,7 @@ fn lockstep_run_records_every_channel_without_seq_gaps() {
         *counts.entry(topic.clone()).or_default() += 1;
         let schema = &schemas[&topic];
         if schema.starts_with("reflex_msgs/msg/") && schema != "reflex_msgs/msg/SystemEvent" {
-            // Header.seq is the first field of every sample.
-            let seq = u64::from_le_bytes(m.data[4..12].try_into().expect("8 bytes"));
+            let seq = header_seq(&topic, &m.data);
             seqs.entry(topic).or_default().push(seq);
         }
     }

@@ -42,6 +42,7 @@ use mcap::sans_io::{LinearReadEvent, LinearReader};
 use reflex_logger::decoded::{Health, SimTruth};
 use reflex_logger::parts::OpeningRepeats;
 
+use crate::support::recorded::header_seq;
 use crate::support::{self, teleop};
 
 /// The soak: 10 minutes of simulated time.
@@ -286,11 +287,7 @@ fn read_part(
                         if ch.schema.starts_with("reflex_msgs/msg/")
                             && ch.schema != "reflex_msgs/msg/SystemEvent"
                         {
-                            let seq = u64::from_le_bytes(
-                                data[4..12]
-                                    .try_into()
-                                    .expect("a header after the CDR header"),
-                            );
+                            let seq = header_seq(&ch.topic, &data);
                             if let Some(expected) = ch.next_seq
                                 && seq != expected
                             {

@@ -8,6 +8,8 @@
 //! - [`repo`]: paths of the repository's files (`config/…`);
 //! - [`mutate`]: damaged copies of config files and the property every
 //!   parser keeps on them (property tests and fuzz targets);
+//! - [`seq`]: a channel's received `seq`s against lockstep delivery (the one
+//!   loss it allows, a reader's late attach);
 //! - [`suite`]: the check that keeps a crate's single test binary complete;
 //! - `lockstep` (feature `lockstep`): a service under the real harness in a
 //!   lockstep system of its own, and the waits of a test that plays the
@@ -24,6 +26,7 @@ pub mod iox;
 pub mod lockstep;
 pub mod mutate;
 pub mod repo;
+pub mod seq;
 pub mod suite;
 
 /// The guard test of a crate's single test binary: fails, naming the file,
